@@ -1,0 +1,49 @@
+"""The ``dem-lab`` command line: each subcommand lives with the layer it drives.
+
+``dem-lab bench ...`` (dem_lab.bench), ``dem-lab run / resume`` (dem_lab.paths),
+``dem-lab report`` (dem_lab.reports), ``dem-lab specimen`` (dem_lab.specimen library).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# subcommand -> module that defines ``add_arguments(parser)`` and ``main(args) -> int``
+SUBCOMMANDS = {
+    "specimen": "dem_lab.specimen_cli",
+    "bench": "dem_lab.bench",
+    "run": "dem_lab.paths.cli_run",
+    "resume": "dem_lab.paths.cli_resume",
+    "report": "dem_lab.reports.cli",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="dem-lab", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name, module in SUBCOMMANDS.items():
+        try:
+            mod = importlib.import_module(module)
+        except ModuleNotFoundError as exc:
+            if exc.name != module:
+                raise
+            continue
+        p = sub.add_parser(name, help=(mod.__doc__ or "").strip().splitlines()[0])
+        mod.add_arguments(p)
+        p.set_defaults(_main=mod.main)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args._main(args) or 0)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

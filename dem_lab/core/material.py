@@ -1,0 +1,105 @@
+"""Contact material (seed section 3.1, Table I) and the out-of-plane thickness convention.
+
+Units in 2D
+-----------
+Table I gives stiffnesses in N/m/m and dashpots in N s/m/m: force per unit out-of-plane
+length per unit displacement (or velocity). dem-lab simulates a slab of discs of explicit
+out-of-plane thickness ``t`` (m). Inside the kernels every force is the force on that slab
+(N), so
+
+* contact stiffness  k = k_TableI * t        (N/m)
+* contact dashpot    eta = eta_TableI * t    (N s/m)
+* disc mass          m = rho * pi * r**2 * t  (kg)
+* stress             sigma = F / (L * t)      (Pa), L the current wall length.
+
+The adhesive force ``P_s`` (N) is a force per contact on the slab, as in the paper.
+
+The default thickness ``t = pi * R_m`` with ``R_m = 3.5 mm`` (11.0 mm) is chosen so that the
+2D mean-field bonding stress ``Z P_s / (2 pi R_m t (1 + e))`` equals the paper's Eq. 4,
+``sigma_s = 2 P_s / (pi**2 R_m**2 (1 + e))``, at a coordination number ``Z = 4``. With it the
+paper's ``P_s = 5, 10, 20 N`` act on the same scale as ``sigma_s = 65, 130, 260 kPa``
+(see ``dem_lab.cell.suction``) and therefore matter at the paper's stress levels.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+#: Mean particle radius R_m (m) that reproduces the paper's P_s -> sigma_s numbers (Eq. 4):
+#: the arithmetic mean of the two disc radii, (2.5 mm + 4.5 mm) / 2.
+PAPER_R_M = 3.5e-3
+
+#: Default out-of-plane thickness (m): pi * R_m, see the module docstring.
+DEFAULT_THICKNESS = math.pi * PAPER_R_M
+
+
+@dataclass(frozen=True)
+class Material:
+    """Linear spring-dashpot contact material, values per unit out-of-plane length.
+
+    Defaults are the seed's Table I. ``*_pp`` are particle-particle values, ``*_pw``
+    particle-platen (wall) values. Stiffness in N/m/m, dashpot in N s/m/m, friction angle in
+    degrees, density in kg/m^3, thickness in m.
+    """
+
+    kn_pp: float = 9.0e9
+    ks_pp: float = 3.0e8
+    etan_pp: float = 7.9e4
+    etas_pp: float = 1.4e4
+    phi_pp_deg: float = 16.0
+    kn_pw: float = 1.8e10
+    ks_pw: float = 6.0e8
+    etan_pw: float = 1.1e5
+    etas_pw: float = 2.0e4
+    phi_pw_deg: float = 16.0
+    density: float = 2700.0
+    thickness: float = DEFAULT_THICKNESS
+
+    def __post_init__(self):
+        for name, value in asdict(self).items():
+            if not math.isfinite(value) or value < 0.0:
+                raise ValueError(f"Material.{name} = {value!r}: must be finite and >= 0")
+        for name in ("kn_pp", "kn_pw", "density", "thickness"):
+            if getattr(self, name) <= 0.0:
+                raise ValueError(f"Material.{name} = {getattr(self, name)!r}: must be > 0")
+        for name in ("phi_pp_deg", "phi_pw_deg"):
+            if getattr(self, name) >= 90.0:
+                raise ValueError(f"Material.{name} = {getattr(self, name)!r}: must be in [0, 90) deg")
+
+    @classmethod
+    def table1(cls, thickness: float = DEFAULT_THICKNESS) -> Material:
+        """The seed's Table I material with the given out-of-plane thickness (m)."""
+        return cls(thickness=thickness)
+
+    @property
+    def mu_pp(self) -> float:
+        """Particle-particle friction coefficient tan(phi_mu)."""
+        return math.tan(math.radians(self.phi_pp_deg))
+
+    @property
+    def mu_pw(self) -> float:
+        """Particle-platen friction coefficient tan(phi'_mu)."""
+        return math.tan(math.radians(self.phi_pw_deg))
+
+    def contact_params(self):
+        """Slab contact parameters for the kernels, in SI for thickness ``t``.
+
+        Returns ``(kn_pp, ks_pp, etan_pp, etas_pp, mu_pp, kn_pw, ks_pw, etan_pw, etas_pw, mu_pw)``
+        with stiffness in N/m, dashpots in N s/m (Table I values times ``t``).
+        """
+        t = self.thickness
+        return (
+            self.kn_pp * t, self.ks_pp * t, self.etan_pp * t, self.etas_pp * t, self.mu_pp,
+            self.kn_pw * t, self.ks_pw * t, self.etan_pw * t, self.etas_pw * t, self.mu_pw,
+        )
+
+    def to_attrs(self, prefix: str = "material_") -> dict:
+        """Flat attribute dict (for netCDF ``attrs``)."""
+        return {prefix + k: float(v) for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_attrs(cls, attrs: dict, prefix: str = "material_") -> Material:
+        """Inverse of :meth:`to_attrs`."""
+        names = cls.__dataclass_fields__.keys()
+        return cls(**{k: float(attrs[prefix + k]) for k in names})

@@ -1,0 +1,102 @@
+"""Neighbour search: a cell list that builds a Verlet list with a skin.
+
+The Verlet list holds every pair ``i < j`` with ``|x_j - x_i| < r_i + r_j + skin``, sorted by
+``(i, j)``. It stays valid until some disc has moved more than ``skin / 2`` since the build.
+Tangential spring history lives in the list and is carried across rebuilds by a merge on the
+sorted pair keys (:func:`transfer_history`). The list has a fixed capacity; a build that needs
+more reports the count it needs and leaves the old list untouched, so Python can grow the
+arrays and retry (as JAX MD's ``NeighborList`` does).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def build_pairs(pos, radius, skin, lo_x, lo_y, hi_x, hi_y, out_i, out_j):
+    """Fill ``out_i, out_j`` with the sorted Verlet pairs; return the number of pairs.
+
+    ``lo/hi`` bound the region holding every disc centre (m). If the number of pairs exceeds
+    ``len(out_i)``, the count is still returned (the arrays hold only the first ones).
+    """
+    n = pos.shape[0]
+    cap = out_i.shape[0]
+    r_max = 0.0
+    for i in range(n):
+        if radius[i] > r_max:
+            r_max = radius[i]
+    cell = 2.0 * r_max + skin
+    nx = max(1, int((hi_x - lo_x) / cell) + 1)
+    ny = max(1, int((hi_y - lo_y) / cell) + 1)
+    # counting sort of discs into cells
+    cell_of = np.empty(n, dtype=np.int64)
+    count = np.zeros(nx * ny + 1, dtype=np.int64)
+    for i in range(n):
+        cx = min(max(int((pos[i, 0] - lo_x) / cell), 0), nx - 1)
+        cy = min(max(int((pos[i, 1] - lo_y) / cell), 0), ny - 1)
+        c = cy * nx + cx
+        cell_of[i] = c
+        count[c + 1] += 1
+    start = np.cumsum(count)
+    fill = start[:-1].copy()
+    members = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        c = cell_of[i]
+        members[fill[c]] = i
+        fill[c] += 1
+    buf = np.empty(n, dtype=np.int64)
+    npairs = 0
+    for i in range(n):
+        c = cell_of[i]
+        cx = c % nx
+        cy = c // nx
+        nb = 0
+        for dy in range(-1, 2):
+            yy = cy + dy
+            if yy < 0 or yy >= ny:
+                continue
+            for dx in range(-1, 2):
+                xx = cx + dx
+                if xx < 0 or xx >= nx:
+                    continue
+                cc = yy * nx + xx
+                for k in range(start[cc], start[cc + 1]):
+                    j = members[k]
+                    if j <= i:
+                        continue
+                    ddx = pos[j, 0] - pos[i, 0]
+                    ddy = pos[j, 1] - pos[i, 1]
+                    reach = radius[i] + radius[j] + skin
+                    if ddx * ddx + ddy * ddy < reach * reach:
+                        buf[nb] = j
+                        nb += 1
+        # insertion sort: a handful of neighbours per disc
+        for a in range(1, nb):
+            v = buf[a]
+            b = a - 1
+            while b >= 0 and buf[b] > v:
+                buf[b + 1] = buf[b]
+                b -= 1
+            buf[b + 1] = v
+        for a in range(nb):
+            if npairs < cap:
+                out_i[npairs] = i
+                out_j[npairs] = buf[a]
+            npairs += 1
+    return npairs
+
+
+@njit(cache=True)
+def transfer_history(old_i, old_j, old_fs, n_old, new_i, new_j, new_fs, n_new, n_particles):
+    """Copy the tangential spring force of pairs present in both sorted lists; zero the rest."""
+    a = 0
+    for b in range(n_new):
+        key = new_i[b] * n_particles + new_j[b]
+        while a < n_old and old_i[a] * n_particles + old_j[a] < key:
+            a += 1
+        if a < n_old and old_i[a] * n_particles + old_j[a] == key:
+            new_fs[b] = old_fs[a]
+        else:
+            new_fs[b] = 0.0

@@ -1,0 +1,200 @@
+"""A running DEM simulation: state arrays, material, time step and the stepping loop.
+
+This is the Python face of the core: it validates input, unpacks the frozen configuration to
+scalars for :func:`~dem_lab.core.integrator.run_steps`, grows the contact table when the
+kernel reports an overflow, and turns kernel status codes into errors that name the step and
+the disc. It knows nothing of stresses targets or stages (that is ``dem_lab.cell``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import integrator
+from .material import Material
+from .state import ContactTable, check_discs, check_inside, disc_mass
+from .walls import WALL_AXIS, WALL_SIDE, check_walls
+
+
+class SimulationError(RuntimeError):
+    """A numerical failure (non-finite state, disc escaped); ``step`` and ``particle`` say where."""
+
+    def __init__(self, message: str, step: int, particle: int):
+        super().__init__(message)
+        self.step = step
+        self.particle = particle
+
+
+def critical_time_step(radius, material: Material, mass_scale: float = 1.0) -> float:
+    """Critical time step (s) of the assembly: the smallest single-contact stability limit.
+
+    Evaluates :func:`~dem_lab.core.integrator.single_contact_dt_limit` (exact for one contact,
+    dashpot included) for the lightest discs on: particle-particle normal (``m_eff = m/2``),
+    particle-particle tangential with rotation (``1/m_eff = 3 (1/m_i + 1/m_j)`` for discs,
+    ``I = m r^2 / 2``), particle-platen normal (``m_eff = m``) and tangential (``m/3``).
+    Stiffnesses and masses both scale with thickness, so the limit does not depend on it.
+    Networks of many contacts lower the limit further; see docs/physics.md for the measured
+    safe fraction.
+    """
+    r_min = float(np.min(radius))
+    m, _ = disc_mass(np.array([r_min]), material.density, material.thickness, mass_scale)
+    m = float(m[0])
+    kn, ks, etan, etas, _, kn_w, ks_w, etan_w, etas_w, _ = material.contact_params()
+    limits = [integrator.single_contact_dt_limit(kn, etan, m / 2.0)]
+    if ks > 0:
+        limits.append(integrator.single_contact_dt_limit(ks, etas, m / 6.0))
+    limits.append(integrator.single_contact_dt_limit(kn_w, etan_w, m))
+    if ks_w > 0:
+        limits.append(integrator.single_contact_dt_limit(ks_w, etas_w, m / 3.0))
+    return min(limits)
+
+
+class Simulation:
+    """Discs between four walls, advanced by leap-frog steps.
+
+    Parameters
+    ----------
+    pos, radius : disc centres (m), shape (N, 2), and radii (m), shape (N,).
+    wall_pos : ``[x_left, x_right, y_bottom, y_top]`` (m).
+    material : contact material (Table I by default), with the out-of-plane thickness.
+    dt : time step (s); default the paper's 2e-7 s. Refused above :func:`critical_time_step`.
+    p_s : adhesive force per particle contact (N), seed Eq. 5.
+    local_damping : Cundall non-viscous damping coefficient ``alpha`` in [0, 1) (0: paper).
+    mass_scale : density scaling factor (>= 1 raises the critical step; quasi-static use only).
+    skin : Verlet skin (m); default 0.2 x the smallest radius.
+    vel, omega : initial velocities (m/s) and spins (rad/s); default zero.
+    """
+
+    def __init__(self, pos, radius, wall_pos, material: Material | None = None, dt: float = 2e-7,
+                 p_s: float = 0.0, local_damping: float = 0.0, mass_scale: float = 1.0,
+                 skin: float | None = None, vel=None, omega=None, contacts: ContactTable | None = None):
+        self.pos, self.radius = check_discs(pos, radius)
+        self.pos = self.pos.copy()
+        self.wall_pos = np.array(wall_pos, dtype=np.float64)
+        check_walls(self.wall_pos)
+        check_inside(self.pos, self.radius, self.wall_pos)
+        self.material = material or Material()
+        if not (math.isfinite(mass_scale) and mass_scale > 0):
+            raise ValueError(f"mass_scale = {mass_scale!r}: must be finite and > 0")
+        self.mass_scale = float(mass_scale)
+        n = self.radius.size
+        self.mass, self.inertia = disc_mass(self.radius, self.material.density,
+                                            self.material.thickness, self.mass_scale)
+        self.inv_mass = 1.0 / self.mass
+        self.inv_inertia = 1.0 / self.inertia
+        self.vel = np.zeros((n, 2)) if vel is None else np.array(vel, dtype=np.float64)
+        self.omega = np.zeros(n) if omega is None else np.array(omega, dtype=np.float64)
+        if self.vel.shape != (n, 2) or self.omega.shape != (n,):
+            raise ValueError(f"vel shape {self.vel.shape} / omega shape {self.omega.shape} must be ({n}, 2) / ({n},)")
+        self.wall_vel = np.zeros(4)
+        self.dt_critical = critical_time_step(self.radius, self.material, self.mass_scale)
+        self.dt = dt
+        self.p_s = p_s
+        self.local_damping = local_damping
+        self.skin = float(skin) if skin is not None else 0.2 * float(self.radius.min())
+        if not (math.isfinite(self.skin) and self.skin > 0):
+            raise ValueError(f"skin = {skin!r} m: must be finite and > 0")
+        self.contacts = contacts or ContactTable(n)
+        self.pos_ref = self.pos.copy()
+        self._needs_build = contacts is None
+        self.force = np.zeros((n, 2))
+        self.torque = np.zeros(n)
+        self.wall_load = np.zeros(4)
+        self.wall_shear = np.zeros(4)
+        self.wall_contacts = np.zeros(4, dtype=np.int64)
+        self._info = np.zeros(4, dtype=np.int64)
+        self.step_count = 0
+        self.time = 0.0
+        self.rebuilds = 0
+        self._params = None
+
+    # -- parameters that the cell changes between runs -------------------------------------
+    @property
+    def dt(self) -> float:
+        return self._dt
+
+    @dt.setter
+    def dt(self, value: float) -> None:
+        if not (math.isfinite(value) and 0.0 < value <= self.dt_critical):
+            raise ValueError(
+                f"dt = {value!r} s is unstable or invalid: need 0 < dt <= {self.dt_critical:.4g} s "
+                "(critical time step of this assembly)"
+            )
+        self._dt = float(value)
+
+    @property
+    def p_s(self) -> float:
+        return self._p_s
+
+    @p_s.setter
+    def p_s(self, value: float) -> None:
+        if not (math.isfinite(value) and value >= 0.0):
+            raise ValueError(f"P_s = {value!r} N: the adhesive force must be finite and >= 0")
+        self._p_s = float(value)
+
+    @property
+    def local_damping(self) -> float:
+        return self._alpha
+
+    @local_damping.setter
+    def local_damping(self, value: float) -> None:
+        if not (math.isfinite(value) and 0.0 <= value < 1.0):
+            raise ValueError(f"local_damping = {value!r}: must be in [0, 1)")
+        self._alpha = float(value)
+
+    @property
+    def n(self) -> int:
+        return self.radius.size
+
+    # -- stepping ------------------------------------------------------------------------
+    def run(self, n_steps: int) -> int:
+        """Advance ``n_steps`` steps with the current wall velocities; return steps done."""
+        done = 0
+        mat = self.material.contact_params()
+        c = self.contacts
+        while done < n_steps:
+            integrator.run_steps(
+                self.pos, self.vel, self.omega, self.radius, self.inv_mass, self.inv_inertia,
+                self.wall_pos, self.wall_vel, WALL_AXIS, WALL_SIDE,
+                c.pair_i, c.pair_j, c.pair_fs, c.pair_fn, c.pair_ft, c.n_pairs,
+                c.wall_fs, c.wall_fn, c.wall_ft, self.pos_ref,
+                *mat, self._p_s, self._dt, self._alpha, self.skin, int(n_steps - done),
+                self._needs_build, self.force, self.torque, self.wall_load, self.wall_shear,
+                self.wall_contacts, self._info,
+            )
+            steps, status, detail, rebuilds = (int(v) for v in self._info)
+            done += steps
+            self.step_count += steps
+            self.time += steps * self._dt
+            self.rebuilds += rebuilds
+            self._needs_build = False
+            if status == integrator.STATUS_OVERFLOW:
+                c.grow(detail)
+                self._needs_build = True
+                continue
+            if status == integrator.STATUS_NONFINITE:
+                raise SimulationError(
+                    f"non-finite state of disc {detail} at step {self.step_count} "
+                    f"(t = {self.time:.6g} s, dt = {self._dt:.3g} s)", self.step_count, detail)
+            if status == integrator.STATUS_ESCAPED:
+                raise SimulationError(
+                    f"disc {detail} left the cell at step {self.step_count} "
+                    f"(position {self.pos[detail].tolist()} m, walls {self.wall_pos.tolist()} m)",
+                    self.step_count, detail)
+        return done
+
+    # -- views of the contact network ----------------------------------------------------------
+    def active_pairs(self):
+        """Indices into the pair table of pairs in contact (overlap > 0) after the last step."""
+        c = self.contacts
+        k = int(c.n_pairs[0])
+        i, j = c.pair_i[:k], c.pair_j[:k]
+        d = self.pos[j] - self.pos[i]
+        touching = np.einsum("ij,ij->i", d, d) < (self.radius[i] + self.radius[j]) ** 2
+        return np.flatnonzero(touching)
+
+    def kinetic_energy(self) -> float:
+        """Translational plus rotational kinetic energy (J) of the slab."""
+        return float(0.5 * np.sum(self.mass[:, None] * self.vel**2) + 0.5 * np.sum(self.inertia * self.omega**2))

@@ -1,0 +1,185 @@
+"""Specimens: the seed paper's bidisperse disc assembly, scaled versions, and a disk library.
+
+Seed section 3.2: 5443 discs of 5 and 9 mm diameter mixed 3:2 by area, generated randomly in a
+60 cm x 30 cm box bounded by four rigid walls, initial void ratio 0.262 (2D void ratio
+``e = (A_box - A_solid) / A_solid``). Those three numbers are not exactly consistent: 5443
+discs of that grading have a solid area of 0.1477 m^2 and need a 0.1864 m^2 box (61.1 x 30.5
+cm) for e = 0.262. dem-lab keeps the disc count, the grading and the void ratio and sizes the
+box (height = 2 x width, the long side vertical and loaded as sigma_1); see docs/physics.md.
+
+Generation protocol (version ``PROTOCOL``), reproducible from ``(n, seed)``:
+
+1. disc classes: ``n_large = round(n / (1 + r))`` with ``r = (0.6 / 0.4) (9/5)^2`` (3:2 by
+   area), the rest small; sizes are shuffled with ``numpy.random.default_rng(seed)``;
+2. the box is sized for the target void ratio ``e0`` at aspect ratio 2;
+3. centres are drawn uniformly in the box (same generator);
+4. overlaps are removed by a frictionless Jacobi relaxation (``core.packing``) until the largest
+   overlap is below ``1e-4`` of the smallest radius. No stress is applied: the specimen is a
+   random, not yet loaded assembly (DESIGN.md section 3: how the specimen is made decides whether
+   anything collapses).
+
+The library caches each generated specimen as netCDF under ``$DEM_LAB_SPECIMENS`` (default
+``~/.cache/dem-lab/specimens``) so each is generated once.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from .core.packing import relax_overlaps
+
+PROTOCOL = "random-jacobi-v1"
+D_SMALL = 5e-3   # m, seed section 3.2
+D_LARGE = 9e-3   # m
+AREA_FRACTION_SMALL = 0.6  # 3:2 by area
+PAPER_N = 5443
+PAPER_E0 = 0.262
+
+
+def _library_dir() -> Path:
+    return Path(os.environ.get("DEM_LAB_SPECIMENS", Path.home() / ".cache" / "dem-lab" / "specimens"))
+
+
+@dataclass
+class Specimen:
+    """A generated disc assembly between four walls, ready to go into a cell.
+
+    ``pos`` (N, 2) m, ``radius`` (N,) m, ``wall_pos`` ``[x_left, x_right, y_bottom, y_top]`` m.
+    ``info`` holds the provenance (protocol, seed, targets, generation time and measurements).
+    """
+
+    pos: np.ndarray
+    radius: np.ndarray
+    wall_pos: np.ndarray
+    info: dict = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return int(self.radius.size)
+
+    @property
+    def solid_area(self) -> float:
+        """Total disc area (m^2 per unit thickness)."""
+        return float(np.sum(math.pi * self.radius**2))
+
+    @property
+    def void_ratio(self) -> float:
+        """2D void ratio ``(A_box - A_solid) / A_solid``."""
+        w = self.wall_pos
+        return (w[1] - w[0]) * (w[3] - w[2]) / self.solid_area - 1.0
+
+    @property
+    def mean_radius(self) -> float:
+        """``R_m`` of Eq. 4: the mean of the distinct disc radii (3.5 mm for the paper's grading).
+
+        The seed's P_s -> sigma_s numbers (5, 10, 20 N -> 65, 130, 260 kPa at e = 0.262) are
+        reproduced with this definition, not with a number- or area-weighted mean.
+        """
+        return float(np.mean(np.unique(np.round(self.radius, 12))))
+
+    def coordination(self, gap_tol: float = 1e-6) -> float:
+        """Contacts per disc counting pairs closer than ``gap_tol`` x smallest radius (no walls)."""
+        from .core.neighbours import build_pairs
+
+        skin = gap_tol * float(self.radius.min())
+        cap = 8 * self.n
+        pi, pj = np.empty(cap, np.int64), np.empty(cap, np.int64)
+        w = self.wall_pos
+        k = build_pairs(self.pos, self.radius, skin, w[0], w[2], w[1], w[3], pi, pj)
+        return 2.0 * k / self.n
+
+    # -- construction -------------------------------------------------------------------------
+    @classmethod
+    def generate(cls, n: int = PAPER_N, seed: int = 0, e0: float = PAPER_E0, aspect: float = 2.0,
+                 d_small: float = D_SMALL, d_large: float = D_LARGE,
+                 area_fraction_small: float = AREA_FRACTION_SMALL, tol: float = 1e-4,
+                 max_iter: int = 200_000) -> Specimen:
+        """Generate a specimen by the protocol of the module docstring (no cache)."""
+        if int(n) != n or n < 2:
+            raise ValueError(f"n = {n!r}: need an integer number of discs >= 2")
+        if not (0.15 < e0 < 2.0):
+            raise ValueError(f"e0 = {e0!r}: the generator supports void ratios in (0.15, 2.0)")
+        if not (0.0 < area_fraction_small < 1.0):
+            raise ValueError(f"area_fraction_small = {area_fraction_small!r}: must be in (0, 1)")
+        if not (d_small > 0 and d_large > 0 and aspect > 0):
+            raise ValueError(f"d_small = {d_small!r} m, d_large = {d_large!r} m, aspect = {aspect!r} must be > 0")
+        t0 = time.perf_counter()
+        rng = np.random.default_rng(seed)
+        ratio = area_fraction_small / (1.0 - area_fraction_small) * (d_large / d_small) ** 2
+        n_large = int(round(n / (1.0 + ratio)))
+        radius = np.concatenate([np.full(n - n_large, d_small / 2), np.full(n_large, d_large / 2)])
+        rng.shuffle(radius)
+        solid = float(np.sum(math.pi * radius**2))
+        area = (1.0 + e0) * solid
+        width = math.sqrt(area / aspect)
+        height = aspect * width
+        wall_pos = np.array([0.0, width, 0.0, height])
+        pos = np.column_stack([rng.uniform(radius, width - radius), rng.uniform(radius, height - radius)])
+        iters, worst = relax_overlaps(pos, radius, wall_pos, tol, max_iter, float(radius.min()))
+        if worst >= tol:
+            raise RuntimeError(f"specimen generation did not converge: max overlap / r_min = {worst:.3g} "
+                               f"after {iters} iterations (n = {n}, e0 = {e0})")
+        spec = cls(pos, radius, wall_pos)
+        spec.info = {
+            "protocol": PROTOCOL, "seed": int(seed), "n": int(n), "e0_target": float(e0),
+            "aspect": float(aspect), "d_small_m": float(d_small), "d_large_m": float(d_large),
+            "area_fraction_small": float(area_fraction_small), "relax_tol": float(tol),
+            "relax_iterations": int(iters), "generation_seconds": time.perf_counter() - t0,
+            "void_ratio": float(spec.void_ratio), "coordination": float(spec.coordination()),
+        }
+        return spec
+
+    @classmethod
+    def paper(cls, n: int = PAPER_N, seed: int = 0, e0: float = PAPER_E0, cache: bool = True) -> Specimen:
+        """The seed's specimen (or a scaled version with ``n`` discs), from the library if cached."""
+        if not cache:
+            return cls.generate(n=n, seed=seed, e0=e0)
+        path = _library_dir() / f"paper_{PROTOCOL}_n{int(n)}_e{e0:.4f}_seed{int(seed)}.nc"
+        if path.exists():
+            return cls.load(path)
+        spec = cls.generate(n=n, seed=seed, e0=e0)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        spec.save(path)
+        return spec
+
+    # -- files --------------------------------------------------------------------------------
+    def to_dataset(self) -> xr.Dataset:
+        ds = xr.Dataset(
+            {
+                "x": ("particle", self.pos[:, 0], {"units": "m", "long_name": "disc centre x"}),
+                "y": ("particle", self.pos[:, 1], {"units": "m", "long_name": "disc centre y"}),
+                "radius": ("particle", self.radius, {"units": "m", "long_name": "disc radius"}),
+                "wall_pos": ("wall", self.wall_pos, {"units": "m",
+                                                     "long_name": "wall positions [x_left, x_right, y_bottom, y_top]"}),
+            },
+            attrs={f"specimen_{k}": v for k, v in self.info.items()},
+        )
+        return ds
+
+    @classmethod
+    def from_dataset(cls, ds: xr.Dataset) -> Specimen:
+        pos = np.column_stack([ds["x"].values, ds["y"].values])
+        info = {k[len("specimen_"):]: v for k, v in ds.attrs.items() if k.startswith("specimen_")}
+        for k, v in info.items():
+            if isinstance(v, np.generic):
+                info[k] = v.item()
+        return cls(pos, ds["radius"].values.copy(), ds["wall_pos"].values.copy(), info)
+
+    def save(self, path) -> None:
+        """Write to netCDF atomically (temporary file, then rename)."""
+        path = Path(path)
+        tmp = path.with_suffix(path.suffix + f".{os.getpid()}.tmp")
+        self.to_dataset().to_netcdf(tmp, engine="netcdf4")
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path) -> Specimen:
+        with xr.open_dataset(path, engine="netcdf4") as ds:
+            return cls.from_dataset(ds.load())

@@ -1,0 +1,34 @@
+"""Generate (or fetch from the library) a specimen and report void ratio, coordination, time."""
+
+from __future__ import annotations
+
+import json
+import time
+
+from .specimen import PAPER_E0, PAPER_N, Specimen
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--n", type=int, default=PAPER_N, help="number of discs (default: the paper's 5443)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--e0", type=float, default=PAPER_E0, help="target 2D void ratio (default 0.262)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def main(args) -> int:
+    t0 = time.perf_counter()
+    spec = Specimen.paper(n=args.n, seed=args.seed, e0=args.e0)
+    out = {
+        "n": spec.n, "seed": args.seed, "void_ratio": spec.void_ratio,
+        "coordination": spec.coordination(), "box_m": [float(v) for v in spec.wall_pos],
+        "generation_seconds": spec.info.get("generation_seconds"),
+        "seconds_this_call": time.perf_counter() - t0,
+    }
+    if args.json:
+        print(json.dumps(out))
+    else:
+        w = spec.wall_pos
+        print(f"specimen n = {spec.n} discs, seed = {args.seed}: e = {out['void_ratio']:.4f}, "
+              f"coordination = {out['coordination']:.2f}, box = {w[1]-w[0]:.4f} m x {w[3]-w[2]:.4f} m, "
+              f"generated in {out['generation_seconds']:.2f} s (this call {out['seconds_this_call']:.2f} s)")
+    return 0
