@@ -1,0 +1,92 @@
+"""Fidelity settings of a virtual cell: time step, damping, loading rate, tolerances, output.
+
+Every knob that trades speed against error lives here, so a result file's attrs say exactly how
+it was computed. ``Fidelity.paper()`` is the seed's setting (Table I ``dt = 2e-7 s``, contact
+dashpots only); ``Fidelity.quick()`` is the default of the quick programme. The speed-error
+benchmark (``dem-lab bench speed-error``) measures what each choice costs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, replace
+
+
+@dataclass(frozen=True)
+class Fidelity:
+    """Numerical settings of a :class:`~dem_lab.cell.TriaxialCell`.
+
+    dt : time step (s); ``None`` means ``dt_fraction`` x the critical step.
+    dt_fraction : fraction of :func:`~dem_lab.core.critical_time_step` used when ``dt`` is None.
+    local_damping : Cundall non-viscous damping ``alpha`` in [0, 1) (0 = the paper's model).
+    mass_scale : density scaling (>= 1); quasi-static only, keeps the inertial number honest.
+    inertial_number : loading-rate cap: walls never strain faster than
+        ``I d_mean^-1 sqrt(p / rho)`` (GDR MiDi 2004); shear runs at this rate.
+    stress_tol : relative stress error accepted as "at target" (1 = 100 %).
+    unbalanced_tol : unbalanced force ratio (mean |net force| / mean contact force) at equilibrium.
+    servo_gain : fraction of the wall-contact force error corrected per servo update.
+    servo_interval : DEM steps between servo updates (walls move at constant speed in between).
+    record_interval : DEM steps between records inside a stage (a record also closes each stage).
+    max_stage_steps : step cap of one stage (or one wetting increment); beyond it the stage fails.
+    wet_increments : number of equal decrements in which ``wet()`` releases ``P_s`` (or suction).
+    n_angle_bins : orientation bins of the contact-normal and rho histograms over [0, 180) deg.
+    """
+
+    dt: float | None = None
+    dt_fraction: float = 0.3
+    local_damping: float = 0.0
+    mass_scale: float = 1.0
+    inertial_number: float = 1e-3
+    stress_tol: float = 0.01
+    unbalanced_tol: float = 0.01
+    servo_gain: float = 0.5
+    servo_interval: int = 20
+    record_interval: int = 5000
+    max_stage_steps: int = 3_000_000
+    wet_increments: int = 10
+    n_angle_bins: int = 18
+
+    def __post_init__(self):
+        checks = {
+            "dt_fraction": 0 < self.dt_fraction <= 1, "local_damping": 0 <= self.local_damping < 1,
+            "mass_scale": self.mass_scale > 0, "inertial_number": self.inertial_number > 0,
+            "stress_tol": 0 < self.stress_tol < 1, "unbalanced_tol": self.unbalanced_tol > 0,
+            "servo_gain": 0 < self.servo_gain <= 1, "servo_interval": self.servo_interval >= 1,
+            "record_interval": self.record_interval >= 1, "max_stage_steps": self.max_stage_steps >= 1,
+            "wet_increments": self.wet_increments >= 1, "n_angle_bins": self.n_angle_bins >= 2,
+        }
+        for name, ok in checks.items():
+            value = getattr(self, name)
+            if not (math.isfinite(value) and ok):
+                raise ValueError(f"Fidelity.{name} = {value!r} is outside its allowed range")
+        if self.dt is not None and not (math.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(f"Fidelity.dt = {self.dt!r} s: must be finite and > 0 (or None)")
+
+    @classmethod
+    def paper(cls, **changes) -> Fidelity:
+        """The seed's numerics: dt = 2e-7 s, no local damping, no mass scaling, slow loading."""
+        return replace(cls(dt=2e-7, inertial_number=1e-3, stress_tol=0.01, unbalanced_tol=0.005), **changes)
+
+    @classmethod
+    def quick(cls, **changes) -> Fidelity:
+        """Faster numerics for small specimens; errors against ``paper()`` in docs/benchmarks.md."""
+        return replace(cls(dt_fraction=0.3, local_damping=0.3, inertial_number=1e-2, stress_tol=0.02,
+                           unbalanced_tol=0.02, record_interval=2000, wet_increments=5), **changes)
+
+    def to_attrs(self, prefix: str = "cell_") -> dict:
+        return {prefix + k: (float("nan") if v is None else v) for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_attrs(cls, attrs: dict, prefix: str = "cell_") -> Fidelity:
+        kw = {}
+        for name, f in cls.__dataclass_fields__.items():
+            v = attrs[prefix + name]
+            v = v.item() if hasattr(v, "item") else v
+            if name == "dt":
+                v = None if (v is None or math.isnan(v)) else float(v)
+            elif f.type == "int":
+                v = int(v)
+            else:
+                v = float(v)
+            kw[name] = v
+        return cls(**kw)

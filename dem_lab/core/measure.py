@@ -1,0 +1,137 @@
+"""Measurements over the contact network: fabric, stability index, coordination, stress.
+
+All functions take the arrays of a :class:`~dem_lab.core.simulation.Simulation`; they run at
+record times, never inside the time-step loop.
+
+* Contact normals histogram ``M(theta)`` (seed section 5), bins over [0, 180) degrees because a
+  contact normal is undirected.
+* Stability index ``rho = |f_s| / (f_n tan phi)`` with ``f_n = N + P_s`` (seed Eq. 6-7), its mean
+  per orientation bin and overall; contacts with ``f_n <= 0`` are skipped.
+* Fabric tensor ``phi = <n n>`` and anisotropy ``a = 2 (l1 - l2) / (l1 + l2)`` (Rothenburg &
+  Bathurst 1989).
+* Love-Weber average stress, compression positive, per unit thickness: for a slab of thickness
+  ``t`` and area ``A``, ``sigma = -(1 / (A t)) sum_p sum_c f^c (x) (x^c - x^p)``; a
+  particle-particle contact contributes ``F_i (x) (x_j - x_i)`` (F_i the force on i) and a wall
+  contact ``F (x) (r - delta/2) n``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def contact_network(pos, radius, pair_i, pair_j, pair_fn, pair_ft, n_pairs, wall_fn, wall_ft,
+                    wall_axis, wall_side, wall_pos, p_s, mu, n_bins):
+    """One pass over contacts; returns the raw sums the cell turns into a record.
+
+    Returns ``(hist, rho_sum, rho_cnt, per_disc, fabric, lw, n_pp, n_sum, rho_total, rho_n)``:
+    normals histogram (n_bins,), rho sums and counts per bin, contacts per disc including
+    walls (N,), fabric sums ``[nxnx, nxny, nyny]``, Love-Weber sums ``[xx, xy, yx, yy]`` (N m,
+    tension positive), number of particle-particle contacts, sum of their normal forces ``N``,
+    and the overall rho sum and count.
+    """
+    n = pos.shape[0]
+    hist = np.zeros(n_bins)
+    rho_sum = np.zeros(n_bins)
+    rho_cnt = np.zeros(n_bins)
+    per_disc = np.zeros(n, dtype=np.int64)
+    fabric = np.zeros(3)
+    lw = np.zeros(4)
+    n_pp = 0
+    n_sum = 0.0
+    rho_total = 0.0
+    rho_n = 0
+    for k in range(n_pairs):
+        i = pair_i[k]
+        j = pair_j[k]
+        dx = pos[j, 0] - pos[i, 0]
+        dy = pos[j, 1] - pos[i, 1]
+        d2 = dx * dx + dy * dy
+        reach = radius[i] + radius[j]
+        if d2 >= reach * reach:
+            continue
+        d = math.sqrt(d2)
+        nx = dx / d
+        ny = dy / d
+        n_pp += 1
+        per_disc[i] += 1
+        per_disc[j] += 1
+        theta = math.degrees(math.atan2(ny, nx)) % 180.0
+        b = min(int(theta / 180.0 * n_bins), n_bins - 1)
+        hist[b] += 1.0
+        fabric[0] += nx * nx
+        fabric[1] += nx * ny
+        fabric[2] += ny * ny
+        net_n = pair_fn[k] - p_s
+        t = pair_ft[k]
+        fx = -net_n * nx - t * ny
+        fy = -net_n * ny + t * nx
+        lw[0] += fx * dx
+        lw[1] += fx * dy
+        lw[2] += fy * dx
+        lw[3] += fy * dy
+        n_sum += pair_fn[k]
+        f_n = pair_fn[k] + p_s
+        if f_n > 0.0 and mu > 0.0:
+            rho = abs(t) / (f_n * mu)
+            rho_sum[b] += rho
+            rho_cnt[b] += 1.0
+            rho_total += rho
+            rho_n += 1
+    for i in range(n):
+        for w in range(4):
+            fn = wall_fn[i, w]
+            if fn <= 0.0 and wall_ft[i, w] == 0.0:
+                continue
+            per_disc[i] += 1
+            ax = wall_axis[w]
+            side = wall_side[w]
+            nx = -side if ax == 0 else 0.0
+            ny = -side if ax == 1 else 0.0
+            overlap = radius[i] - side * (pos[i, ax] - wall_pos[w])
+            arm = radius[i] - 0.5 * overlap
+            t = wall_ft[i, w]
+            fx = -fn * nx - t * ny
+            fy = -fn * ny + t * nx
+            lw[0] += fx * arm * nx
+            lw[1] += fx * arm * ny
+            lw[2] += fy * arm * nx
+            lw[3] += fy * arm * ny
+    return hist, rho_sum, rho_cnt, per_disc, fabric, lw, n_pp, n_sum, rho_total, rho_n
+
+
+def fabric_anisotropy(fabric_sums) -> float:
+    """``a = 2 (l1 - l2) / (l1 + l2)`` of the 2D fabric tensor from ``[sum nxnx, sum nxny, sum nyny]``."""
+    xx, xy, yy = fabric_sums
+    tr = xx + yy
+    if tr <= 0.0:
+        return 0.0
+    diff = math.sqrt((xx - yy) ** 2 + 4.0 * xy * xy)
+    return 2.0 * diff / tr
+
+
+def mechanical_coordination(per_disc) -> float:
+    """Coordination without rattlers, ``(sum c - N1) / (N - N0 - N1)`` (Thornton 2000).
+
+    ``per_disc`` counts each disc's contacts (walls included); N0, N1 are the discs with 0 and 1
+    contacts.
+    """
+    n0 = int(np.sum(per_disc == 0))
+    n1 = int(np.sum(per_disc == 1))
+    rest = per_disc.size - n0 - n1
+    if rest <= 0:
+        return 0.0
+    return float((per_disc.sum() - n1) / rest)
+
+
+@njit(cache=True)
+def unbalanced_force_sum(force):
+    """Sum over discs of ``|F_net|`` (N), for Yade's unbalanced force ratio."""
+    s = 0.0
+    for i in range(force.shape[0]):
+        s += math.sqrt(force[i, 0] ** 2 + force[i, 1] ** 2)
+    return s
