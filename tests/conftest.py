@@ -1,0 +1,107 @@
+"""Fixture factories for small DEM states (HOOMD ``conftest.py`` style).
+
+Each factory returns plain arrays or a ready :class:`~dem_lab.core.Simulation`; all are small
+enough that a test runs in well under a second once the kernels are compiled (they compile once
+per session and Numba caches them on disk).
+
+* ``make_two_discs`` - two discs on the x axis, far from the walls, approaching or touching;
+* ``make_random_assembly`` - random (overlapping) polydisperse centres in a box, for the
+  neighbour search;
+* ``make_lattice`` - a hexagonal (triangular) lattice of equal discs with a chosen overlap;
+* ``small_specimen`` - one generated 120-disc paper-grading specimen per session.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from dem_lab.core import Material, Simulation
+
+R_SMALL = 2.5e-3  # m, the paper's small disc (seed section 3.2)
+R_LARGE = 4.5e-3  # m, the paper's large disc
+
+
+def undamped(material: Material | None = None, **over) -> Material:
+    """Table I (or ``material``) with every dashpot switched off."""
+    m = material or Material()
+    kw = {f: getattr(m, f) for f in m.__dataclass_fields__}
+    kw.update(etan_pp=0.0, etas_pp=0.0, etan_pw=0.0, etas_pw=0.0)
+    kw.update(over)
+    return Material(**kw)
+
+
+def with_params(material: Material | None = None, **over) -> Material:
+    """Table I (or ``material``) with some fields replaced."""
+    m = material or Material()
+    kw = {f: getattr(m, f) for f in m.__dataclass_fields__}
+    kw.update(over)
+    return Material(**kw)
+
+
+@pytest.fixture
+def make_two_discs():
+    """Factory: two discs centred on y = 0, i at x < 0 and j at x > 0, walls 10 cm away.
+
+    ``gap`` (m) is the surface gap (negative = overlap); ``v_rel`` (m/s) is the approach speed,
+    split so that the total momentum is zero.
+    """
+
+    def make(r_i=R_SMALL, r_j=R_SMALL, gap=1e-7, v_rel=0.0, material=None, dt=2e-8, p_s=0.0, **kw):
+        material = material or Material()
+        d = r_i + r_j + gap
+        pos = np.array([[-d / 2, 0.0], [d / 2, 0.0]])
+        radius = np.array([r_i, r_j])
+        m = radius**2  # mass ratio only (same density and thickness)
+        vel = np.array([[v_rel * m[1] / m.sum(), 0.0], [-v_rel * m[0] / m.sum(), 0.0]])
+        walls = [-0.1, 0.1, -0.1, 0.1]
+        return Simulation(pos, radius, walls, material=material, dt=dt, p_s=p_s, vel=vel, **kw)
+
+    return make
+
+
+@pytest.fixture
+def make_random_assembly():
+    """Factory: ``(pos, radius, box)`` of ``n`` random, possibly overlapping discs.
+
+    Radii uniform in ``[r_min, r_max]`` (polydisperse) and centres uniform in a square box of
+    side chosen for a solid fraction ``phi`` (overlaps allowed), from ``numpy.random.default_rng(seed)``.
+    """
+
+    def make(n=300, seed=0, r_min=1.0e-3, r_max=4.5e-3, phi=0.8):
+        rng = np.random.default_rng(seed)
+        radius = rng.uniform(r_min, r_max, n)
+        side = math.sqrt(np.sum(math.pi * radius**2) / phi)
+        pos = rng.uniform(0.0, side, (n, 2))
+        return pos, radius, np.array([0.0, side, 0.0, side])
+
+    return make
+
+
+@pytest.fixture
+def make_lattice():
+    """Factory: ``(pos, radius)`` of a triangular lattice ``nx`` by ``ny`` of equal discs.
+
+    Nearest neighbours sit at ``2 r - overlap`` (m), so every lattice bond starts with that overlap.
+    """
+
+    def make(nx=6, ny=6, r=R_SMALL, overlap=0.0, origin=(0.0, 0.0)):
+        a = 2.0 * r - overlap
+        pts = []
+        for row in range(ny):
+            for col in range(nx):
+                pts.append((origin[0] + a * (col + 0.5 * (row % 2)), origin[1] + a * math.sqrt(3.0) / 2.0 * row))
+        pos = np.array(pts)
+        return pos, np.full(len(pts), r)
+
+    return make
+
+
+@pytest.fixture(scope="session")
+def small_specimen():
+    """One generated paper-grading specimen (120 discs, seed 7), shared by the session."""
+    from dem_lab.specimen import Specimen
+
+    return Specimen.generate(n=120, seed=7)

@@ -1,0 +1,264 @@
+"""The contact law (seed section 3.1, Eq. 5, 7-8) against analytic solutions and the naive reference.
+
+* head-on collisions of two discs and of a disc with a wall against the closed-form solution of
+  the linear spring-dashpot with the no-tension clip (Schwager & Poeschel 2007), for an
+  underdamped material and for Table I itself (overdamped);
+* tangential loading: elastic ``T = ks s`` up to the Coulomb limit ``mu N``, then slip at exactly
+  ``mu N``; with adhesion the limit is ``mu (N + P_s)`` (Eq. 7-8); torques ``r T``;
+* ``pair_forces`` / ``wall_forces`` equal :mod:`naive` on two and three discs along random paths.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import R_LARGE, R_SMALL, with_params
+from naive import collision_reference, integrate_collision, naive_pair_forces, naive_wall_contact
+
+from dem_lab.core import Material, Simulation
+from dem_lab.core.integrator import pair_forces, wall_forces
+from dem_lab.core.state import disc_mass
+from dem_lab.core.walls import WALL_AXIS, WALL_NAMES, WALL_SIDE
+
+#: Table I with the particle-particle and particle-platen normal dashpots reduced 20x:
+#: damping ratio zeta = 0.13 (pp, small discs) - an underdamped material.
+UNDERDAMPED = with_params(etan_pp=7.9e4 / 20, etan_pw=1.1e5 / 20)
+
+
+def _m_eff(r_i, r_j, material):
+    m, _ = disc_mass(np.array([r_i, r_j]), material.density, material.thickness)
+    return m[0] * m[1] / (m[0] + m[1])
+
+
+def _collide_pair(sim, max_steps=200_000):
+    """Step until the pair's normal force returns to 0; return (duration (s), rebound rel. velocity (m/s))."""
+    c = sim.contacts
+    v_in = sim.vel[0, 0] - sim.vel[1, 0]
+    start = None
+    for k in range(max_steps):
+        sim.run(1)
+        fn = c.pair_fn[0] if c.n_pairs[0] else 0.0
+        if start is None and fn > 0.0:
+            start = k
+        elif start is not None and fn == 0.0:
+            break
+    else:
+        raise AssertionError("contact never ended")
+    sim.run(20)  # free flight: the contact has ended, the velocities no longer change
+    assert sim.contacts.pair_fn[0] == 0.0
+    return (k - start) * sim.dt, (sim.vel[1, 0] - sim.vel[0, 0]) / v_in
+
+
+@pytest.mark.parametrize("r_j", [R_SMALL, R_LARGE], ids=["small-small", "small-large"])
+@pytest.mark.parametrize("material", [UNDERDAMPED, Material()], ids=["underdamped", "tableI-overdamped"])
+def test_two_disc_collision_matches_spring_dashpot_solution(make_two_discs, material, r_j):
+    """Restitution and contact duration of a head-on collision equal the analytic solution.
+
+    Reference: Schwager & Poeschel 2007 closed form (:func:`naive.collision_reference`), checked
+    here against an RK4 integration of the same ODE. ``m_eff = m_i m_j / (m_i + m_j)``,
+    ``k = kn t``, ``eta = etan t`` (Table I values times thickness). With ``dt = t_c / 1000`` the
+    leap-frog (dashpot at ``v_{n-1/2}``) measured 0.02 % (underdamped) and 0.3 % (overdamped, e ~ 0.03)
+    restitution error and a duration within 3 steps; tolerances are 0.1 % / 1 % and 5 steps.
+    """
+    kn, _, etan = material.contact_params()[:3]
+    m_eff = _m_eff(R_SMALL, r_j, material)
+    v0 = 0.5
+    t_c, e, _ = collision_reference(kn, etan, m_eff, v0)
+    t_rk, e_rk = integrate_collision(kn, etan, m_eff, v0, t_c / 20000)
+    assert t_rk == pytest.approx(t_c, rel=1e-9) and e_rk == pytest.approx(e, rel=1e-9)
+    overdamped = etan / (2.0 * math.sqrt(kn * m_eff)) > 1.0
+    assert overdamped == (material == Material())
+
+    dt = t_c / 1000
+    sim = make_two_discs(r_i=R_SMALL, r_j=r_j, gap=0.3 * v0 * dt, v_rel=v0, material=material, dt=dt)
+    duration, e_sim = _collide_pair(sim)
+    assert e_sim == pytest.approx(e, rel=1e-2 if overdamped else 1e-3)
+    assert abs(duration - t_c) <= 5 * dt
+
+
+@pytest.mark.parametrize("material", [UNDERDAMPED, Material()], ids=["underdamped", "tableI-overdamped"])
+@pytest.mark.parametrize("wall", ["right", "top"])
+def test_disc_wall_collision_matches_spring_dashpot_solution(material, wall):
+    """A disc hitting a rigid platen: ``m_eff = m`` with the particle-platen ``kn'``, ``etan'`` (Table I)."""
+    *_, kn_w, _, etan_w, _, _ = material.contact_params()
+    m, _ = disc_mass(np.array([R_SMALL]), material.density, material.thickness)
+    v0 = 0.5
+    t_c, e, _ = collision_reference(kn_w, etan_w, float(m[0]), v0)
+    dt = t_c / 1000
+    axis = 0 if wall == "right" else 1
+    pos = np.zeros((1, 2))
+    pos[0, axis] = 0.01 - R_SMALL - 0.3 * v0 * dt
+    vel = np.zeros((1, 2))
+    vel[0, axis] = v0
+    sim = Simulation(pos, [R_SMALL], [-0.01, 0.01, -0.01, 0.01], material=material, dt=dt, vel=vel)
+    w = WALL_NAMES.index(wall)
+    start = None
+    for k in range(200_000):
+        sim.run(1)
+        fn = sim.contacts.wall_fn[0, w]
+        if start is None and fn > 0.0:
+            start = k
+        elif start is not None and fn == 0.0:
+            break
+    sim.run(20)
+    assert sim.contacts.wall_fn[0, w] == 0.0
+    assert -sim.vel[0, axis] / v0 == pytest.approx(e, rel=1e-2)
+    assert abs((k - start) * dt - t_c) <= 5 * dt
+
+
+# -- tangential loading ------------------------------------------------------------------------------
+def _spin_shear(material, p_s, overlap, n_steps, dt=2e-7):
+    """Disc i (radius R_SMALL) spinning at constant omega against a fixed disc j (R_LARGE).
+
+    The centres do not move, so ``N = kn overlap`` stays constant while the contact point slides
+    at the constant relative tangential velocity ``v_t = -omega_i r_i`` (contact_law sign
+    convention). Returns per-step arrays (T, torque_i, torque_j, force_i) and (N, v_t, s(t)).
+    """
+    kn, ks, etan, etas, mu = material.contact_params()[:5]
+    pos = np.array([[0.0, 0.0], [R_SMALL + R_LARGE - overlap, 0.0]])
+    radius = np.array([R_SMALL, R_LARGE])
+    vel = np.zeros((2, 2))
+    omega = np.array([-20.0, 0.0])  # rad/s: v_t = 0.05 m/s
+    pi_, pj_ = np.array([0]), np.array([1])
+    fs, fn, ft = np.zeros(1), np.zeros(1), np.zeros(1)
+    out_t, out_ti, out_tj, out_fi = [], [], [], []
+    for _ in range(n_steps):
+        force = np.zeros((2, 2))
+        torque = np.zeros(2)
+        pair_forces(pos, vel, omega, radius, pi_, pj_, fs, fn, ft, 1, kn, ks, etan, etas, mu, p_s, dt, force, torque)
+        out_t.append(ft[0])
+        out_ti.append(torque[0])
+        out_tj.append(torque[1])
+        out_fi.append(force[0].copy())
+    v_t = -omega[0] * R_SMALL
+    s = v_t * dt * np.arange(1, n_steps + 1)
+    return np.array(out_t), np.array(out_ti), np.array(out_tj), np.array(out_fi), kn * overlap, v_t, s
+
+
+@pytest.mark.parametrize("p_s", [0.0, 5.0], ids=["dry", "P_s=5N"])
+@pytest.mark.parametrize("etas_pp", [0.0, 1.4e4], ids=["no-dashpot", "tableI-dashpot"])
+def test_tangential_elastic_then_coulomb_slip(p_s, etas_pp):
+    """``T = ks s + etas v_t`` while ``|T| <= mu (N + P_s)``, then exactly ``mu (N + P_s)`` (Eq. 7-8).
+
+    Torque on each disc is ``r T`` (same sign: the contact force acts at both surfaces), the
+    tangential force on i is ``+T t`` and ``P_s`` pulls i towards j along ``n`` (Eq. 5).
+    """
+    material = with_params(etas_pp=etas_pp)
+    _, ks, _, etas, mu = material.contact_params()[:5]
+    overlap = 1e-6  # m
+    T, ti, tj, fi, N, v_t, s = _spin_shear(material, p_s, overlap, 3000)
+    limit = mu * (N + p_s)
+    elastic = ks * s + etas * v_t
+    stick = elastic <= limit
+    assert stick[:10].all() and not stick[-10:].all()  # the run covers both regimes
+    np.testing.assert_allclose(T[stick], elastic[stick], rtol=1e-9)
+    np.testing.assert_allclose(T[~stick], limit, rtol=1e-12)
+    np.testing.assert_allclose(ti, R_SMALL * T, rtol=1e-12)
+    np.testing.assert_allclose(tj, R_LARGE * T, rtol=1e-12)
+    # n = +x, t = +y: F_i = -(N - P_s) n + T t
+    np.testing.assert_allclose(fi[:, 0], -(N - p_s), rtol=1e-9)
+    np.testing.assert_allclose(fi[:, 1], T, rtol=1e-12)
+
+
+def test_adhesion_raises_slip_limit_by_mu_ps():
+    """The slip force with ``P_s`` exceeds the dry one by exactly the nominal cohesion ``mu P_s`` (Eq. 8)."""
+    material = with_params(etas_pp=0.0)
+    mu = material.mu_pp
+    T_dry = _spin_shear(material, 0.0, 1e-6, 3000)[0][-1]
+    T_wet = _spin_shear(material, 20.0, 1e-6, 3000)[0][-1]
+    assert T_wet - T_dry == pytest.approx(mu * 20.0, rel=1e-9)
+
+
+# -- kernels equal the naive reference along random paths ---------------------------------------------
+def _random_path_check(n_discs, seed, p_s):
+    """Drive ``n_discs`` overlapping discs along random kinematic paths; compare kernel and naive each step."""
+    rng = np.random.default_rng(seed)
+    material = Material()
+    kn, ks, etan, etas, mu = material.contact_params()[:5]
+    radius = rng.uniform(2.5e-3, 4.5e-3, n_discs)
+    # every pair starts 2 um into overlap: disc 0 at the origin, disc 1 on +x, disc 2 above
+    d = {(i, j): radius[i] + radius[j] - 2e-6 for i in range(n_discs) for j in range(i + 1, n_discs)}
+    pos = np.zeros((n_discs, 2))
+    pos[1, 0] = d[0, 1]
+    if n_discs == 3:
+        x2 = (d[0, 2] ** 2 - d[1, 2] ** 2 + d[0, 1] ** 2) / (2 * d[0, 1])
+        pos[2] = x2, math.sqrt(d[0, 2] ** 2 - x2**2)
+    pos0 = pos.copy()
+    pairs = [(i, j) for i in range(n_discs) for j in range(i + 1, n_discs)]
+    pi_ = np.array([p[0] for p in pairs], dtype=np.int64)
+    pj_ = np.array([p[1] for p in pairs], dtype=np.int64)
+    fs = np.zeros(len(pairs))
+    fs_ref = fs.copy()
+    fn, ft = np.zeros(len(pairs)), np.zeros(len(pairs))
+    dt = 2e-7
+    touched = slipped = 0
+    for _ in range(400):
+        vel = rng.normal(0.0, 0.05, (n_discs, 2))
+        omega = rng.normal(0.0, 200.0, n_discs)
+        force, torque = np.zeros((n_discs, 2)), np.zeros(n_discs)
+        pair_forces(pos, vel, omega, radius, pi_, pj_, fs, fn, ft, len(pairs),
+                    kn, ks, etan, etas, mu, p_s, dt, force, torque)
+        f_ref, t_ref, fs_ref, fn_ref, ft_ref, slip = naive_pair_forces(pos, vel, omega, radius, pairs, fs_ref,
+                                                                 kn, ks, etan, etas, mu, p_s, dt)
+        scale = max(1.0, np.abs(f_ref).max())
+        np.testing.assert_allclose(force, f_ref, rtol=1e-12, atol=1e-12 * scale)
+        np.testing.assert_allclose(torque, t_ref, rtol=1e-12, atol=1e-12 * scale * 5e-3)
+        np.testing.assert_allclose(fs, fs_ref, rtol=1e-12, atol=1e-12 * scale)
+        np.testing.assert_allclose(fn, fn_ref, rtol=1e-12, atol=1e-12 * scale)
+        np.testing.assert_allclose(ft, ft_ref, rtol=1e-12, atol=1e-12 * scale)
+        touched += int(np.count_nonzero(fn_ref > 0))
+        slipped += int(np.count_nonzero(slip))
+        # mean-reverting random walk of the centres: overlaps wander about 2 um +- 3 um
+        pos = pos0 + 0.9 * (pos - pos0) + rng.normal(0.0, 1e-6, pos.shape)
+    return touched, slipped
+
+
+@pytest.mark.parametrize("n_discs, p_s", [(2, 0.0), (2, 5.0), (3, 0.0), (3, 5.0)])
+def test_pair_forces_equal_naive_contact_law(n_discs, p_s):
+    """``pair_forces`` reproduces :func:`naive.naive_contact` (force, torque, history, N, T) step by step.
+
+    Random velocities and spins and a random walk of the centres exercise open, sticking and
+    slipping contacts; the run must contain both contact states for the comparison to mean anything.
+    """
+    touched, slipped = _random_path_check(n_discs, seed=11 * n_discs + int(p_s), p_s=p_s)
+    assert touched > 100 and slipped > 20
+
+
+def test_wall_forces_equal_naive_wall_contact():
+    """``wall_forces`` reproduces :func:`naive.naive_wall_contact` on all four walls, with wall motion."""
+    rng = np.random.default_rng(3)
+    material = Material()
+    *_, kn_w, ks_w, etan_w, etas_w, mu_w = material.contact_params()
+    radius = np.array([R_SMALL, R_LARGE, R_SMALL, R_LARGE])
+    walls = np.array([0.0, 0.02, 0.0, 0.03])
+    # each disc pressed a little into one wall (and disc 0 into a corner)
+    pos = np.array([[R_SMALL - 1e-6, R_SMALL - 2e-6], [0.02 - R_LARGE + 1e-6, 0.015],
+                    [0.01, R_SMALL - 1e-6], [0.01, 0.03 - R_LARGE + 3e-6]])
+    wall_vel = np.array([0.01, -0.02, 0.03, -0.01])
+    wall_fs = np.zeros((4, 4))
+    ref_fs = np.zeros((4, 4))
+    dt = 2e-7
+    for _ in range(300):
+        vel = rng.normal(0.0, 0.01, (4, 2))
+        omega = rng.normal(0.0, 5.0, 4)
+        force, torque = np.zeros((4, 2)), np.zeros(4)
+        load, shear, cnt = np.zeros(4), np.zeros(4), np.zeros(4, dtype=np.int64)
+        wfn, wft = np.zeros((4, 4)), np.zeros((4, 4))
+        wall_forces(pos, vel, omega, radius, walls, wall_vel, WALL_AXIS, WALL_SIDE, wall_fs, wfn, wft,
+                    kn_w, ks_w, etan_w, etas_w, mu_w, dt, force, torque, load, shear, cnt)
+        f_ref, t_ref, load_ref = np.zeros((4, 2)), np.zeros(4), np.zeros(4)
+        for i in range(4):
+            for w, name in enumerate(WALL_NAMES):
+                c = naive_wall_contact(pos[i], vel[i], omega[i], radius[i], name, walls[w], wall_vel[w],
+                                       ref_fs[i, w], kn_w, ks_w, etan_w, etas_w, mu_w, dt)
+                ref_fs[i, w] = c["fs"]
+                f_ref[i] += c["f"]
+                t_ref[i] += c["torque"]
+                load_ref[w] += c["N"]
+        np.testing.assert_allclose(force, f_ref, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(torque, t_ref, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(wall_fs, ref_fs, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(load, load_ref, rtol=1e-12)
+        assert cnt.sum() == 5
