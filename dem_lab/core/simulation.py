@@ -88,6 +88,11 @@ class Simulation:
         self.omega = np.zeros(n) if omega is None else np.array(omega, dtype=np.float64)
         if self.vel.shape != (n, 2) or self.omega.shape != (n,):
             raise ValueError(f"vel shape {self.vel.shape} / omega shape {self.omega.shape} must be ({n}, 2) / ({n},)")
+        for name, arr in (("vel", self.vel), ("omega", self.omega)):
+            bad = np.flatnonzero(~np.isfinite(arr.reshape(n, -1)).all(axis=1))
+            if bad.size:
+                raise ValueError(f"{name}[{bad[0]}] = {arr[bad[0]].tolist()!r}: initial velocities (m/s) and "
+                                 "spins (rad/s) must be finite")
         self.wall_vel = np.zeros(4)
         self.dt_critical = critical_time_step(self.radius, self.material, self.mass_scale)
         self.dt = dt

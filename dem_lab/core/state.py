@@ -26,7 +26,7 @@ def check_discs(pos, radius) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError(f"pos has shape {pos.shape}, need ({radius.size}, 2) to match radius")
     bad = np.flatnonzero(~np.isfinite(radius) | (radius <= 0.0))
     if bad.size:
-        raise ValueError(f"radius[{bad[0]}] = {radius[bad[0]]!r} m: radii must be finite and > 0")
+        raise ValueError(f"radius[{bad[0]}] = {float(radius[bad[0]])!r} m: radii must be finite and > 0")
     bad = np.flatnonzero(~np.all(np.isfinite(pos), axis=1))
     if bad.size:
         raise ValueError(f"pos[{bad[0]}] = {pos[bad[0]].tolist()!r} m: positions must be finite")

@@ -33,6 +33,6 @@ def check_walls(wall_pos) -> None:
     if w.shape != (4,) or not np.all(np.isfinite(w)):
         raise ValueError(f"wall_pos = {w!r}: need 4 finite values [x_left, x_right, y_bottom, y_top] (m)")
     if w[LEFT] >= w[RIGHT]:
-        raise ValueError(f"walls cross: x_left = {w[LEFT]!r} m >= x_right = {w[RIGHT]!r} m")
+        raise ValueError(f"walls cross: x_left = {float(w[LEFT])!r} m >= x_right = {float(w[RIGHT])!r} m")
     if w[BOTTOM] >= w[TOP]:
-        raise ValueError(f"walls cross: y_bottom = {w[BOTTOM]!r} m >= y_top = {w[TOP]!r} m")
+        raise ValueError(f"walls cross: y_bottom = {float(w[BOTTOM])!r} m >= y_top = {float(w[TOP])!r} m")
