@@ -15,9 +15,15 @@ import math
 import numpy as np
 import pytest
 from conftest import R_LARGE, R_SMALL, with_params
-from naive import collision_reference, integrate_collision, naive_pair_forces, naive_wall_contact
+from naive import (
+    collision_reference,
+    integrate_collision,
+    leapfrog_with_external_force,
+    naive_pair_forces,
+    naive_wall_contact,
+)
 
-from dem_lab.core import Material, Simulation
+from dem_lab.core import Material, Simulation, critical_time_step
 from dem_lab.core.integrator import pair_forces, wall_forces
 from dem_lab.core.state import disc_mass
 from dem_lab.core.walls import WALL_AXIS, WALL_NAMES, WALL_SIDE
@@ -262,3 +268,130 @@ def test_wall_forces_equal_naive_wall_contact():
         np.testing.assert_allclose(wall_fs, ref_fs, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(load, load_ref, rtol=1e-12)
         assert cnt.sum() == 5
+
+
+# -- adhesion: a pull of P_s separates two discs (Eq. 5) ----------------------------------------------
+def _adhering_pair(material, p_s):
+    kn = material.contact_params()[0]
+    radius = np.array([R_SMALL, R_LARGE])
+    pos = np.array([[0.0, 0.0], [R_SMALL + R_LARGE - p_s / kn, 0.0]])  # at the P_s / kn equilibrium
+    m, inertia = disc_mass(radius, material.density, material.thickness)
+    return pos, np.zeros((2, 2)), np.zeros(2), radius, 1.0 / m, 1.0 / inertia
+
+
+def test_external_force_harness_reproduces_simulation(make_two_discs):
+    """With zero external force the harness of :func:`naive.leapfrog_with_external_force` is
+    bit-identical to ``Simulation.run`` (same kernel, same update order), so what it shows under a
+    pull is what the simulation would do."""
+    sim = make_two_discs(r_i=R_SMALL, r_j=R_LARGE, gap=-1e-7, v_rel=0.3, material=Material(), dt=2e-7, p_s=5.0)
+    sim.omega[:] = [30.0, -10.0]
+    pos, vel, omega = sim.pos.copy(), sim.vel.copy(), sim.omega.copy()
+    sim.run(600)
+    leapfrog_with_external_force(pos, vel, omega, sim.radius, sim.inv_mass, sim.inv_inertia, np.zeros((2, 2)),
+                                 sim.material.contact_params(), sim.p_s, sim.dt, 600)
+    np.testing.assert_array_equal(pos, sim.pos)
+    np.testing.assert_array_equal(vel, sim.vel)
+    np.testing.assert_array_equal(omega, sim.omega)
+
+
+@pytest.mark.parametrize("p_s", [5.0, 20.0])
+def test_adhering_discs_separate_only_under_a_pull_above_ps(p_s):
+    """Two discs bonded by ``P_s`` (Eq. 5) hold under a pull ``F = 0.95 P_s`` - the overlap settles
+    at ``(P_s - F) / kn`` - and separate under ``F = 1.05 P_s`` (Table I dashpots, dt = 2e-7 s)."""
+    material = Material()
+    kn = material.contact_params()[0]
+    for factor, holds in ((0.95, True), (1.05, False)):
+        pos, vel, omega, radius, inv_m, inv_i = _adhering_pair(material, p_s)
+        f_ext = np.array([[-factor * p_s, 0.0], [factor * p_s, 0.0]])  # N, pulling apart along n = +x
+        gaps = []
+        for _ in range(4):
+            leapfrog_with_external_force(pos, vel, omega, radius, inv_m, inv_i, f_ext, material.contact_params(),
+                                         p_s, 2e-7, 1000)
+            gaps.append(pos[1, 0] - pos[0, 0] - radius.sum())
+        if holds:
+            assert gaps[-1] == pytest.approx(-(1.0 - factor) * p_s / kn, rel=1e-6)
+            assert abs(vel[1, 0] - vel[0, 0]) < 1e-9
+        else:
+            assert gaps[0] > 0.0 and np.all(np.diff(gaps) > 0.0)  # open and flying apart
+
+
+def test_adhering_pair_in_simulation_settles_at_ps_over_kn(make_two_discs):
+    """Two just-touching discs with ``P_s`` pull into an overlap ``P_s / kn`` and stay (no external force)."""
+    sim = make_two_discs(r_i=R_SMALL, r_j=R_LARGE, gap=-1e-9, material=Material(), dt=2e-7, p_s=10.0)
+    kn = sim.material.contact_params()[0]
+    sim.run(5000)
+    overlap = sim.radius.sum() - (sim.pos[1, 0] - sim.pos[0, 0])
+    assert overlap == pytest.approx(10.0 / kn, rel=1e-6)
+    assert sim.contacts.pair_fn[0] == pytest.approx(10.0, rel=1e-6)
+
+
+# -- critical time step --------------------------------------------------------------------------------
+def test_critical_time_step_is_the_sharp_limit_of_one_contact():
+    """``critical_time_step`` (the single-contact leap-frog limit with the dashpot) is sharp: a
+    persistent contact (two small discs held by ``P_s``, Table I) perturbed from equilibrium
+    decays at 0.99 of it and grows at 1.01 of it. Driven through the bit-identical harness,
+    because ``Simulation`` refuses ``dt`` above the limit."""
+    material = Material()
+    p_s = 5.0
+    radius = np.array([R_SMALL, R_SMALL])
+    dt_c = critical_time_step(radius, material)
+    kn = material.contact_params()[0]
+    m, inertia = disc_mass(radius, material.density, material.thickness)
+    for factor, stable in ((0.99, True), (1.01, False)):
+        pos = np.array([[0.0, 0.0], [2 * R_SMALL - p_s / kn, 0.0]])
+        vel = np.array([[0.0, 0.0], [1e-6, 0.0]])
+        omega = np.zeros(2)
+        leapfrog_with_external_force(pos, vel, omega, radius, 1 / m, 1 / inertia, np.zeros((2, 2)),
+                                     material.contact_params(), p_s, factor * dt_c, 1000)
+        v_rel = abs(vel[1, 0] - vel[0, 0])
+        assert (v_rel < 1e-9) if stable else (v_rel > 1e-5)
+
+
+@pytest.mark.parametrize("target", ["pair", "wall"])
+def test_collision_at_critical_step_stays_bounded(make_two_discs, target):
+    """At ``dt = 0.99 critical_time_step`` a Table I collision stays bounded (no growth, finite
+    overlap) - but it is far from accurate: measured rebound ``e`` = 0.94-1.05 for two small
+    discs (exact 0.031) and 0.47 for a disc on a platen (exact 0.058), because the explicit
+    dashpot overshoots once ``eta dt / m_eff > 1`` (about 0.52 of the limit for Table I).
+    At ``dt <= 0.5`` of the limit the pair's ``e`` stays within 0.03 of exact (next test)."""
+    material = Material()
+    dt = 0.99 * critical_time_step(np.array([R_SMALL]), material)
+    v0 = 1.0
+    kn, _, etan, *_ = material.contact_params()
+    if target == "pair":
+        sim = make_two_discs(gap=1e-9, v_rel=v0, material=material, dt=dt)
+        _, _, x_max = collision_reference(kn, etan, _m_eff(R_SMALL, R_SMALL, material), v0)
+    else:
+        *_, kn_w, _, etan_w, _, _ = material.contact_params()
+        m, _ = disc_mass(np.array([R_SMALL]), material.density, material.thickness)
+        sim = Simulation([[0.1 - R_SMALL - 1e-9, 0.0]], [R_SMALL], [-0.1, 0.1, -0.1, 0.1], material=material,
+                         dt=dt, vel=[[v0, 0.0]])
+        _, _, x_max = collision_reference(kn_w, etan_w, float(m[0]), v0)
+    worst = 0.0
+    for _ in range(100):
+        sim.run(1)
+        if target == "pair":
+            worst = max(worst, 2 * R_SMALL - (sim.pos[1, 0] - sim.pos[0, 0]))
+        else:
+            worst = max(worst, R_SMALL - (0.1 - sim.pos[0, 0]))
+    rebound = abs(sim.vel[1, 0] - sim.vel[0, 0]) if target == "pair" else abs(sim.vel[0, 0])
+    assert np.all(np.isfinite(sim.pos))
+    assert rebound < 1.1 * v0
+    assert worst < 3.0 * x_max
+
+
+@pytest.mark.parametrize("fraction", [0.2, "paper-dt", 0.5])
+def test_collision_restitution_accurate_below_half_critical_step(make_two_discs, fraction):
+    """Below half the critical step the Table I two-small-disc restitution stays within 0.03 of the
+    exact 0.031 whatever the contact phase (measured range at 0.5: 0.008-0.036; at the paper's
+    2e-7 s, 0.017-0.033). Five collision phases relative to the step grid are tried."""
+    material = Material()
+    dt_c = critical_time_step(np.array([R_SMALL]), material)
+    kn, _, etan, *_ = material.contact_params()
+    t_c, e, _ = collision_reference(kn, etan, _m_eff(R_SMALL, R_SMALL, material), 1.0)
+    dt = 2e-7 if fraction == "paper-dt" else fraction * dt_c  # Table I time increment, or a fraction
+    for phase in np.linspace(0.0, 1.0, 5, endpoint=False):
+        sim = make_two_discs(gap=phase * dt, v_rel=1.0, material=material, dt=dt)
+        sim.run(int(10 * t_c / dt) + 20)
+        assert sim.contacts.pair_fn[0] == 0.0
+        assert abs((sim.vel[1, 0] - sim.vel[0, 0]) - e) < 0.03
