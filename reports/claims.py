@@ -1,0 +1,513 @@
+"""The claims table: each qualitative statement of the seed paper (``claims.toml``) measured on results.
+
+Every evaluator takes the tests that feed the claim's figures and returns a :class:`Verdict`: the
+quantity measured, its values, and "holds", "does not hold" or "not run" (inputs missing). The same
+evaluators score DEM results and laboratory CSV data (bond = ``P_s`` [N] or suction ``s`` [kPa]).
+Claims are written once in ``claims.toml``; tolerances are documented there.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from collections import defaultdict
+from dataclasses import dataclass
+from importlib import resources
+
+import numpy as np
+
+from .records import Test, interp_log, same_value
+
+HOLDS, FAILS, NOT_RUN = "holds", "does not hold", "not run"
+
+
+@dataclass(frozen=True)
+class Claim:
+    id: str
+    source: str
+    text: str
+    evaluator: str
+    figures: tuple[str, ...]
+    params: dict
+
+
+@dataclass(frozen=True)
+class Verdict:
+    verdict: str
+    quantity: str
+    values: str
+
+    @staticmethod
+    def of(ok: bool, quantity: str, values: str) -> Verdict:
+        return Verdict(HOLDS if ok else FAILS, quantity, values)
+
+
+def load_claims(text: str | None = None) -> list[Claim]:
+    """The claims of ``reports/claims.toml`` (or of ``text``) in file order."""
+    if text is None:
+        text = resources.files(__package__).joinpath("claims.toml").read_text()
+    rows = tomllib.loads(text)["claim"]
+    return [Claim(r["id"], r["source"], r["text"], r["evaluator"], tuple(r.get("figures", ["*"])),
+                  dict(r.get("params", {}))) for r in rows]
+
+
+def evaluate(claims: list[Claim], tests: list[Test]) -> dict[str, Verdict]:
+    """Evaluate every claim on ``tests``; ``all_of`` claims combine the verdicts of others."""
+    out: dict[str, Verdict] = {}
+    for c in claims:
+        if c.evaluator != "all_of":
+            pool = [t for t in tests if "*" in c.figures or t.feeds(c.figures)]
+            out[c.id] = EVALUATORS[c.evaluator](pool, **c.params)
+    for c in claims:
+        if c.evaluator == "all_of":
+            out[c.id] = all_of(out, **c.params)
+    return out
+
+
+# -- helpers ----------------------------------------------------------------------------------------
+
+def _not_run(quantity: str, why: str) -> Verdict:
+    return Verdict(NOT_RUN, quantity, why)
+
+
+def _increasing(v, rtol: float = 1e-6) -> bool:
+    v = np.asarray(v, float)
+    return v.size >= 2 and bool(np.all(np.diff(v) > rtol * np.max(np.abs(v))))
+
+
+def _g(x: float) -> str:
+    return f"{x:.4g}"
+
+
+def _bond(t: Test) -> str:
+    return f"{t.initial_bond:g} {t.bond_unit}"
+
+
+def _iso(pool, wet: bool) -> list[Test]:
+    return [t for t in pool if t.path == "isotropic" and t.wets == wet]
+
+
+def _curves(pool) -> dict[float, tuple[np.ndarray, np.ndarray, Test]]:
+    """Isotropic compression curves without wetting, the longest one per initial bond."""
+    out = {}
+    for t in _iso(pool, wet=False):
+        p, e = t.compression_curve()
+        if p.size >= 2 and (t.initial_bond not in out or p.size > out[t.initial_bond][0].size):
+            out[t.initial_bond] = (p, e, t)
+    return dict(sorted(out.items()))
+
+
+def _collapses(pool) -> dict[float, list[dict]]:
+    """Isotropic wetting collapses grouped by initial bond, each group sorted by p."""
+    out = defaultdict(list)
+    for t in _iso(pool, wet=True):
+        out[t.initial_bond].append(dict(t.collapse(), test=t))
+    return {b: sorted(v, key=lambda c: c["p"]) for b, v in sorted(out.items())}
+
+
+def _shear_wets(pool, paths=None) -> list[dict]:
+    """Collapses during shear: the first wetting episode that comes after shear records."""
+    out = []
+    for t in pool:
+        if not (t.shears and t.wets) or (paths and t.path not in paths):
+            continue
+        first_shear = int(np.argmax(t.stage_mask("shear")))
+        for k, (a, _) in enumerate(t.episodes()):
+            if a >= first_shear:
+                out.append(dict(t.collapse(k), test=t, k=k))
+                break
+    return out
+
+
+def yield_stress(p, e, drop_fraction: float) -> float:
+    """Yield stress of a compression curve (seed Fig 6a): the first p at which e has fallen by
+    ``drop_fraction`` of its total fall over the curve, interpolated in ln p."""
+    o = np.argsort(p)
+    p, e = np.asarray(p)[o], np.asarray(e)[o]
+    target = e[0] - drop_fraction * (e[0] - e[-1])
+    k = int(np.argmax(e <= target))
+    if k == 0:
+        return float(p[0])
+    w = (e[k - 1] - target) / (e[k - 1] - e[k])
+    return float(np.exp(np.log(p[k - 1]) + w * (np.log(p[k]) - np.log(p[k - 1]))))
+
+
+def _tv(m1, m2) -> float:
+    """Total variation distance between two contact-normal histograms normalised to unit sum."""
+    return 0.5 * float(np.sum(np.abs(m1 / m1.sum() - m2 / m2.sum())))
+
+
+# -- evaluators: section 4.2 (isotropic compression, Figs 6-7) -------------------------------------
+
+def converge_high_p(pool, ratio: float) -> Verdict:
+    """Fig 6a: spread of e between curves at the highest common p against the largest spread."""
+    q = "spread of e between compression curves (max - min over P_s)"
+    cur = _curves(pool)
+    if len(cur) < 2:
+        return _not_run(q, "needs isotropic compression curves for at least two initial bonds")
+    lo = max(np.log(c[0].min()) for c in cur.values())
+    hi = min(np.log(c[0].max()) for c in cur.values())
+    if hi <= lo:
+        return _not_run(q, "compression curves share no range of p")
+    grid = np.exp(np.linspace(lo, hi, 60))
+    ee = np.array([interp_log(grid, p, e) for p, e, _ in cur.values()])
+    spread = ee.max(0) - ee.min(0)
+    k = int(np.argmax(spread))
+    ok = spread[k] > 0 and spread[-1] <= ratio * spread[k]
+    return Verdict.of(ok, q, f"{_g(spread[-1])} at p = {_g(grid[-1])} kPa; largest {_g(spread[k])} "
+                             f"at p = {_g(grid[k])} kPa (limit ratio {ratio})")
+
+
+def yield_stress_increases(pool, drop_fraction: float) -> Verdict:
+    """Fig 6a: yield stress p_y of each compression curve, increasing with the initial bond."""
+    q = f"yield stress p_y [kPa] ({drop_fraction:.0%} of the fall of e)"
+    cur = _curves(pool)
+    if len(cur) < 2 or max(cur) <= 0:
+        return _not_run(q, "needs compression curves for two bonds, one of them > 0")
+    py = {b: yield_stress(p, e, drop_fraction) for b, (p, e, _) in cur.items()}
+    unit = next(iter(cur.values()))[2].bond_unit
+    return Verdict.of(_increasing(list(py.values())), q, ", ".join(f"{b:g} {unit}: {_g(v)}" for b, v in py.items()))
+
+
+def collapse_increases_with_bond(pool, min_collapse_fraction: float = 0.0) -> Verdict:
+    """Fig 6b: collapse de at the same wetting p, increasing with the initial bond. Stresses where every
+    collapse is below ``min_collapse_fraction`` of the largest are too small to judge and skipped."""
+    q = "collapse de at the same mean stress"
+    groups: list[list[dict]] = []
+    for c in (c for cs in _collapses(pool).values() for c in cs):
+        g = next((g for g in groups if same_value(g[0]["p"], c["p"])), None)
+        (g.append(c) if g is not None else groups.append([c]))
+    groups = [sorted(g, key=lambda c: c["test"].initial_bond) for g in groups
+              if len({c["test"].initial_bond for c in g}) >= 2]
+    if not groups:
+        return _not_run(q, "needs isotropic wetting at one p from at least two initial bonds")
+    big = max(abs(c["de"]) for g in groups for c in g)
+    judged = [g for g in groups if big > 0 and max(abs(c["de"]) for c in g) >= min_collapse_fraction * big]
+    ok = bool(judged) and all(_increasing([c["de"] for c in g]) for g in judged)
+    vals = "; ".join(f"p = {_g(g[0]['p'])} kPa: " + ", ".join(f"{_bond(c['test'])} -> {_g(c['de'])}" for c in g)
+                     + ("" if g in judged else " (too small, skipped)") for g in groups)
+    return Verdict.of(ok, q, vals)
+
+
+def collapse_depends_on_p(pool, min_rel_range: float) -> Verdict:
+    """Fig 3 / 6b: relative range of collapse over the wetting stresses of one initial bond."""
+    q = "(max de - min de) / max de over wetting p"
+    groups = {b: cs for b, cs in _collapses(pool).items() if len({round(np.log(c['p']), 2) for c in cs}) >= 2}
+    if not groups:
+        return _not_run(q, "needs isotropic wetting at two or more p from one initial bond")
+    rel = {b: (max(c["de"] for c in cs) - min(c["de"] for c in cs)) / max(abs(max(c["de"] for c in cs)), 1e-300)
+           for b, cs in groups.items()}
+    unit = next(iter(groups.values()))[0]["test"].bond_unit
+    return Verdict.of(all(r >= min_rel_range for r in rel.values()), q,
+                      ", ".join(f"{b:g} {unit}: {_g(r)}" for b, r in rel.items()) + f" (needs >= {min_rel_range})")
+
+
+def interior_maximum(pool, min_rise: float) -> Verdict:
+    """Fig 6b, Conclusion (1): de(p) of one initial bond peaks strictly inside the range of p."""
+    q = "collapse de against wetting p"
+    groups = {b: cs for b, cs in _collapses(pool).items() if len(cs) >= 3}
+    if not groups:
+        return _not_run(q, "needs isotropic wetting at three or more p from one initial bond")
+    oks, vals = [], []
+    for cs in groups.values():
+        de = np.array([c["de"] for c in cs])
+        k = int(np.argmax(de))
+        oks.append(0 < k < de.size - 1 and de[k] - max(de[0], de[-1]) >= min_rise * de[k] > 0)
+        vals.append(f"{_bond(cs[0]['test'])}: " + ", ".join(f"{_g(c['de'])} @ {_g(c['p'])} kPa" for c in cs))
+    return Verdict.of(all(oks), q, "; ".join(vals))
+
+
+def max_near_yield(pool, factor: float, drop_fraction: float) -> Verdict:
+    """Fig 6a-b: p of maximum collapse within a factor of the yield stress of the same bond."""
+    q = "p at maximum collapse / yield stress p_y"
+    cur, col = _curves(pool), _collapses(pool)
+    both = [b for b in col if b in cur and b > 0 and len(col[b]) >= 3]
+    if not both:
+        return _not_run(q, "needs a compression curve and wetting at three or more p for the same bond")
+    oks, vals = [], []
+    for b in both:
+        de = np.array([c["de"] for c in col[b]])
+        k = int(np.argmax(de))
+        py = yield_stress(cur[b][0], cur[b][1], drop_fraction)
+        r = col[b][k]["p"] / py
+        oks.append(0 < k < de.size - 1 and 1 / factor <= r <= factor)
+        vals.append(f"{_bond(cur[b][2])}: p_max = {_g(col[b][k]['p'])} kPa, p_y = {_g(py)} kPa, ratio {_g(r)}"
+                    + ("" if 0 < k < de.size - 1 else " (maximum at an end)"))
+    return Verdict.of(all(oks), q, "; ".join(vals) + f" (within x{factor:g})")
+
+
+def near_reference_curve(pool, reference: str, points: str, scale: str, tol: float) -> Verdict:
+    """Fig 3 / 6b: distance in e of post-collapse states from a reference compression curve.
+
+    ``reference``: ``saturated`` (isotropic, bond 0, no wetting) or ``post_wet`` (the widest curve
+    compressed after wetting). ``points``: ``end_of_wet`` (state at the end of each wetting),
+    ``post_wet`` (that and the compression after it) or ``post_wet_curves`` (only tests compressed after
+    wetting). ``scale``: ``collapse`` (median de) or ``reference_range`` (e range of the reference).
+    """
+    q = f"max |e - e_ref(p)| / {scale} (reference: {reference})"
+    wet = _iso(pool, wet=True)
+    if reference == "saturated":
+        sat = {b: c for b, c in _curves(pool).items() if b == 0}
+        if not sat:
+            return _not_run(q, "needs an isotropic compression curve with bond 0 and no wetting")
+        p_ref, e_ref, ref_t = sat[0]
+    else:
+        post = [(t, *t.compression_curve(after_wet=True)) for t in wet]
+        post = [x for x in post if x[1].size >= 2]
+        if not post:
+            return _not_run(q, "needs a test compressed after wetting")
+        ref_t, p_ref, e_ref = max(post, key=lambda x: np.ptp(np.log(x[1])))
+    pts = []
+    for t in wet:
+        if t is ref_t:
+            continue
+        if points == "end_of_wet":
+            c = t.collapse(len(t.episodes()) - 1)
+            p, e = np.array([t.rec["p"][c["end"]]]), np.array([c["e_after"]])
+        else:
+            p, e = t.compression_curve(after_wet=True)
+            if points == "post_wet_curves" and p.size < 2:
+                continue
+        d = np.abs(e - interp_log(p, p_ref, e_ref))
+        pts.extend(d[np.isfinite(d)])
+    if not pts:
+        return _not_run(q, "no post-collapse state within the p range of the reference curve")
+    s = float(np.median([t.collapse()["de"] for t in wet])) if scale == "collapse" else float(np.ptp(e_ref))
+    dev = max(pts)
+    ok = s > 0 and dev <= tol * s
+    return Verdict.of(ok, q, f"max deviation {_g(dev)} = {_g(dev / s if s > 0 else np.inf)} x {scale} "
+                             f"({_g(s)}), {len(pts)} states (limit {tol})")
+
+
+def release_rate(pool, min_collapse_fraction: float) -> Verdict:
+    """Fig 7: collapse over the first half of the bond release against the second half."""
+    q = "de over first / second half of the release"
+    curves = []
+    for t in _iso(pool, wet=True):
+        c = t.collapse()
+        a, b = c["start"], c["end"]
+        b0 = t.bond[a]
+        released, e = b0 - t.bond[a:b + 1], t.rec["e"][a:b + 1]
+        if not b0 > 0 or released.max() < b0 * (1 - 1e-6):
+            continue
+        e_half = np.interp(b0 / 2, np.maximum.accumulate(released), e)
+        curves.append((c["p"], e[0] - e_half, e_half - e[-1], c["de"], t))
+    if not curves:
+        return _not_run(q, "needs isotropic wetting records with the bond released to zero")
+    big = max(abs(c[3]) for c in curves)
+    judged = [c for c in curves if abs(c[3]) >= min_collapse_fraction * big and big > 0]
+    if not judged:
+        return _not_run(q, "no wetting produced measurable collapse")
+    vals = ", ".join(f"p = {_g(c[0])} kPa: {_g(c[1])} / {_g(c[2])}" + ("" if c in judged else " (too small, skipped)")
+                     for c in sorted(curves, key=lambda c: c[0]))
+    return Verdict.of(all(c[1] < c[2] for c in judged), q, vals)
+
+
+def bonding_stress(pool, expected: dict, tol: float) -> Verdict:
+    """Sec. 4.2, Eq. 4: 2D mean-field bonding stress Z P_s / (2 pi R_m t (1 + e)) of each DEM test,
+    with Z the coordination at the first equilibrium record, R_m the mean radius, t the thickness."""
+    q = "sigma_s [kPa]: 2D mean-field (Eq. 4 with R_m)"
+    rows = {}
+    for t in pool:
+        key = f"{t.initial_bond:g}"
+        ds = t.ds
+        if key not in expected or ds is None or "radius" not in ds or "material_thickness" not in t.attrs:
+            continue
+        i = int(np.argmax(t.rec["end_of_stage"] == 1))
+        z, e = float(ds["coordination"].values[i]), float(t.rec["e"][i])
+        rm, th = float(np.mean(ds["radius"].values)), float(t.attrs["material_thickness"])
+        s2d = z * t.initial_bond / (2 * np.pi * rm * th * (1 + e)) / 1e3
+        eq4 = 2 * t.initial_bond / (np.pi ** 2 * rm ** 2 * (1 + e)) / 1e3
+        rows.setdefault(key, (s2d, eq4, expected[key]))
+    if not rows:
+        return _not_run(q, "needs DEM result files with P_s in " + ", ".join(expected) + " N and radius, thickness")
+    ok = all(abs(s / x - 1) <= tol for s, _, x in rows.values())
+    return Verdict.of(ok, q, "; ".join(f"{k} N: {_g(s)} ({_g(e4)}), paper {x:g}" for k, (s, e4, x) in rows.items()))
+
+
+# -- evaluators: section 4.3 (shear, Figs 8-10) -----------------------------------------------------
+
+def _shear_plain(pool, paths=None) -> dict[str, dict[float, Test]]:
+    out = defaultdict(dict)
+    for t in pool:
+        if t.shears and not t.wets and (not paths or t.path in paths):
+            out[t.path].setdefault(t.initial_bond, t)
+    return {k: dict(sorted(v.items())) for k, v in out.items()}
+
+
+def shear_stronger_with_bond(pool, min_fraction: float) -> Verdict:
+    """Fig 8: share of the common eps1 range where the stress ratio of the largest bond exceeds that
+    of the smallest (strains from the start of shear)."""
+    q = "share of eps1 where stress ratio(high bond) > stress ratio(low bond)"
+    groups = {k: v for k, v in _shear_plain(pool).items() if len(v) >= 2}
+    if not groups:
+        return _not_run(q, "needs un-wetted shear tests with two initial bonds on one path")
+    oks, vals = [], []
+    for path, by in groups.items():
+        lo, hi = by[min(by)].shear_curve(), by[max(by)].shear_curve()
+        top = min(np.nanmax(lo["eps1"]), np.nanmax(hi["eps1"]))
+        grid = np.linspace(0.05 * top, top, 60)
+        d = np.interp(grid, hi["eps1"], hi["stress_ratio"]) - np.interp(grid, lo["eps1"], lo["stress_ratio"])
+        f = float(np.mean(d > 0))
+        oks.append(top > 0 and f >= min_fraction)
+        vals.append(f"{path}: {f:.0%} ({_bond(by[max(by)])} vs {_bond(by[min(by)])}, mean diff {_g(d.mean())})")
+    return Verdict.of(all(oks), q, "; ".join(vals) + f" (needs >= {min_fraction:.0%})")
+
+
+def peak_strength_increases(pool, paths=None) -> Verdict:
+    """Fig 4 / 8: peak stress ratio sigma1/sigma3 of un-wetted shear tests, increasing with the bond."""
+    q = "peak stress ratio sigma1/sigma3"
+    groups = {k: v for k, v in _shear_plain(pool, paths).items() if len(v) >= 2}
+    if not groups:
+        return _not_run(q, "needs un-wetted shear tests with two initial bonds on one path")
+    oks, vals = [], []
+    for path, by in groups.items():
+        peak = [float(np.nanmax(t.shear_curve()["stress_ratio"])) for t in by.values()]
+        oks.append(_increasing(peak))
+        vals.append(f"{path}: " + ", ".join(f"{_bond(t)} -> {_g(v)}" for t, v in zip(by.values(), peak, strict=True)))
+    return Verdict.of(all(oks), q, "; ".join(vals))
+
+
+def collapse_strains_vs_ratio(pool, weak_tol: float, paths=None) -> Verdict:
+    """Fig 5 / 9, Conclusion (2): collapse strains against the stress ratio wetted at, per path and bond."""
+    q = "collapse deps1, deps3, depsv against stress ratio"
+    groups = defaultdict(list)
+    for c in _shear_wets(pool, paths):
+        groups[(c["test"].path, c["test"].initial_bond)].append(c)
+    groups = {k: sorted(v, key=lambda c: c["ratio"]) for k, v in groups.items()
+              if len({round(c["ratio"], 3) for c in v}) >= 2}
+    if not groups:
+        return _not_run(q, "needs wetting during shear at two or more stress ratios from one bond")
+    oks, vals = [], []
+    for (path, _), cs in sorted(groups.items()):
+        e1, e3, ev = (np.array([c[k] for c in cs]) for k in ("deps1", "deps3", "depsv"))
+
+        def rel(x):
+            return float(np.ptp(x) / max(np.mean(np.abs(x)), 1e-300))
+        parts = {"eps1 increases": _increasing(e1), "eps3 extends": _increasing(-e3) and e3[-1] < 0,
+                 "epsv weak": rel(ev) <= weak_tol and rel(ev) < rel(e1)}
+        oks.append(all(parts.values()))
+        vals.append(f"{path}, {_bond(cs[0]['test'])}: " + ", ".join(
+            f"R={_g(c['ratio'])}: {_g(c['deps1'])}/{_g(c['deps3'])}/{_g(c['depsv'])}" for c in cs)
+            + " [" + ", ".join(f"{k}: {'yes' if v else 'no'}" for k, v in parts.items()) + "]")
+    return Verdict.of(all(oks), q, "; ".join(vals))
+
+
+def post_wet_follows_reference(pool, tol: float) -> Verdict:
+    """Fig 9: after collapse, stress ratio against eps1 against that of the bond-0 specimen on the same path."""
+    q = "mean |R - R_0| after collapse / (max R_0 - 1)"
+    refs = {path: by[0] for path, by in _shear_plain(pool).items() if 0 in by}
+    oks, vals = [], []
+    for c in _shear_wets(pool):
+        t = c["test"]
+        if t.path not in refs:
+            continue
+        ref, cur = refs[t.path].shear_curve(), t.shear_curve()
+        after = cur["index"] > c["end"]
+        x = cur["eps1"][after]
+        x_ok = x <= np.nanmax(ref["eps1"])
+        if x_ok.sum() < 2:
+            continue
+        d = np.mean(np.abs(cur["stress_ratio"][after][x_ok] - np.interp(x[x_ok], ref["eps1"], ref["stress_ratio"])))
+        r = d / (np.nanmax(ref["stress_ratio"]) - 1)
+        oks.append(r <= tol)
+        vals.append(f"{t.test_id} ({t.path}, R={_g(c['ratio'])}): {_g(r)}")
+    if not oks:
+        return _not_run(q, "needs wetting during shear followed by shear, and a bond-0 shear test on the same path")
+    return Verdict.of(all(oks), q, "; ".join(vals) + f" (limit {tol})")
+
+
+def epsv_collapse_increases_with_bond(pool) -> Verdict:
+    """Fig 10: volumetric collapse strain during shear, increasing with the initial bond at one ratio."""
+    q = "collapse depsv during shear against initial bond"
+    groups: list[list[dict]] = []
+    for c in _shear_wets(pool):
+        g = next((g for g in groups if g[0]["test"].path == c["test"].path and same_value(g[0]["ratio"], c["ratio"])),
+                 None)
+        (g.append(c) if g is not None else groups.append([c]))
+    groups = [sorted(g, key=lambda c: c["test"].initial_bond) for g in groups
+              if len({c["test"].initial_bond for c in g}) >= 2]
+    if not groups:
+        return _not_run(q, "needs wetting during shear at one stress ratio from two initial bonds")
+    ok = all(_increasing([c["depsv"] for c in g]) for g in groups)
+    return Verdict.of(ok, q, "; ".join(f"{g[0]['test'].path}, R={_g(g[0]['ratio'])}: " + ", ".join(
+        f"{_bond(c['test'])} -> {_g(c['depsv'])}" for c in g) for g in groups))
+
+
+# -- evaluators: section 5 (fabric, Figs 11-13) -----------------------------------------------------
+
+def fabric_change(pool, quantity: str, min_fraction: float = 1.0) -> Verdict:
+    """Figs 11-12, Conclusion (3): fabric before (start) against after (end) the first wetting.
+
+    ``contacts``: M(theta) larger in ``min_fraction`` of the bins and in total; ``rho``: mean rho larger
+    and rho(theta) larger in ``min_fraction`` of the bins; ``anisotropy``: fabric anisotropy larger.
+    """
+    q = {"contacts": "M(theta) after > before", "rho": "rho after > before",
+         "anisotropy": "fabric anisotropy a after > before"}[quantity]
+    oks, vals = [], []
+    for t in (t for t in pool if t.wets):
+        c = t.collapse()
+        f0, f1 = t.fabric(c["start"]), t.fabric(c["end"])
+        if f0 is None:
+            continue
+        if quantity == "contacts":
+            share = float(np.mean(f1["M"] > f0["M"]))
+            oks.append(share >= min_fraction and f1["M"].sum() > f0["M"].sum())
+            vals.append(f"{t.test_id}: {share:.0%} of bins, total {f0['M'].sum():g} -> {f1['M'].sum():g}")
+        elif quantity == "rho":
+            ok = np.isfinite(f0["rho"]) & np.isfinite(f1["rho"])
+            share = float(np.mean(f1["rho"][ok] > f0["rho"][ok])) if ok.any() else 0.0
+            oks.append(share >= min_fraction and f1["rho_mean"] > f0["rho_mean"])
+            vals.append(f"{t.test_id}: {share:.0%} of bins, mean {_g(f0['rho_mean'])} -> {_g(f1['rho_mean'])}")
+        else:
+            oks.append(f1["a"] > f0["a"])
+            vals.append(f"{t.test_id}: {_g(f0['a'])} -> {_g(f1['a'])}")
+    if not oks:
+        return _not_run(q, "needs a wetting test with contact_normals / rho_by_angle (not in lab CSV)")
+    tail = f" (needs >= {min_fraction:.0%})" if quantity != "anisotropy" else ""
+    return Verdict.of(all(oks), q, "; ".join(vals) + tail)
+
+
+def fabric_similar_unwetted(pool, ratio: float) -> Verdict:
+    """Fig 13: total-variation distance of contact normals after collapse (B) from the un-wetted
+    specimen at the same axial strain from the start of shear (B', interpolated between its records),
+    against that of the state before collapse (A)."""
+    q = "TV(B, B') / TV(A, B')"
+    wet = _shear_wets(pool)
+    plain = [t for t in pool if t.shears and not t.wets and t.initial_bond > 0]
+    oks, vals = [], []
+    for c in wet:
+        t = c["test"]
+        ref = next((r for r in plain if r.path == t.path and same_value(r.initial_bond, t.initial_bond)), None)
+        fa, fb = t.fabric(c["start"]), t.fabric(c["end"])
+        if ref is None or fa is None:
+            continue
+        cur = t.shear_curve()
+        eb = float(cur["eps1"][cur["index"] == c["end"]][0])
+        fr = ref.fabric_at_shear_strain(eb)
+        if fr is None:
+            continue
+        dab, dbb = _tv(fa["M"], fr["M"]), _tv(fb["M"], fr["M"])
+        oks.append(dbb <= ratio * dab)
+        vals.append(f"{t.test_id} vs {ref.test_id} at eps1 = {_g(eb)}: TV(B,B') = {_g(dbb)}, TV(A,B') = {_g(dab)}")
+    if not oks:
+        return _not_run(q, "needs a shear test wetted and an un-wetted one with the same bond, with contact_normals")
+    return Verdict.of(all(oks), q, "; ".join(vals) + f" (limit ratio {ratio})")
+
+
+def all_of(results: dict[str, Verdict], claims: list[str]) -> Verdict:
+    """A conclusion holds when every statement it summarises holds; any failure fails it; otherwise,
+    if a statement was not run, it is not run."""
+    sub = {c: results[c].verdict for c in claims}
+    vals = ", ".join(f"{c}: {v}" for c, v in sub.items())
+    if FAILS in sub.values():
+        return Verdict(FAILS, "verdicts of the statements", vals)
+    if NOT_RUN in sub.values():
+        return Verdict(NOT_RUN, "verdicts of the statements", vals)
+    return Verdict(HOLDS, "verdicts of the statements", vals)
+
+
+EVALUATORS = {f.__name__: f for f in (
+    converge_high_p, yield_stress_increases, collapse_increases_with_bond, collapse_depends_on_p,
+    interior_maximum, max_near_yield, near_reference_curve, release_rate, bonding_stress,
+    shear_stronger_with_bond, peak_strength_increases, collapse_strains_vs_ratio, post_wet_follows_reference,
+    epsv_collapse_increases_with_bond, fabric_change, fabric_similar_unwetted)}
