@@ -1,0 +1,427 @@
+"""The seed paper's figures 6-13, regenerated from result files, plus specimen pictures and lab overlays.
+
+Each builder takes the DEM tests and the lab tests and returns a matplotlib ``Figure``, or raises
+:class:`NotRun` naming the inputs it lacked (the report lists it as "not run"). Tests are chosen by
+their ``figures`` attr (``docs/results.md``); within them, by stage, path and wetting state.
+Figures are built on ``matplotlib.figure.Figure`` (no pyplot state, no display needed).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from matplotlib.collections import EllipseCollection, LineCollection
+from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
+
+from .records import Test
+
+PATHS = {"constant_p": "constant p", "constant_sigma3": "constant sigma3"}
+WET_STYLE = {"color": "crimson", "lw": 2.5, "zorder": 5}
+
+
+class NotRun(Exception):
+    """A figure whose inputs are absent."""
+
+
+def _feeding(tests, fig: str, need=lambda t: True) -> list[Test]:
+    out = [t for t in tests if t.figures is not None and fig in t.figures and need(t)]
+    if not out:
+        raise NotRun(f"no result file lists '{fig}' in its figures attr with the records this figure needs")
+    return sorted(out, key=lambda t: (t.initial_bond, t.wet_p or 0, t.wet_stress_ratio or 0, t.test_id))
+
+
+def _color(bonds, b):
+    """One colour per initial bond value."""
+    cycle = ["#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22"]
+    return cycle[sorted(set(bonds)).index(b) % len(cycle)]
+
+
+def _legend(ax, **kw):
+    h, labels = ax.get_legend_handles_labels()
+    if h:
+        uniq = dict(zip(labels, h, strict=True))
+        ax.legend(uniq.values(), uniq.keys(), fontsize=7, **kw)
+
+
+def _new(nrows=1, ncols=1, size=(6.4, 4.4), **kw):
+    fig = Figure(figsize=size, layout="constrained")
+    return fig, fig.subplots(nrows, ncols, squeeze=False, **kw)
+
+
+def _ep(ax):
+    """e - ln p axes (seed Fig 6)."""
+    ax.set_xscale("log")
+    ax.set_xlabel("mean stress p [kPa] (log scale)")
+    ax.set_ylabel("void ratio e [1]")
+
+
+# -- Fig 6 ------------------------------------------------------------------------------------------
+
+def fig6a(dem, lab):
+    """Seed Fig 6a: e - ln p compression curves, one per initial P_s (isotropic, no wetting)."""
+    ts = _feeding(dem, "6a", lambda t: t.path == "isotropic" and t.compression_curve()[0].size >= 2)
+    fig, ax = _new()
+    ax = ax[0, 0]
+    bonds = [t.initial_bond for t in ts]
+    for t in ts:
+        p, e = t.compression_curve()
+        ax.plot(p, e, "-o", ms=2.5, color=_color(bonds, t.initial_bond), label=t.label)
+    _ep(ax)
+    ax.set_title("Fig. 6a: isotropic compression for each initial P_s")
+    _legend(ax)
+    return fig
+
+
+def _saturated(dem, figs=("6a", "6b")):
+    return [t for t in dem if t.figures is not None and t.figures & set(figs) and t.path == "isotropic"
+            and not t.wets and t.initial_bond == 0]
+
+
+def fig6b(dem, lab):
+    """Seed Fig 6b: compression, wetting at constant p drawn as vertical drops, and the curve
+    compressed after wetting at low stress (BCDE); the P_s = 0 curve for reference."""
+    ts = _feeding(dem, "6b", lambda t: t.path == "isotropic" and t.wets)
+    fig, ax = _new(size=(6.8, 4.8))
+    ax = ax[0, 0]
+    for s in _saturated(dem)[:1]:
+        ax.plot(*s.compression_curve(), "k--", lw=1, label="P_s = 0 N (saturated, Fig. 6a)")
+    bonds = [t.initial_bond for t in ts]
+    for t in ts:
+        col = _color(bonds, t.initial_bond)
+        p, e = t.compression_curve()
+        ax.plot(p, e, "-", color=col, lw=1, label=t.label)
+        c = t.collapse(len(t.episodes()) - 1)
+        a = t.collapse(0)
+        ax.plot([a["p"], c["p"]], [t.rec["e"][a["start"]], c["e_after"]], **WET_STYLE,
+                label="wetting (P_s released to 0)")
+        ax.plot([c["p"]], [c["e_after"]], "v", color="crimson", ms=5)
+        pa, ea = t.compression_curve(after_wet=True)
+        if pa.size >= 2:
+            ax.plot(pa, ea, ":", color=col, lw=2, label=f"compressed after wetting at {a['p']:g} kPa")
+    _ep(ax)
+    ax.set_title("Fig. 6b: collapse on wetting at constant mean stress")
+    _legend(ax)
+    return fig
+
+
+def fig7(dem, lab):
+    """Seed Fig 7: change of e against P_s released, one curve per mean stress (initial P_s = 20 N)."""
+    ts = _feeding(dem, "7", lambda t: t.path == "isotropic" and t.wets)
+    fig, ax = _new()
+    ax = ax[0, 0]
+    ps = [t.collapse()["p"] for t in ts]
+    for t in ts:
+        c = t.collapse()
+        a, b = c["start"], c["end"]
+        ax.plot(t.bond[a] - t.bond[a:b + 1], t.rec["e"][a] - t.rec["e"][a:b + 1], "-o", ms=3,
+                color=_color(ps, c["p"]), label=f"p = {c['p']:g} kPa ({t.label})")
+    ax.set_xlabel("adhesive force released, P_s(start) - P_s [N]")
+    ax.set_ylabel("decrease of void ratio, e(start) - e [1]")
+    ax.set_title("Fig. 7: collapse progress as P_s is released")
+    _legend(ax)
+    return fig
+
+
+# -- Figs 8-10 --------------------------------------------------------------------------------------
+
+def _shear_axes(ax_r, ax_v, t: Test, col, label, strains=("epsv",), ls="-"):
+    """Stress ratio and strains against eps1 from the start of shear; wetting records in red."""
+    c = t.shear_curve()
+    ax_r.plot(c["eps1"], c["stress_ratio"], ls, color=col, lw=1.2, label=label)
+    for n, (k, style) in enumerate(zip(strains, ("-", "--"), strict=False)):
+        ax_v.plot(c["eps1"], c[k], style if ls == "-" else ls, color=col, lw=1.2, label=label if n == 0 else None)
+    for k in range(len(t.episodes())):
+        w = t.collapse(k)
+        sel = (c["index"] >= w["start"]) & (c["index"] <= w["end"])
+        if sel.any():
+            ax_r.plot(c["eps1"][sel], c["stress_ratio"][sel], **WET_STYLE, label="wetting (P_s released)")
+            for k in strains:
+                ax_v.plot(c["eps1"][sel], c[k][sel], **WET_STYLE)
+
+
+def _shear_grid(ts, title, refs=(), strains=("epsv",), ylabel="volumetric strain epsv [1]"):
+    paths = [p for p in PATHS if any(t.path == p for t in ts)] or list(PATHS)
+    fig, ax = _new(2, len(paths), size=(4.2 * len(paths) + 1, 6.2), sharex="col")
+    for j, path in enumerate(paths):
+        for r in (r for r in refs if r.path == path):
+            _shear_axes(ax[0, j], ax[1, j], r, "grey", f"{r.label}, no wetting", strains, ls=":")
+        for i, t in enumerate(ts):
+            if t.path == path:
+                extra = f", wetted at R = {t.collapse()['ratio']:.2f}" if t.wets else ""
+                _shear_axes(ax[0, j], ax[1, j], t, _color(range(len(ts)), i), t.label + extra, strains)
+        ax[0, j].set_title(f"({'ab'[j]}) {PATHS[path]}")
+        ax[0, j].set_ylabel("stress ratio sigma1/sigma3 [1]")
+        ax[1, j].set_ylabel(ylabel)
+        ax[1, j].set_xlabel("axial strain eps1 from start of shear [1]")
+        _legend(ax[0, j])
+    fig.suptitle(title)
+    return fig
+
+
+def fig8(dem, lab):
+    """Seed Fig 8: stress ratio and epsv against eps1, P_s = 0 and 5 N, constant p and constant sigma3."""
+    ts = _feeding(dem, "8", lambda t: t.shears and not t.wets)
+    return _shear_grid(ts, "Fig. 8: shear with and without adhesive force")
+
+
+def fig9(dem, lab):
+    """Seed Fig 9: collapse at different stress ratios; the P_s = 0 test of Fig. 8 dotted for reference."""
+    ts = _feeding(dem, "9", lambda t: t.shears and t.wets)
+    refs = [t for t in dem if t.figures and t.figures & {"8", "9"} and t.shears and not t.wets
+            and t.initial_bond == 0]
+    return _shear_grid(ts, "Fig. 9: wetting during shear at different stress ratios", refs,
+                       strains=("epsv", "eps3"), ylabel="strain epsv (solid), eps3 (dashed) [1]")
+
+
+def fig10(dem, lab):
+    """Seed Fig 10: wetting during shear from different initial P_s (epsv collapse)."""
+    ts = _feeding(dem, "10", lambda t: t.shears and t.wets)
+    return _shear_grid(ts, "Fig. 10: wetting during shear from different initial P_s")
+
+
+# -- Figs 11-13: polar histograms -------------------------------------------------------------------
+
+def _polar(ax, ds, i, var, label, color, fill=True):
+    """Plot ``var`` (record, angle) at record ``i`` mirrored to 360 degrees (normals are undirected)."""
+    _polar_values(ax, ds, ds[var].values[i], label, color, fill)
+
+
+def _polar_values(ax, ds, v, label, color, fill=True):
+    """Rose histogram outline: each bin an arc at its value, bins mirrored to [180, 360)."""
+    c = np.asarray(ds["angle"].values, float)
+    w = 180.0 / c.size
+    c, v = np.r_[c, c + 180], np.tile(np.asarray(v, float), 2)
+    th = np.radians(np.c_[c - w / 2, c + w / 2].ravel())
+    th, v = np.r_[th, th[:1]], np.r_[np.repeat(v, 2), v[:1]]
+    ax.plot(th, v, color=color, lw=1.5, label=label)
+    if fill:
+        ax.fill(th, np.nan_to_num(v), color=color, alpha=0.15)
+
+
+def _has_fabric(t: Test) -> bool:
+    return t.ds is not None and "contact_normals" in t.ds and "rho_by_angle" in t.ds
+
+
+def _before_after(t: Test, title: str):
+    c = t.collapse()
+    fig, ax = _new(1, 2, size=(9, 4.6), subplot_kw={"projection": "polar"})
+    for j, (var, name) in enumerate((("contact_normals", "(a) contact normals M(theta) [contacts per bin]"),
+                                     ("rho_by_angle", "(b) stability index rho(theta) [1]"))):
+        _polar(ax[0, j], t.ds, c["start"], var, "before collapse", "tab:blue")
+        _polar(ax[0, j], t.ds, c["end"], var, "after collapse", "crimson")
+        ax[0, j].set_title(name + "\ntheta [deg]", fontsize=9)
+        ax[0, j].legend(fontsize=7, loc="lower left", bbox_to_anchor=(-0.1, -0.12))
+    fig.suptitle(f"{title}\n{t.test_id}: {t.label} released at p = {c['p']:.3g} kPa, "
+                 f"stress ratio {c['ratio']:.3g}", fontsize=10)
+    return fig
+
+
+def fig11(dem, lab):
+    """Seed Fig 11: contact normals and rho before/after collapse at constant p (F -> D of Fig 6b)."""
+    t = _feeding(dem, "11", lambda t: t.wets and _has_fabric(t))[-1]
+    return _before_after(t, "Fig. 11: fabric on collapse during isotropic compression")
+
+
+def fig12(dem, lab):
+    """Seed Fig 12: contact normals and rho before/after collapse at constant stress ratio (A -> B of Fig 9a)."""
+    t = _feeding(dem, "12", lambda t: t.wets and t.shears and _has_fabric(t))[0]
+    return _before_after(t, "Fig. 12: fabric on collapse during shear")
+
+
+def fig13(dem, lab):
+    """Seed Fig 13: contact normals after collapse during shear (B) against the un-wetted specimen with
+    the same initial P_s at the same axial strain (B')."""
+    wet = _feeding(dem, "13", lambda t: t.wets and t.shears and _has_fabric(t))[0]
+    ref = [t for t in _feeding(dem, "13", lambda t: not t.wets and t.shears and _has_fabric(t))
+           if t.path == wet.path and t.initial_bond == wet.initial_bond]
+    if not ref:
+        raise NotRun("no un-wetted shear test with the same path and P_s lists '13' in its figures attr")
+    ref = ref[0]
+    c = wet.collapse()
+    cur = wet.shear_curve()
+    eb = float(cur["eps1"][cur["index"] == c["end"]][0])
+    fb = ref.fabric_at_shear_strain(eb)
+    if fb is None:
+        raise NotRun(f"the un-wetted test {ref.test_id} does not reach eps1 = {eb:.3g}")
+    fig, ax = _new(size=(5.4, 5.4), subplot_kw={"projection": "polar"})
+    ax = ax[0, 0]
+    m = "contact_normals"
+    _polar(ax, wet.ds, c["start"], m, "A: before collapse", "tab:blue", fill=False)
+    _polar(ax, wet.ds, c["end"], m, f"B: after collapse ({wet.test_id})", "crimson")
+    _polar_values(ax, wet.ds, fb["M"], f"B': un-wetted {ref.label} ({ref.test_id})", "black", fill=False)
+    ax.set_title("Fig. 13: contact normals M(theta) [contacts per bin], theta [deg]\n"
+                 f"at eps1 = {eb:.4g} from start of shear (B' interpolated between records)", fontsize=9)
+    ax.legend(fontsize=7, loc="lower left", bbox_to_anchor=(-0.15, -0.15))
+    return fig
+
+
+# -- specimen pictures ------------------------------------------------------------------------------
+
+def _snapshot(ds, record: int, prefer: str) -> int:
+    rec = np.asarray(ds["snapshot_record"].values, int)
+    lab = np.asarray(ds["snapshot_label"].values).astype(str)
+    cost = np.abs(rec - record) + 0.5 * (lab != prefer)
+    return int(np.argmin(cost))
+
+
+def draw_specimen(ax, ds, k: int, title: str):
+    """Discs (``radius``, ``snap_x``, ``snap_y``) and force chains: lines between the centres of
+    contacting discs, width proportional to the normal force ``f_n = N + P_s`` (seed Eq. 7)."""
+    x, y, r = ds["snap_x"].values[k], ds["snap_y"].values[k], ds["radius"].values
+    ax.add_collection(EllipseCollection(2 * r, 2 * r, 0, units="xy", offsets=np.c_[x, y],
+                                        offset_transform=ax.transData, facecolors="#d9d9d9",
+                                        edgecolors="#999999", linewidths=0.2))
+    ci, cj = ds["snap_contact_i"].values[k].astype(int), ds["snap_contact_j"].values[k].astype(int)
+    fn = ds["snap_contact_fn"].values[k].astype(float)
+    ok = (ci >= 0) & (cj >= 0) & np.isfinite(fn) & (fn > 0)
+    if ok.any():
+        seg = np.stack([np.c_[x[ci[ok]], y[ci[ok]]], np.c_[x[cj[ok]], y[cj[ok]]]], axis=1)
+        ax.add_collection(LineCollection(seg, linewidths=0.2 + 2.8 * fn[ok] / fn[ok].max(), colors="#8b0000"))
+    left, right, bottom, top = ds["snap_wall_pos"].values[k]
+    ax.add_patch(Rectangle((left, bottom), right - left, top - bottom, fill=False, lw=1.5, color="k"))
+    pad = 0.02 * (right - left)
+    ax.set_xlim(left - pad, right + pad)
+    ax.set_ylim(bottom - pad, top + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    fmax = fn[ok].max() if ok.any() else 0.0
+    ax.set_title(f"{title}\nline width ~ f_n, max {fmax:.3g} N", fontsize=9)
+
+
+def _specimen(dem, figs, need, title):
+    ts = [t for t in dem if t.figures is not None and t.figures & set(figs) and t.wets and need(t)
+          and t.ds is not None and "snap_x" in t.ds]
+    if not ts:
+        raise NotRun(f"no wetting test with snapshots lists any of {', '.join(figs)} in its figures attr")
+    t = sorted(ts, key=lambda t: ("11" not in t.figures and "12" not in t.figures, t.test_id))[0]
+    c = t.collapse()
+    left, right, bottom, top = t.ds["snap_wall_pos"].values[0]
+    aspect = float(np.clip((top - bottom) / max(right - left, 1e-12), 0.3, 3.0))
+    fig, ax = _new(1, 2, size=(10, 5 * aspect + 1.4))
+    draw_specimen(ax[0, 0], t.ds, _snapshot(t.ds, c["start"], "start:wet"), f"before collapse ({t.label})")
+    draw_specimen(ax[0, 1], t.ds, _snapshot(t.ds, c["end"], "end:wet"), "after collapse (P_s = 0)")
+    fig.suptitle(f"{title}: {t.test_id} at p = {c['p']:.3g} kPa, stress ratio {c['ratio']:.3g}")
+    return fig
+
+
+def specimen_iso(dem, lab):
+    """Specimen and force chains before/after collapse at constant p (the test of seed Fig 11)."""
+    return _specimen(dem, ("11", "6b", "7"), lambda t: t.path == "isotropic", "Specimen, isotropic collapse")
+
+
+def specimen_shear(dem, lab):
+    """Specimen and force chains before/after collapse during shear (the test of seed Fig 12)."""
+    return _specimen(dem, ("12", "9", "10", "13"), lambda t: t.shears, "Specimen, collapse during shear")
+
+
+# -- laboratory overlays (seed Sec. 4.1, Figs 3-5) --------------------------------------------------
+
+def _lab(lab):
+    if not lab:
+        raise NotRun("no laboratory CSV given (--lab)")
+    return lab
+
+
+def _lab_label(t: Test) -> str:
+    return f"lab {t.origin}" + (" [SYNTHETIC]" if t.synthetic else "")
+
+
+def _lab_color(lab, t: Test) -> str:
+    return _color([u.origin for u in lab], t.origin)
+
+
+def lab_compression(dem, lab):
+    """Seed Fig 3 against Fig 6: normalised void ratio e/e0 against p for DEM and laboratory tests."""
+    lab = _lab(lab)
+    fig, ax = _new(size=(6.8, 4.6))
+    ax = ax[0, 0]
+    for t in (t for t in dem if t.figures and t.figures & {"6a", "6b"} and t.path == "isotropic"):
+        p, e = t.compression_curve()
+        e0 = t.rec["e"][0]
+        ax.plot(p, e / e0, "-", color="grey", lw=0.8, label="DEM compression")
+        if t.wets:
+            pa, ea = t.compression_curve(after_wet=True)
+            c = t.collapse()
+            ax.plot([c["p"], c["p"]], [t.rec["e"][c["start"]] / e0, c["e_after"] / e0], color="grey", lw=2)
+            ax.plot(pa, ea / e0, ":", color="grey")
+    for t in (t for t in lab if t.path == "isotropic"):
+        e0 = t.rec["e"][0]
+        ax.plot(t.rec["p"], t.rec["e"] / e0, "-o", ms=2, lw=1, color=_lab_color(lab, t), label=_lab_label(t))
+    ax.set_xscale("log")
+    ax.set_xlabel("mean (net) stress p [kPa] (log scale)")
+    ax.set_ylabel("normalised void ratio e / e0 [1]")
+    ax.set_title("Compression and wetting: DEM (grey) against laboratory data")
+    _legend(ax)
+    return fig
+
+
+def lab_collapse(dem, lab):
+    """Seed Fig 3 against Fig 6b: collapse de/e0 against the mean stress wetted at."""
+    lab = _lab(lab)
+    fig, ax = _new()
+    ax = ax[0, 0]
+    for group, style in ((dem, dict(marker="s", ms=5)), (lab, dict(marker="o", ms=9, mfc="none"))):
+        pts: dict[tuple, list] = {}
+        for t in (t for t in group if t.path == "isotropic" and t.wets and (t.figures is None or "6b" in t.figures)):
+            c = t.collapse()
+            key = (f"DEM, {t.label}" if t.origin == "DEM" else f"{_lab_label(t)}, {t.label}", t.initial_bond)
+            pts.setdefault(key, []).append((c["p"], c["de"] / t.rec["e"][0]))
+        bonds = [k[1] for k in pts]
+        for (lbl, b), xy in pts.items():
+            x, y = np.array(sorted(xy)).T
+            ax.plot(x, y, "-", lw=0.8, color=_color(bonds, b), label=lbl, **style)
+    ax.set_xscale("log")
+    ax.set_xlabel("mean (net) stress at wetting p [kPa] (log scale)")
+    ax.set_ylabel("collapse de / e0 [1]")
+    ax.set_title("Collapse against mean stress: DEM (squares), laboratory (circles)")
+    _legend(ax)
+    return fig
+
+
+def lab_shear(dem, lab):
+    """Seed Figs 4-5 against Figs 8-9: q/p against axial strain from the start of shear."""
+    lab = _lab(lab)
+    fig, ax = _new(size=(6.8, 4.6))
+    ax = ax[0, 0]
+    for t in (t for t in dem if t.figures and t.figures & {"8", "9"} and t.shears and t.path == "constant_p"):
+        c = t.shear_curve()
+        ax.plot(c["eps1"], c["q"] / c["p"], color="grey", lw=0.8, label="DEM, constant p")
+    for t in (t for t in lab if t.shears):
+        c = t.shear_curve()
+        ax.plot(c["eps1"], c["q"] / c["p"], "-o", ms=2, lw=1, color=_lab_color(lab, t), label=_lab_label(t))
+    ax.set_xlabel("axial strain eps1 from start of shear [1]")
+    ax.set_ylabel("stress ratio q/p [1] (each source's own p, q)")
+    ax.set_title("Shear: DEM (grey) against laboratory data")
+    _legend(ax)
+    return fig
+
+
+FIGURES = {
+    "fig6a": (fig6a, "Fig. 6a - compression curves e against ln p for each initial P_s"),
+    "fig6b": (fig6b, "Fig. 6b - e against ln p with the wetting paths (vertical drops) and the curve "
+                     "compressed after wetting at low stress"),
+    "fig7": (fig7, "Fig. 7 - collapse progress: change of e against P_s released, one curve per mean stress"),
+    "fig8": (fig8, "Fig. 8 - stress ratio and epsv against eps1 with P_s = 0 and 5 N, constant p and sigma3"),
+    "fig9": (fig9, "Fig. 9 - collapse at different stress ratios during shear"),
+    "fig10": (fig10, "Fig. 10 - collapse during shear from different initial P_s"),
+    "fig11": (fig11, "Fig. 11 - contact normals and rho before/after collapse at constant p"),
+    "fig12": (fig12, "Fig. 12 - contact normals and rho before/after collapse during shear"),
+    "fig13": (fig13, "Fig. 13 - contact normals after collapse against the un-wetted specimen at the same strain"),
+    "specimen_iso": (specimen_iso, "Specimen and force chains before and after collapse at constant p"),
+    "specimen_shear": (specimen_shear, "Specimen and force chains before and after collapse during shear"),
+    "lab_compression": (lab_compression, "Laboratory overlay: e/e0 against p (seed Fig. 3 against Fig. 6)"),
+    "lab_collapse": (lab_collapse, "Laboratory overlay: collapse de/e0 against p (seed Fig. 3 against Fig. 6b)"),
+    "lab_shear": (lab_shear, "Laboratory overlay: q/p against eps1 (seed Figs 4-5 against Figs 8-9)"),
+}
+
+
+def build_figures(dem, lab) -> dict[str, Figure | str]:
+    """Every figure of :data:`FIGURES`: a ``Figure``, or the reason it was not run."""
+    out: dict[str, Figure | str] = {}
+    for name, (fn, _) in FIGURES.items():
+        try:
+            out[name] = fn(dem, lab)
+        except NotRun as exc:
+            out[name] = str(exc)
+    return out
