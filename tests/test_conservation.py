@@ -10,9 +10,10 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from conftest import R_SMALL, undamped
 
-from dem_lab.core import Material, Simulation
+from dem_lab.core import Material, Simulation, critical_time_step
 from dem_lab.core.integrator import pair_forces
 from dem_lab.core.neighbours import build_pairs
 
@@ -156,3 +157,72 @@ def test_lattice_at_rest_stays_at_rest(make_lattice):
     sim.run(100)
     assert np.abs(sim.force).max() < 1e-6 * 5.0
     assert np.abs(sim.pos - pos).max() < 1e-12
+
+
+# -- stability of a dense jammed assembly (validation run, minutes) -----------------------------------
+def _jammed_state(n=800, seed=0, strain=0.05):
+    """An ``n``-disc paper specimen compressed by the walls to a volumetric strain ``strain``
+    (Table I, P_s = 0, walls at 0.05 m/s, dt = 0.25 critical) and held 10 000 steps with the walls fixed."""
+    from dem_lab.specimen import Specimen
+
+    spec = Specimen.generate(n=n, seed=seed)
+    mat = Material()
+    dt_c = critical_time_step(spec.radius, mat)
+    sim = Simulation(spec.pos, spec.radius, spec.wall_pos, material=mat, dt=0.25 * dt_c)
+    w0 = spec.wall_pos.copy()
+    area0 = (w0[1] - w0[0]) * (w0[3] - w0[2])
+    inward = np.array([1.0, -1.0, 1.0, -1.0]) * np.r_[[w0[1] - w0[0]] * 2, [w0[3] - w0[2]] * 2] / (w0[3] - w0[2])
+    sim.run(5000)  # let the generation overlaps relax
+    while 1.0 - (sim.wall_pos[1] - sim.wall_pos[0]) * (sim.wall_pos[3] - sim.wall_pos[2]) / area0 < strain:
+        sim.wall_vel[:] = 0.05 * inward
+        sim.run(500)
+    sim.wall_vel[:] = 0.0
+    sim.run(10000)
+    return sim, dt_c
+
+
+def _grows(state, dt, steps=20000, seed=0, local_damping=0.0):
+    """Run a copy of ``state`` at ``dt`` (s) with a 1 mm/s random kick; True if the kinetic energy grew > 10x.
+
+    ``dt`` may exceed the refusal limit: the copy's step is then set behind the setter's back, a
+    measurement harness only.
+    """
+    from dem_lab.core import SimulationError
+    from dem_lab.core.state import ContactTable
+
+    rng = np.random.default_rng(seed)
+    sim = Simulation(state.pos, state.radius, state.wall_pos, material=state.material,
+                     dt=min(dt, state.dt_critical), local_damping=local_damping,
+                     contacts=ContactTable.from_arrays(state.n, state.contacts.arrays()),
+                     vel=state.vel + rng.normal(0.0, 1e-3, state.vel.shape), omega=state.omega)
+    sim._dt = dt
+    ke0 = sim.kinetic_energy()
+    try:
+        sim.run(steps)
+    except SimulationError:
+        return True
+    return sim.kinetic_energy() > 10.0 * ke0
+
+
+@pytest.mark.validate
+def test_dense_jammed_assembly_stable_dt_fraction():
+    """Largest stable ``dt`` of a dense jammed 800-disc assembly, as a fraction of ``critical_time_step``.
+
+    Measured (800 discs, seed 0, Table I, P_s = 0, bisection on a 10x kinetic-energy growth over
+    20 000 steps): at 5 % volumetric strain (65 MPa, coordination 3.7) the threshold is 0.372-0.375;
+    at 3.5 % (16 MPa, 3.3) 0.39; at 3 % (2.9 MPa, 2.9, just past jamming) about 0.98. The
+    single-contact limit that ``Simulation`` refuses above is therefore not safe for dense
+    assemblies; the paper's dt = 2e-7 s (0.309) is stable with a ~20 % margin. Cundall local
+    damping lowers the threshold (same state and probe): alpha = 0.1: 0.34, 0.2: 0.31,
+    0.3: 0.288, 0.5: 0.25 - so dt = 0.3 critical with alpha = 0.3 is unstable in a dense pack.
+    """
+    state, dt_c = _jammed_state()
+    assert 2 * len(state.active_pairs()) / state.n > 3.3
+    lo, hi = 0.2, 1.0
+    assert not _grows(state, lo * dt_c) and _grows(state, hi * dt_c)
+    for _ in range(6):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if _grows(state, mid * dt_c) else (mid, hi)
+    print(f"dense jammed assembly: stable dt fraction in [{lo:.3f}, {hi:.3f}] of critical_time_step")
+    assert lo > 2e-7 / dt_c  # the paper's time increment is stable
+    assert not _grows(state, 0.25 * dt_c, local_damping=0.3)
