@@ -303,25 +303,34 @@ def release_rate(pool, min_collapse_fraction: float) -> Verdict:
 
 
 def bonding_stress(pool, expected: dict, tol: float) -> Verdict:
-    """Sec. 4.2, Eq. 4: 2D mean-field bonding stress Z P_s / (2 pi R_m t (1 + e)) of each DEM test,
-    with Z the coordination at the first equilibrium record, R_m the mean radius, t the thickness."""
-    q = "sigma_s [kPa]: 2D mean-field (Eq. 4 with R_m)"
+    """Sec. 4.2, Eq. 4: 2D mean-field bonding stress Z P_s / (2 pi R_m t (1 + e)) of each DEM test, with
+    Z and e at the first loaded equilibrium record (end of stage, p > 0, Z > 0; else the first loaded
+    record), R_m the ``R_m`` attr (else the mean radius) and t the ``material_thickness`` attr."""
+    q = "sigma_s [kPa]: 2D mean-field (Eq. 4 with R_m), Z at first loaded equilibrium"
     rows = {}
     for t in pool:
         key = f"{t.initial_bond:g}"
         ds = t.ds
-        if key not in expected or ds is None or "radius" not in ds or "material_thickness" not in t.attrs:
+        if (key not in expected or ds is None or "radius" not in ds or "coordination" not in ds
+                or "material_thickness" not in t.attrs):
             continue
-        i = int(np.argmax(t.rec["end_of_stage"] == 1))
-        z, e = float(ds["coordination"].values[i]), float(t.rec["e"][i])
-        rm, th = float(np.mean(ds["radius"].values)), float(t.attrs["material_thickness"])
+        zz = ds["coordination"].values.astype(float)
+        loaded = (t.rec["p"] > 0) & (zz > 0)
+        if not loaded.any():
+            continue
+        i = int(np.argmax(loaded & (t.rec["end_of_stage"] == 1))) if (loaded & (t.rec["end_of_stage"] == 1)).any() \
+            else int(np.argmax(loaded))
+        z, e = float(zz[i]), float(t.rec["e"][i])
+        rm = float(t.attrs["R_m"]) if "R_m" in t.attrs else float(np.mean(ds["radius"].values))
+        th = float(t.attrs["material_thickness"])
         s2d = z * t.initial_bond / (2 * np.pi * rm * th * (1 + e)) / 1e3
         eq4 = 2 * t.initial_bond / (np.pi ** 2 * rm ** 2 * (1 + e)) / 1e3
         rows.setdefault(key, (s2d, eq4, expected[key]))
     if not rows:
         return _not_run(q, "needs DEM result files with P_s in " + ", ".join(expected) + " N and radius, thickness")
     ok = all(abs(s / x - 1) <= tol for s, _, x in rows.values())
-    return Verdict.of(ok, q, "; ".join(f"{k} N: {_g(s)} ({_g(e4)}), paper {x:g}" for k, (s, e4, x) in rows.items()))
+    return Verdict.of(ok, q, "; ".join(f"{k} N: {_g(s)} (Eq. 4: {_g(e4)}), paper {x:g}"
+                                       for k, (s, e4, x) in sorted(rows.items(), key=lambda r: float(r[0]))))
 
 
 # -- evaluators: section 4.3 (shear, Figs 8-10) -----------------------------------------------------

@@ -9,6 +9,7 @@ Figures are built on ``matplotlib.figure.Figure`` (no pyplot state, no display n
 from __future__ import annotations
 
 import numpy as np
+from matplotlib import rc_context
 from matplotlib.collections import EllipseCollection, LineCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
@@ -93,7 +94,7 @@ def fig6b(dem, lab):
         c = t.collapse(len(t.episodes()) - 1)
         a = t.collapse(0)
         ax.plot([a["p"], c["p"]], [t.rec["e"][a["start"]], c["e_after"]], **WET_STYLE,
-                label="wetting (P_s released to 0)")
+                label="wetting (P_s released)")
         ax.plot([c["p"]], [c["e_after"]], "v", color="crimson", ms=5)
         pa, ea = t.compression_curve(after_wet=True)
         if pa.size >= 2:
@@ -139,16 +140,20 @@ def _shear_axes(ax_r, ax_v, t: Test, col, label, strains=("epsv",), ls="-"):
                 ax_v.plot(c["eps1"][sel], c[k][sel], **WET_STYLE)
 
 
+def _key(t: Test) -> tuple:
+    """Colour key of a shear test, the same on both stress paths: bond and the ratio wetted at."""
+    return (t.initial_bond, round(t.collapse()["ratio"], 3) if t.wets else 0.0)
+
+
 def _shear_grid(ts, title, refs=(), strains=("epsv",), ylabel="volumetric strain epsv [1]"):
     paths = [p for p in PATHS if any(t.path == p for t in ts)] or list(PATHS)
     fig, ax = _new(2, len(paths), size=(4.2 * len(paths) + 1, 6.2), sharex="col")
     for j, path in enumerate(paths):
         for r in (r for r in refs if r.path == path):
             _shear_axes(ax[0, j], ax[1, j], r, "grey", f"{r.label}, no wetting", strains, ls=":")
-        for i, t in enumerate(ts):
-            if t.path == path:
-                extra = f", wetted at R = {t.collapse()['ratio']:.2f}" if t.wets else ""
-                _shear_axes(ax[0, j], ax[1, j], t, _color(range(len(ts)), i), t.label + extra, strains)
+        for t in (t for t in ts if t.path == path):
+            extra = f", wetted at R = {t.collapse()['ratio']:.2f}" if t.wets else ""
+            _shear_axes(ax[0, j], ax[1, j], t, _color([_key(u) for u in ts], _key(t)), t.label + extra, strains)
         ax[0, j].set_title(f"({'ab'[j]}) {PATHS[path]}")
         ax[0, j].set_ylabel("stress ratio sigma1/sigma3 [1]")
         ax[1, j].set_ylabel(ylabel)
@@ -298,9 +303,13 @@ def _specimen(dem, figs, need, title):
     c = t.collapse()
     left, right, bottom, top = t.ds["snap_wall_pos"].values[0]
     aspect = float(np.clip((top - bottom) / max(right - left, 1e-12), 0.3, 3.0))
+    k0, k1 = _snapshot(t.ds, c["start"], "start:wet"), _snapshot(t.ds, c["end"], "end:wet")
+    if k0 == k1:
+        raise NotRun(f"{t.test_id} has no separate snapshots at the start and end of its wetting")
     fig, ax = _new(1, 2, size=(10, 5 * aspect + 1.4))
-    draw_specimen(ax[0, 0], t.ds, _snapshot(t.ds, c["start"], "start:wet"), f"before collapse ({t.label})")
-    draw_specimen(ax[0, 1], t.ds, _snapshot(t.ds, c["end"], "end:wet"), "after collapse (P_s = 0)")
+    for a, k, when in ((ax[0, 0], k0, "before"), (ax[0, 1], k1, "after")):
+        r = int(t.ds["snapshot_record"].values[k])
+        draw_specimen(a, t.ds, k, f"{when} collapse: record {r}, {t.bond_name} = {t.bond[r]:g} {t.bond_unit}")
     fig.suptitle(f"{title}: {t.test_id} at p = {c['p']:.3g} kPa, stress ratio {c['ratio']:.3g}")
     return fig
 
@@ -419,9 +428,10 @@ FIGURES = {
 def build_figures(dem, lab) -> dict[str, Figure | str]:
     """Every figure of :data:`FIGURES`: a ``Figure``, or the reason it was not run."""
     out: dict[str, Figure | str] = {}
-    for name, (fn, _) in FIGURES.items():
-        try:
-            out[name] = fn(dem, lab)
-        except NotRun as exc:
-            out[name] = str(exc)
+    with rc_context({"axes.formatter.useoffset": False}):
+        for name, (fn, _) in FIGURES.items():
+            try:
+                out[name] = fn(dem, lab)
+            except NotRun as exc:
+                out[name] = str(exc)
     return out
