@@ -233,10 +233,12 @@ def test_pair_forces_equal_naive_contact_law(n_discs, p_s):
 
 
 def test_wall_forces_equal_naive_wall_contact():
-    """``wall_forces`` reproduces :func:`naive.naive_wall_contact` on all four walls, with wall motion."""
+    """``wall_forces`` reproduces :func:`naive.naive_wall_contact` on all four walls, with wall motion
+    (wall friction as ``Material.contact_params`` gives it: one coefficient or one per wall)."""
     rng = np.random.default_rng(3)
     material = Material()
     *_, kn_w, ks_w, etan_w, etas_w, mu_w = material.contact_params()
+    mu_each = np.broadcast_to(np.asarray(mu_w, dtype=float), (4,))  # one value, or one per wall
     radius = np.array([R_SMALL, R_LARGE, R_SMALL, R_LARGE])
     walls = np.array([0.0, 0.02, 0.0, 0.03])
     # each disc pressed a little into one wall (and disc 0 into a corner)
@@ -258,7 +260,7 @@ def test_wall_forces_equal_naive_wall_contact():
         for i in range(4):
             for w, name in enumerate(WALL_NAMES):
                 c = naive_wall_contact(pos[i], vel[i], omega[i], radius[i], name, walls[w], wall_vel[w],
-                                       ref_fs[i, w], kn_w, ks_w, etan_w, etas_w, mu_w, dt)
+                                       ref_fs[i, w], kn_w, ks_w, etan_w, etas_w, mu_each[w], dt)
                 ref_fs[i, w] = c["fs"]
                 f_ref[i] += c["f"]
                 t_ref[i] += c["torque"]
