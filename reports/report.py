@@ -24,7 +24,8 @@ def build_report(directory, lab_files=(), out=None, dpi: int = 110) -> Path:
     malformed lab CSV.
     """
     prog = load_programme(directory)
-    lab_tests = {Path(f).name: read_lab_csv(f) for f in lab_files}
+    names = [Path(f).name for f in lab_files]
+    lab_tests = {(n if names.count(n) == 1 else str(f)): read_lab_csv(f) for n, f in zip(names, lab_files, strict=True)}
     lab_all = [t for ts in lab_tests.values() for t in ts]
     out = Path(out) if out is not None else Path(directory) / "report"
     out.mkdir(parents=True, exist_ok=True)
