@@ -63,7 +63,7 @@ def evaluate(claims: list[Claim], tests: list[Test]) -> dict[str, Verdict]:
     return out
 
 
-# -- helpers ----------------------------------------------------------------------------------------
+# -- shared measurements ------------------------------------------------------------------------------------
 
 def _not_run(quantity: str, why: str) -> Verdict:
     return Verdict(NOT_RUN, quantity, why)
