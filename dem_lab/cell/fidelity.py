@@ -24,7 +24,8 @@ class Fidelity:
         ``I d_mean^-1 sqrt(p / rho)`` (GDR MiDi 2004); shear runs at this rate.
     stress_tol : relative stress error accepted as "at target" (1 = 100 %).
     unbalanced_tol : unbalanced force ratio (mean |net force| / mean contact force) at equilibrium.
-    servo_gain : fraction of the wall-contact force error corrected per servo update.
+    servo_gain : proportional gain of the stress servo (``dem_lab.cell.servo``).
+    servo_integral_gain : integral gain of the stress servo (per update).
     servo_interval : DEM steps between servo updates (walls move at constant speed in between).
     record_interval : DEM steps between records inside a stage (a record also closes each stage).
     max_stage_steps : step cap of one stage (or one wetting increment); beyond it the stage fails.
@@ -39,7 +40,8 @@ class Fidelity:
     inertial_number: float = 1e-3
     stress_tol: float = 0.01
     unbalanced_tol: float = 0.01
-    servo_gain: float = 0.5
+    servo_gain: float = 1.0
+    servo_integral_gain: float = 0.3
     servo_interval: int = 20
     record_interval: int = 5000
     max_stage_steps: int = 3_000_000
@@ -51,7 +53,8 @@ class Fidelity:
             "dt_fraction": 0 < self.dt_fraction <= 1, "local_damping": 0 <= self.local_damping < 1,
             "mass_scale": self.mass_scale > 0, "inertial_number": self.inertial_number > 0,
             "stress_tol": 0 < self.stress_tol < 1, "unbalanced_tol": self.unbalanced_tol > 0,
-            "servo_gain": 0 < self.servo_gain <= 1, "servo_interval": self.servo_interval >= 1,
+            "servo_gain": 0 < self.servo_gain <= 4,
+            "servo_integral_gain": 0 <= self.servo_integral_gain <= 1, "servo_interval": self.servo_interval >= 1,
             "record_interval": self.record_interval >= 1, "max_stage_steps": self.max_stage_steps >= 1,
             "wet_increments": self.wet_increments >= 1, "n_angle_bins": self.n_angle_bins >= 2,
         }
@@ -70,8 +73,8 @@ class Fidelity:
     @classmethod
     def quick(cls, **changes) -> Fidelity:
         """Faster numerics for small specimens; errors against ``paper()`` in docs/benchmarks.md."""
-        return replace(cls(dt_fraction=0.3, local_damping=0.3, inertial_number=1e-2, stress_tol=0.02,
-                           unbalanced_tol=0.02, record_interval=2000, wet_increments=5), **changes)
+        return replace(cls(dt_fraction=0.3, local_damping=0.0, inertial_number=2e-3, stress_tol=0.01,
+                           unbalanced_tol=0.01, record_interval=2000, wet_increments=5), **changes)
 
     def to_attrs(self, prefix: str = "cell_") -> dict:
         return {prefix + k: (float("nan") if v is None else v) for k, v in asdict(self).items()}

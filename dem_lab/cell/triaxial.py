@@ -338,6 +338,7 @@ class TriaxialCell:
     def _begin(self, kind: str) -> None:
         self.stage_index += 1
         self._stage = kind
+        self._v_int = [0.0, 0.0]  # servo integral terms (lateral, axial), m/s
 
     def _end(self, snapshot_label: str | None = None) -> None:
         self._record(end=True)
@@ -406,17 +407,22 @@ class TriaxialCell:
         kind, value = lateral
         s3_target = max(2.0 * value - s1, 1e-3) if kind == "p" else value
         s1_target = self.target["sigma1"]
-        p_ref = 1e3 * max(0.5 * (s1 + s3), 0.5 * (s1_target + s3_target))
+        p_ref = 1e3 * min(0.5 * (s1 + s3), 0.5 * (s1_target + s3_target))
         rate_cap = servo.max_strain_rate(f.inertial_number, p_ref, rho, self.d_mean)
         t = self.material.thickness
-        kn_w = self.material.kn_pw * t
+        modulus = self.material.kn_pp
+        c_w = self.material.etan_pw * t
         nc = sim.wall_contacts
-        v3 = servo.servo_speed(s3_target * 1e3, s3 * 1e3, height, t, kn_w, 0.5 * (nc[LEFT] + nc[RIGHT]),
-                               f.servo_gain, interval_time, rate_cap * width / 2)
+        # laterally the walls must be free to follow dilation faster than the axial rate
+        lateral_cap = rate_cap if axial_rate is None else max(rate_cap, 4.0 * axial_rate)
+        v3, self._v_int[0] = servo.servo_speed(
+            s3_target * 1e3, s3 * 1e3, height, width, t, modulus, c_w * max(1, min(nc[LEFT], nc[RIGHT])),
+            f.servo_gain, interval_time, lateral_cap * width / 2, self._v_int[0], f.servo_integral_gain)
         servo.set_axis_speed(sim.wall_vel, 0, v3)
         if axial_rate is None:
-            v1 = servo.servo_speed(s1_target * 1e3, s1 * 1e3, width, t, kn_w, 0.5 * (nc[BOTTOM] + nc[TOP]),
-                                   f.servo_gain, interval_time, rate_cap * height / 2)
+            v1, self._v_int[1] = servo.servo_speed(
+                s1_target * 1e3, s1 * 1e3, width, height, t, modulus, c_w * max(1, min(nc[BOTTOM], nc[TOP])),
+                f.servo_gain, interval_time, rate_cap * height / 2, self._v_int[1], f.servo_integral_gain)
         else:
             v1 = axial_rate * height / 2
         servo.set_axis_speed(sim.wall_vel, 1, v1)
@@ -428,12 +434,33 @@ class TriaxialCell:
             return False
         if abs(s3 - self.target["sigma3"]) > tol * self.target["sigma3"]:
             return False
-        return self._unbalanced() <= self.fidelity.unbalanced_tol
+        if self._unbalanced() > self.fidelity.unbalanced_tol:
+            return False
+        # quasi-static: the axial contact (Love-Weber) stress must agree with the axial walls, i.e.
+        # no inertial stress is left. Only the axial component: with frictionless lateral walls it
+        # equals the wall stress exactly at rest, while platen friction (end restraint) makes the
+        # mean lateral stress differ from the lateral walls' even at rest.
+        c1, _ = self._contact_stresses_kpa()
+        return abs(c1 - s1) <= tol * self.target["sigma1"]
 
     # -- measurements ---------------------------------------------------------------------
     def _wall_stresses_kpa(self):
         s1, s3 = servo.wall_stresses(self.sim.wall_load, self.sim.wall_pos, self.material.thickness)
         return s1 / 1e3, s3 / 1e3
+
+    def _network(self):
+        sim, c = self.sim, self.sim.contacts
+        return contact_network(sim.pos, sim.radius, c.pair_i, c.pair_j, c.pair_fn, c.pair_ft, int(c.n_pairs[0]),
+                               c.wall_fn, c.wall_ft, WALL_AXIS, WALL_SIDE, sim.wall_pos, sim.p_s,
+                               self.material.mu_pp, self.fidelity.n_angle_bins)
+
+    def _contact_stresses_kpa(self, lw=None):
+        """``(sigma1, sigma3)`` in kPa from the Love-Weber average (``core.measure``)."""
+        if lw is None:
+            lw = self._network()[5]
+        w = self.sim.wall_pos
+        area_t = (w[RIGHT] - w[LEFT]) * (w[TOP] - w[BOTTOM]) * self.material.thickness
+        return -lw[3] / area_t / 1e3, -lw[0] / area_t / 1e3
 
     def _strains(self):
         w = self.sim.wall_pos
@@ -455,15 +482,11 @@ class TriaxialCell:
         return unbalanced_force_sum(self.sim.force) / self.sim.n / float(fn[touching].mean())
 
     def _record(self, end: bool = False) -> None:
-        sim, c = self.sim, self.sim.contacts
-        mu = self.material.mu_pp
-        bins = self.fidelity.n_angle_bins
-        hist, rho_sum, rho_cnt, per_disc, fabric, lw, n_pp, _, rho_total, rho_n = contact_network(
-            sim.pos, sim.radius, c.pair_i, c.pair_j, c.pair_fn, c.pair_ft, int(c.n_pairs[0]), c.wall_fn,
-            c.wall_ft, WALL_AXIS, WALL_SIDE, sim.wall_pos, sim.p_s, mu, bins)
+        sim = self.sim
+        hist, rho_sum, rho_cnt, per_disc, fabric, lw, n_pp, _, rho_total, rho_n = self._network()
         w = sim.wall_pos
         width, height = w[RIGHT] - w[LEFT], w[TOP] - w[BOTTOM]
-        area_t = width * height * self.material.thickness
+        c1, c3 = self._contact_stresses_kpa(lw)
         s1, s3 = self._wall_stresses_kpa()
         eps1, eps3 = self._strains()
         p = 0.5 * (s1 + s3)
@@ -476,7 +499,7 @@ class TriaxialCell:
         self.records.append({
             "time": sim.time, "step": sim.step_count, "stage": self._stage, "stage_index": self.stage_index,
             "end_of_stage": int(end), "sigma1": s1, "sigma3": s3,
-            "sigma1_contact": -lw[3] / area_t / 1e3, "sigma3_contact": -lw[0] / area_t / 1e3,
+            "sigma1_contact": c1, "sigma3_contact": c3,
             "p": p, "q": s1 - s3, "stress_ratio": s1 / s3 if s3 > 0 else math.nan,
             "eps1": eps1, "eps3": eps3, "epsv": eps1 + eps3, "e": self._void_ratio(), "P_s": sim.p_s,
             "suction": self.suction, "coordination": 2.0 * n_pp / sim.n,

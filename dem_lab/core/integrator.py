@@ -26,7 +26,7 @@ import numpy as np
 from numba import njit
 
 from .contact_law import normal_force, tangential_force
-from .neighbours import build_pairs, transfer_history
+from .neighbours import build_pairs, match_pairs
 from .walls import wall_overlap
 
 STATUS_OK = 0
@@ -85,6 +85,9 @@ def wall_forces(pos, vel, omega, radius, wall_pos, wall_vel, wall_axis, wall_sid
                 force, torque, wall_load, wall_shear, wall_contacts):
     """Accumulate disc-wall forces; wall ``w`` behaves as a body of infinite mass.
 
+    ``mu`` is an array of the four walls' friction coefficients (lateral walls may differ from
+    the platens, see ``Material.phi_lateral_deg``).
+
     ``wall_load[w]`` is the sum of normal forces the discs push on wall ``w`` (N, compression
     positive), ``wall_shear[w]`` the sum of tangential forces, ``wall_contacts[w]`` the count.
     """
@@ -107,7 +110,7 @@ def wall_forces(pos, vel, omega, radius, wall_pos, wall_vel, wall_axis, wall_sid
             v_n = dvx * nx + dvy * ny
             v_t = -dvx * ny + dvy * nx - omega[i] * radius[i]
             n_force = normal_force(overlap, -v_n, kn, etan)
-            t_force, spring, _ = tangential_force(wall_fs[i, w], v_t, ks, etas, mu * n_force, dt)
+            t_force, spring, _ = tangential_force(wall_fs[i, w], v_t, ks, etas, mu[w] * n_force, dt)
             wall_fs[i, w] = spring
             wall_fn[i, w] = n_force
             wall_ft[i, w] = t_force
@@ -120,24 +123,26 @@ def wall_forces(pos, vel, omega, radius, wall_pos, wall_vel, wall_axis, wall_sid
 
 
 @njit(cache=True)
-def _rebuild(pos, radius, skin, pair_i, pair_j, pair_fs, n_pairs):
-    """Rebuild the Verlet list in place with history; return the new count or -needed."""
+def _rebuild(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs):
+    """Rebuild the Verlet list in place, carrying each surviving pair's tangential history and
+    last forces; return the new count, or ``-needed`` if the capacity is too small."""
     n = pos.shape[0]
-    lo_x = pos[:, 0].min()
-    lo_y = pos[:, 1].min()
-    hi_x = pos[:, 0].max()
-    hi_y = pos[:, 1].max()
     cap = pair_i.shape[0]
     new_i = np.empty(cap, dtype=np.int64)
     new_j = np.empty(cap, dtype=np.int64)
-    count = build_pairs(pos, radius, skin, lo_x, lo_y, hi_x, hi_y, new_i, new_j)
+    count = build_pairs(pos, radius, skin, pos[:, 0].min(), pos[:, 1].min(), pos[:, 0].max(),
+                        pos[:, 1].max(), new_i, new_j)
     if count > cap:
         return -count
-    new_fs = np.empty(count, dtype=np.float64)
-    transfer_history(pair_i, pair_j, pair_fs, n_pairs, new_i, new_j, new_fs, count, n)
+    idx = match_pairs(pair_i, pair_j, n_pairs, new_i, new_j, count, n)
+    for values in (pair_fs, pair_fn, pair_ft):
+        carried = np.zeros(count)
+        for b in range(count):
+            if idx[b] >= 0:
+                carried[b] = values[idx[b]]
+        values[:count] = carried
     pair_i[:count] = new_i[:count]
     pair_j[:count] = new_j[:count]
-    pair_fs[:count] = new_fs
     return count
 
 
@@ -164,7 +169,7 @@ def run_steps(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel
     info[3] = 0
     for step in range(n_steps):
         if need_rebuild:
-            count = _rebuild(pos, radius, skin, pair_i, pair_j, pair_fs, n_pairs)
+            count = _rebuild(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs)
             if count < 0:
                 info[1] = STATUS_OVERFLOW
                 info[2] = -count
@@ -225,7 +230,7 @@ def run_steps(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel
     n_pairs_io[0] = n_pairs
     if need_rebuild:
         # leave a valid list behind so measurements after the call see every contact
-        count = _rebuild(pos, radius, skin, pair_i, pair_j, pair_fs, n_pairs)
+        count = _rebuild(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs)
         if count < 0:
             info[1] = STATUS_OVERFLOW
             info[2] = -count

@@ -26,6 +26,8 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
+import numpy as np
+
 #: Mean particle radius R_m (m) that reproduces the paper's P_s -> sigma_s numbers (Eq. 4):
 #: the arithmetic mean of the two disc radii, (2.5 mm + 4.5 mm) / 2.
 PAPER_R_M = 3.5e-3
@@ -41,6 +43,12 @@ class Material:
     Defaults are the seed's Table I. ``*_pp`` are particle-particle values, ``*_pw``
     particle-platen (wall) values. Stiffness in N/m/m, dashpot in N s/m/m, friction angle in
     degrees, density in kg/m^3, thickness in m.
+
+    ``phi_lateral_deg`` is the friction of the two lateral walls. Table I's platen friction
+    (16 deg) applies to the loading platens (top, bottom); the lateral walls stand in for the
+    membrane of a biaxial apparatus and are frictionless by default. With 16 deg lateral friction
+    the walls carry part of the axial load (measured: top and bottom wall loads 126 N and 378 N
+    at p = 196 kPa on 800 discs) and the wall stress is no longer the specimen's stress.
     """
 
     kn_pp: float = 9.0e9
@@ -53,6 +61,7 @@ class Material:
     etan_pw: float = 1.1e5
     etas_pw: float = 2.0e4
     phi_pw_deg: float = 16.0
+    phi_lateral_deg: float = 0.0
     density: float = 2700.0
     thickness: float = DEFAULT_THICKNESS
 
@@ -63,7 +72,7 @@ class Material:
         for name in ("kn_pp", "kn_pw", "density", "thickness"):
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"Material.{name} = {getattr(self, name)!r}: must be > 0")
-        for name in ("phi_pp_deg", "phi_pw_deg"):
+        for name in ("phi_pp_deg", "phi_pw_deg", "phi_lateral_deg"):
             if getattr(self, name) >= 90.0:
                 raise ValueError(f"Material.{name} = {getattr(self, name)!r}: must be in [0, 90) deg")
 
@@ -78,6 +87,11 @@ class Material:
         return math.tan(math.radians(self.phi_pp_deg))
 
     @property
+    def mu_lateral(self) -> float:
+        """Lateral wall friction coefficient tan(phi_lateral)."""
+        return math.tan(math.radians(self.phi_lateral_deg))
+
+    @property
     def mu_pw(self) -> float:
         """Particle-platen friction coefficient tan(phi'_mu)."""
         return math.tan(math.radians(self.phi_pw_deg))
@@ -85,13 +99,15 @@ class Material:
     def contact_params(self):
         """Slab contact parameters for the kernels, in SI for thickness ``t``.
 
-        Returns ``(kn_pp, ks_pp, etan_pp, etas_pp, mu_pp, kn_pw, ks_pw, etan_pw, etas_pw, mu_pw)``
-        with stiffness in N/m, dashpots in N s/m (Table I values times ``t``).
+        Returns ``(kn_pp, ks_pp, etan_pp, etas_pp, mu_pp, kn_pw, ks_pw, etan_pw, etas_pw, mu_w)``
+        with stiffness in N/m, dashpots in N s/m (Table I values times ``t``) and ``mu_w`` the
+        friction coefficient of each wall ``[left, right, bottom, top]`` (array).
         """
         t = self.thickness
         return (
             self.kn_pp * t, self.ks_pp * t, self.etan_pp * t, self.etas_pp * t, self.mu_pp,
-            self.kn_pw * t, self.ks_pw * t, self.etan_pw * t, self.etas_pw * t, self.mu_pw,
+            self.kn_pw * t, self.ks_pw * t, self.etan_pw * t, self.etas_pw * t,
+            np.array([self.mu_lateral, self.mu_lateral, self.mu_pw, self.mu_pw]),
         )
 
     def to_attrs(self, prefix: str = "material_") -> dict:

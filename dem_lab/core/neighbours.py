@@ -89,14 +89,22 @@ def build_pairs(pos, radius, skin, lo_x, lo_y, hi_x, hi_y, out_i, out_j):
 
 
 @njit(cache=True)
-def transfer_history(old_i, old_j, old_fs, n_old, new_i, new_j, new_fs, n_new, n_particles):
-    """Copy the tangential spring force of pairs present in both sorted lists; zero the rest."""
+def match_pairs(old_i, old_j, n_old, new_i, new_j, n_new, n_particles):
+    """For each new pair, the index of the same pair in the old sorted list, or -1."""
+    idx = np.full(n_new, -1, dtype=np.int64)
     a = 0
     for b in range(n_new):
         key = new_i[b] * n_particles + new_j[b]
         while a < n_old and old_i[a] * n_particles + old_j[a] < key:
             a += 1
         if a < n_old and old_i[a] * n_particles + old_j[a] == key:
-            new_fs[b] = old_fs[a]
-        else:
-            new_fs[b] = 0.0
+            idx[b] = a
+    return idx
+
+
+@njit(cache=True)
+def transfer_history(old_i, old_j, old_fs, n_old, new_i, new_j, new_fs, n_new, n_particles):
+    """Copy the tangential spring force of pairs present in both sorted lists; zero the rest."""
+    idx = match_pairs(old_i, old_j, n_old, new_i, new_j, n_new, n_particles)
+    for b in range(n_new):
+        new_fs[b] = old_fs[idx[b]] if idx[b] >= 0 else 0.0
