@@ -32,6 +32,7 @@ RECORD_VARS = {
     "inertial_number": ("1", "inertial number eps_dot d_mean sqrt(rho / p)"),
     "kinetic_energy": ("J", "kinetic energy of the slab"),
     "rho_mean": ("1", "mean stability index |f_s| / (f_n tan phi) (seed Eq. 6)"),
+    "max_overlap": ("1", "largest particle-particle overlap / smaller radius"),
 }
 ANGLE_VARS = {
     "contact_normals": ("1", "contacts per orientation bin M(theta)"),

@@ -506,9 +506,18 @@ class TriaxialCell:
             "coordination_mech": mechanical_coordination(per_disc),
             "fabric_anisotropy": fabric_anisotropy(fabric), "unbalanced_force": self._unbalanced(),
             "inertial_number": inertial, "kinetic_energy": sim.kinetic_energy(),
-            "rho_mean": rho_total / rho_n if rho_n else math.nan,
+            "rho_mean": rho_total / rho_n if rho_n else math.nan, "max_overlap": self._max_overlap(),
             "contact_normals": hist, "rho_by_angle": rho_by_angle,
         })
+
+    def _max_overlap(self) -> float:
+        sim, c = self.sim, self.sim.contacts
+        act = sim.active_pairs()
+        if act.size == 0:
+            return 0.0
+        i, j = c.pair_i[act], c.pair_j[act]
+        dist = np.linalg.norm(sim.pos[j] - sim.pos[i], axis=1)
+        return float(np.max((sim.radius[i] + sim.radius[j] - dist) / np.minimum(sim.radius[i], sim.radius[j])))
 
     def _snapshot(self, label: str) -> None:
         sim, c = self.sim, self.sim.contacts
