@@ -6,6 +6,7 @@ technician scripts a suction-controlled triaxial cell (seed section 3.2, 4.1):
 * :meth:`set_suction` (kPa -> ``sigma_0(s)`` -> ``P_s``, Eq. 4 inverted) or :meth:`set_adhesion`
   (``P_s`` in N, the paper's mode);
 * :meth:`compress` isotropically to a net stress ``p`` (kPa) and hold it to equilibrium;
+* :meth:`load` to any net stresses ``sigma1``, ``sigma3`` (kPa);
 * :meth:`hold` a principal stress ratio on a ``constant_p`` or ``constant_sigma3`` path;
 * :meth:`wet`: release ``P_s`` to zero in increments (or at a rate) at the current stress state;
 * :meth:`shear` at a constant axial strain rate on either path.
@@ -23,6 +24,7 @@ the current ``e`` at every servo update ("tracks_e").
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -54,8 +56,29 @@ THICKNESS_CONVENTION = (
 )
 
 
+STAGES = ("set_suction", "set_adhesion", "compress", "load", "hold", "wet", "shear")
+
+
 class StageError(RuntimeError):
     """A stage could not reach its target (or the DEM failed); the records so far are kept."""
+
+
+def _stepping(gen_method):
+    """Make a generator stage method callable as a plain method that runs to completion.
+
+    ``TriaxialCell.compress(cell, p=98)`` drives the stage on the cell's own simulation;
+    ``TriaxialCell.compress.steps(cell, p=98)`` is the generator (see ``stage_steps``).
+    """
+    @functools.wraps(gen_method)
+    def run(self, *args, **kwargs):
+        return self._drive(gen_method(self, *args, **kwargs))
+    run.steps = gen_method
+    return run
+
+
+def _no_steps(method, cell, kwargs):
+    return method(cell, **kwargs)
+    yield  # a generator that runs the stage at the first next() and asks for no steps
 
 
 def _check_stress(name: str, value: float) -> float:
@@ -128,14 +151,29 @@ class TriaxialCell:
         self._begin("set_adhesion")
         self._record(end=True)
 
+    @_stepping
     def compress(self, p: float) -> None:
         """Isotropic compression (or unloading) to net stress ``p`` (kPa), held to equilibrium."""
         p = _check_stress("p", p)
         self.target = {"sigma1": p, "sigma3": p}
         self._begin("compress")
-        self._servo_to_equilibrium(f"compress to p = {p:g} kPa")
+        yield from self._servo_to_equilibrium(f"compress to p = {p:g} kPa")
         self._end()
 
+    @_stepping
+    def load(self, sigma1: float, sigma3: float) -> None:
+        """Servo to the net stresses ``sigma1`` (axial) and ``sigma3`` (lateral), in kPa, and hold.
+
+        The general stress-controlled stage (``compress`` and ``hold`` are special cases); the
+        Gymnasium env applies its stress increments through it.
+        """
+        s1, s3 = _check_stress("sigma1", sigma1), _check_stress("sigma3", sigma3)
+        self.target = {"sigma1": s1, "sigma3": s3}
+        self._begin("load")
+        yield from self._servo_to_equilibrium(f"load to sigma1 = {s1:.4g} kPa, sigma3 = {s3:.4g} kPa")
+        self._end()
+
+    @_stepping
     def hold(self, stress_ratio: float, path: str = "constant_p", p: float | None = None,
              sigma3: float | None = None) -> None:
         """Load along ``path`` to ``sigma1 / sigma3 = stress_ratio`` and hold that stress state.
@@ -150,10 +188,11 @@ class TriaxialCell:
         s1, s3 = self._path_targets(path, stress_ratio, p, sigma3)
         self.target = {"sigma1": s1, "sigma3": s3}
         self._begin("hold")
-        self._servo_to_equilibrium(f"hold stress ratio {stress_ratio:g} on {path} "
-                                   f"(sigma1 = {s1:.4g} kPa, sigma3 = {s3:.4g} kPa)")
+        yield from self._servo_to_equilibrium(f"hold stress ratio {stress_ratio:g} on {path} "
+                                              f"(sigma1 = {s1:.4g} kPa, sigma3 = {s3:.4g} kPa)")
         self._end()
 
+    @_stepping
     def wet(self, increments: int | None = None, rate: float | None = None) -> None:
         """Release ``P_s`` (or suction) to zero at the current stress state (seed section 3.2).
 
@@ -179,16 +218,17 @@ class TriaxialCell:
             def release():
                 self._set_release_level(suction_mode, max(start - rate * (self.sim.time - t0), 0.0))
                 return self.sim.p_s == 0.0
-            self._servo_to_equilibrium("wet at a rate", until=release)
+            yield from self._servo_to_equilibrium("wet at a rate", until=release)
         else:
             n = int(increments or self.fidelity.wet_increments)
             for k in range(1, n + 1):
                 self._set_release_level(suction_mode, start * (1.0 - k / n))
-                self._servo_to_equilibrium(f"wet increment {k}/{n}")
+                yield from self._servo_to_equilibrium(f"wet increment {k}/{n}")
                 if k < n:
                     self._record()
         self._end(snapshot_label="end:wet")
 
+    @_stepping
     def shear(self, path: str = "constant_p", axial_strain: float = 0.10, p: float | None = None,
               sigma3: float | None = None, strain_rate: float | None = None) -> None:
         """Strain-controlled shear: the axial walls compress by ``axial_strain`` (this stage).
@@ -211,12 +251,41 @@ class TriaxialCell:
         self._begin("shear")
         eps_end = self._strains()[0] + axial_strain
         lateral = ("p", p_hold) if path == "constant_p" else ("sigma3", s3_hold)
-        self._run(f"shear on {path} to axial strain +{axial_strain:g}", axial_rate=rate, lateral=lateral,
-                  stop=lambda: self._strains()[0] >= eps_end, progress_total=axial_strain,
-                  progress_value=lambda: axial_strain - (eps_end - self._strains()[0]))
+        yield from self._run(f"shear on {path} to axial strain +{axial_strain:g}", axial_rate=rate,
+                             lateral=lateral, stop=lambda: self._strains()[0] >= eps_end,
+                             progress_total=axial_strain,
+                             progress_value=lambda: axial_strain - (eps_end - self._strains()[0]))
         s1, s3 = self._wall_stresses_kpa()
         self.target = {"sigma1": s1, "sigma3": s3}
         self._end()
+
+    def stage_steps(self, name: str, **kwargs):
+        """The stage ``name`` (e.g. ``"compress"``) as a generator of step requests.
+
+        Each ``next()``/``send(None)`` returns the number of DEM steps to run on ``self.sim``
+        before resuming; a driver that runs many cells' steps in one batched call uses this.
+        A :class:`~dem_lab.core.SimulationError` from those steps goes back in with ``throw``.
+        """
+        method = getattr(type(self), name, None)
+        if name not in STAGES or method is None:
+            raise ValueError(f"stage = {name!r}: must be one of {STAGES}")
+        if hasattr(method, "steps"):
+            return method.steps(self, **kwargs)
+        return _no_steps(method, self, kwargs)
+
+    def _drive(self, steps):
+        """Run a stage generator on this cell's own simulation; return the stage's value."""
+        try:
+            n = next(steps)
+            while True:
+                try:
+                    self.sim.run(n)
+                except SimulationError as exc:
+                    n = steps.throw(exc)
+                    continue
+                n = steps.send(None)
+        except StopIteration as stop:
+            return stop.value
 
     # ================================================================== results and files
     @property
@@ -353,9 +422,11 @@ class TriaxialCell:
         def done():
             extra = until() if until is not None else True
             return extra and self._at_equilibrium()
-        self._run(what, axial_rate=None, lateral=("sigma3", self.target["sigma3"]), stop=done)
+        yield from self._run(what, axial_rate=None, lateral=("sigma3", self.target["sigma3"]), stop=done)
 
-    def _run(self, what, axial_rate, lateral, stop, progress_total=None, progress_value=None) -> None:
+    def _run(self, what, axial_rate, lateral, stop, progress_total=None, progress_value=None):
+        """The servo loop of every stage, as a generator: it yields the number of DEM steps to run
+        next and the driver (:meth:`_drive`, or a batched driver) runs them on ``self.sim``."""
         f, sim = self.fidelity, self.sim
         interval_time = f.servo_interval * sim.dt
         rho = sim.mass_scale * self.material.density
@@ -382,7 +453,7 @@ class TriaxialCell:
                     self._apply_suction(self.suction)
                 self._set_wall_speeds(s1, s3, axial_rate, lateral, interval_time, rho)
                 try:
-                    sim.run(f.servo_interval)
+                    yield f.servo_interval
                 except SimulationError as exc:
                     if self.autosave:
                         self.save(self.autosave)
