@@ -1,0 +1,54 @@
+"""Run stages on many cells in lockstep (the vector env and sweeps use this).
+
+Each cell's stage is a generator of step requests (``TriaxialCell.stage_steps``). This driver
+advances all of them together: it gathers every pending request, runs the DEM steps of all cells
+(``advance_all``), and resumes each generator. A cell whose stage fails gets its exception in
+the result list; the others carry on.
+"""
+
+from __future__ import annotations
+
+from ..core import SimulationError
+
+
+def advance_all(sims, steps) -> list:
+    """Advance each simulation ``sims[k]`` by ``steps[k]`` steps; return the exception or None each."""
+    errors = []
+    for sim, n in zip(sims, steps, strict=True):
+        try:
+            sim.run(n)
+            errors.append(None)
+        except SimulationError as exc:
+            errors.append(exc)
+    return errors
+
+
+def drive_batch(cells, stage_generators) -> list:
+    """Drive ``stage_generators[k]`` on ``cells[k]`` together until every stage has ended.
+
+    Returns, per cell, the stage's return value or the exception (``StageError``,
+    ``ValueError``) that ended it.
+    """
+    results = [None] * len(cells)
+    pending = {}
+    for k, gen in enumerate(stage_generators):
+        try:
+            pending[k] = next(gen)
+        except StopIteration as stop:
+            results[k] = stop.value
+        except Exception as exc:  # noqa: BLE001 - handed back to the caller per cell
+            results[k] = exc
+    while pending:
+        keys = list(pending)
+        errors = advance_all([cells[k].sim for k in keys], [pending[k] for k in keys])
+        for k, err in zip(keys, errors, strict=True):
+            gen = stage_generators[k]
+            try:
+                pending[k] = gen.throw(err) if err is not None else gen.send(None)
+            except StopIteration as stop:
+                results[k] = stop.value
+                del pending[k]
+            except Exception as exc:  # noqa: BLE001
+                results[k] = exc
+                del pending[k]
+    return results
