@@ -10,7 +10,8 @@ specimen with ``P_s = 5 N``, compressed to a contact network, walls fixed). It i
 LAMMPS 2D granular input with the same contact parameters, LAMMPS is run serially (one MPI
 rank, no ``-sf`` suffix, ``OMP_NUM_THREADS=1``) when ``lmp`` or ``lmp_serial`` is on PATH, and
 our kernel is timed on the identical assembly for the same number of steps in the same process
-run. The ratio printed is ours / LAMMPS particle-steps per second; a JSON result is written.
+run, before and after each LAMMPS run. The ratio printed is ours / LAMMPS particle-steps per
+second (medians of the repeats, and of the best runs); a JSON result is written.
 
 Parameter mapping (SI, slab of thickness ``t``; ``Material.contact_params``)
 ---------------------------------------------------------------------------
@@ -168,7 +169,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=kernel.DEFAULT_N)
     ap.add_argument("--steps", type=int, default=2000)
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--style", choices=["hooke-history", "granular", "both"], default="both")
     ap.add_argument("--out", default=str(Path(__file__).with_name("results") / "lammps_compare.json"))
     ap.add_argument("--keep", default=None, help="keep the LAMMPS input and log in this folder")
@@ -203,11 +204,13 @@ def main(argv=None) -> int:
             # time ours again right after, so that both sides see the same machine state
             ours2 = kernel.time_steps(kernel.reference_state(n=args.n), args.steps, args.repeat)
             ours_rate = sim.n * args.steps / statistics.median(ours + ours2)
+            best = min(ours + ours2) / min(loops)
             result[style] = {"lammps_seconds": loops, "lammps_particle_steps_per_s": rate,
                              "ours_seconds_after": ours2, "ours_particle_steps_per_s": ours_rate,
-                             "ratio_ours_over_lammps": ours_rate / rate, "mapping": mapping}
+                             "ratio_ours_over_lammps": ours_rate / rate,
+                             "ratio_ours_over_lammps_best_of_runs": 1.0 / best, "mapping": mapping}
             print(f"LAMMPS {style:13s}: {rate / 1e6:.2f} M particle-steps/s -> ratio ours / LAMMPS = "
-                  f"{ours_rate / rate:.2f}")
+                  f"{ours_rate / rate:.2f} (medians; best runs {1.0 / best:.2f})")
         result["ratio_ours_over_lammps"] = result[styles[0]]["ratio_ours_over_lammps"]
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
