@@ -94,8 +94,15 @@ def prepare(n: int = DEFAULT_N, seed: int = 0, p_s: float = DEFAULT_P_S, stress:
 
 
 def reference_state(n: int = DEFAULT_N, seed: int = 0, p_s: float = DEFAULT_P_S, stress: float = DEFAULT_STRESS,
-                    speed: float = DEFAULT_SPEED, cache: bool = True, verbose: bool = False):
-    """The reference scene as a fresh ``Simulation`` (walls fixed), from the cache when present."""
+                    speed: float = DEFAULT_SPEED, cache: bool = True, verbose: bool = False,
+                    threads: int | None = None):
+    """The reference scene as a fresh ``Simulation`` (walls fixed), from the cache when present.
+
+    ``threads`` is passed to ``Simulation`` when it takes a thread count (a parallel step
+    kernel); otherwise the serial kernel runs.
+    """
+    import inspect
+
     from dem_lab.core import Material, Simulation
     from dem_lab.core.state import ContactTable
 
@@ -113,8 +120,9 @@ def reference_state(n: int = DEFAULT_N, seed: int = 0, p_s: float = DEFAULT_P_S,
             os.replace(tmp, path)
     contacts = ContactTable.from_arrays(len(d["radius"]), {k: d[k] for k in (
         "pair_i", "pair_j", "pair_fs", "pair_fn", "pair_ft", "wall_fs", "wall_fn", "wall_ft")})
+    extra = {"threads": threads} if threads and "threads" in inspect.signature(Simulation).parameters else {}
     return Simulation(d["pos"], d["radius"], d["wall_pos"], material=Material(), dt=DT, p_s=p_s,
-                      vel=d["vel"], omega=d["omega"], contacts=contacts)
+                      vel=d["vel"], omega=d["omega"], contacts=contacts, **extra)
 
 
 def state_bytes(sim) -> int:
@@ -175,8 +183,12 @@ def run(n: int = DEFAULT_N, steps: int = 2000, threads: int | None = None, repea
     if threads:
         numba.set_num_threads(int(threads))
     t0 = time.perf_counter()
-    sim = reference_state(n, seed, p_s, stress, verbose=verbose)
+    sim = reference_state(n, seed, p_s, stress, verbose=verbose, threads=threads)
     prep_s = time.perf_counter() - t0
+    parallel = getattr(sim, "threads", None) is not None
+    t0 = time.perf_counter()
+    sim.run(1)  # the first call of the kernel this scene uses (a compile for a parallel kernel)
+    first_scene_s = time.perf_counter() - t0
     rebuilds0 = sim.rebuilds
     times = time_steps(sim, steps, repeat)
     seconds = statistics.median(times)
@@ -187,9 +199,10 @@ def run(n: int = DEFAULT_N, steps: int = 2000, threads: int | None = None, repea
                  f"compressed until a held p >= {stress / 1e3:g} kPa, then walls fixed",
         "particles": int(sim.n), "steps": int(steps), "seconds": seconds,
         "particle_steps_per_s": sim.n * steps / seconds,
-        # the step kernel (integrator.run_steps) is serial: one thread does the work
-        "threads": 1, "numba_threads": int(numba.get_num_threads()), "kernel_parallel": False,
-        "repeats_seconds": times, "compile_seconds": compile_s,
+        # the serial step kernel (integrator.run_steps) runs on one thread whatever Numba's setting
+        "threads": int(threads) if parallel else 1, "numba_threads": int(numba.get_num_threads()),
+        "kernel_parallel": parallel, "repeats_seconds": times, "compile_seconds": compile_s,
+        "first_call_in_scene_seconds": first_scene_s,
         "prepare_seconds": prep_s, "dt_s": sim.dt, "p_s_N": p_s,
         "mean_wall_stress_kPa": float(np.mean(wall_stresses(sim))) / 1e3,
         "contacts": n_contacts, "coordination": 2.0 * n_contacts / sim.n,
@@ -209,7 +222,8 @@ def add_arguments(p) -> None:
     p.add_argument("--n", type=int, default=DEFAULT_N, help="number of discs (default: the paper's 5443)")
     p.add_argument("--steps", type=int, default=2000, help="timed steps per repeat (default 2000)")
     p.add_argument("--threads", type=int, default=None,
-                   help="Numba thread count to set (the step kernel itself is serial; reported as threads = 1)")
+                   help="threads: Numba's thread count, and the parallel step kernel's when Simulation has one "
+                        "(otherwise the serial kernel runs and threads = 1 is reported)")
     p.add_argument("--repeat", type=int, default=3, help="timed repeats; the median is reported")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--p-s", type=float, default=DEFAULT_P_S, help="adhesive force per contact (N), default 5")
