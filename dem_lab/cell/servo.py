@@ -9,7 +9,9 @@ the specimen's stiffness instead of the wall contacts'): every ``servo_interval`
 of a stress-controlled axis gets the inward speed
 
     u = dF / (K * servo_interval * dt + C),     dF = (sigma* - sigma) L_w t,
-    v = gain * u + v_I,     v_I <- v_I + integral_gain * u    (PI control, anti-windup at the cap)
+    v = gain * u + v_I,     v_I <- v_I + integral_gain * u    (PI control, anti-windup at the cap;
+                                                             v_I halves when u changes sign)
+    v_wall <- 0.5 v + 0.5 v_wall                              (smoothing, as Yade's stressDamping)
     K = 2 E L_w t / L_a,     C = eta'_N t max(1, n_w),
 
 ``K`` the force change per unit inward displacement of one wall of a specimen of modulus ``E``,
@@ -38,6 +40,7 @@ import numpy as np
 from ..core.walls import BOTTOM, LEFT, RIGHT, TOP
 
 P_REF_FLOOR = 1e3  # Pa: the rate cap never assumes less than 1 kPa of confinement
+SMOOTHING = 0.5  # weight of the new command in the applied wall speed (the rest: the old speed)
 
 
 def wall_stresses(wall_load, wall_pos, thickness):
@@ -66,6 +69,9 @@ def servo_speed(sigma_target, sigma, wall_length, axis_length, thickness, modulu
     d_force = (sigma_target - sigma) * wall_length * thickness
     stiffness = 2.0 * modulus * wall_length * thickness / axis_length
     u = d_force / (stiffness * interval_time + wall_damping)
+    if u * v_integral < 0.0:
+        # the error has changed sign: unwind the integral fast instead of overshooting
+        v_integral *= 0.5
     v_integral = float(np.clip(v_integral + integral_gain * u, -v_max, v_max))
     return float(np.clip(gain * u + v_integral, -v_max, v_max)), v_integral
 

@@ -308,7 +308,7 @@ class TriaxialCell:
             ds["state_" + name] = (("particle", "wall"), state[name])
         for name in ("pair_i", "pair_j", "pair_fs", "pair_fn", "pair_ft"):
             ds["state_" + name] = ("pair", state[name])
-        for name in ("wall_pos", "wall_vel", "wall_load", "wall_shear"):
+        for name in ("wall_pos", "wall_vel", "wall_load", "wall_shear", "wall_load_mean"):
             ds["state_" + name] = ("wall", getattr(sim, name).copy())
         ds["state_wall_contacts"] = ("wall", sim.wall_contacts.copy())
         for v in ds.data_vars:
@@ -347,7 +347,7 @@ class TriaxialCell:
         sim.pos_ref[:] = ds["state_pos_ref"].values
         sim.force[:] = ds["state_force"].values
         sim.torque[:] = ds["state_torque"].values
-        for name in ("wall_vel", "wall_load", "wall_shear"):
+        for name in ("wall_vel", "wall_load", "wall_shear", "wall_load_mean"):
             getattr(sim, name)[:] = ds["state_" + name].values
         sim.wall_contacts[:] = ds["state_wall_contacts"].values
         sim._needs_build = st["needs_build"]
@@ -436,7 +436,7 @@ class TriaxialCell:
                    unit="strain" if progress_total else "step")
         try:
             while True:
-                s1, s3 = self._wall_stresses_kpa()
+                s1, s3 = self._elastic_wall_stresses_kpa()
                 if sim.step_count > steps0 and stop():
                     break
                 if sim.step_count - steps0 >= f.max_stage_steps:
@@ -489,17 +489,25 @@ class TriaxialCell:
         v3, self._v_int[0] = servo.servo_speed(
             s3_target * 1e3, s3 * 1e3, height, width, t, modulus, c_w * max(1, min(nc[LEFT], nc[RIGHT])),
             f.servo_gain, interval_time, lateral_cap * width / 2, self._v_int[0], f.servo_integral_gain)
+        # smoothing (Yade's stressDamping): half the new command, half the old speed; it removes the
+        # alternating mode that the wall dashpots feed back into the force
+        if axial_rate is not None:
+            # feed-forward: an isochoric specimen would extend laterally at the axial rate; the
+            # servo then corrects only for dilatancy and the path
+            v3 -= axial_rate * width / 2
+        v3 = servo.SMOOTHING * v3 + (1.0 - servo.SMOOTHING) * sim.wall_vel[LEFT]
         servo.set_axis_speed(sim.wall_vel, 0, v3)
         if axial_rate is None:
             v1, self._v_int[1] = servo.servo_speed(
                 s1_target * 1e3, s1 * 1e3, width, height, t, modulus, c_w * max(1, min(nc[BOTTOM], nc[TOP])),
                 f.servo_gain, interval_time, rate_cap * height / 2, self._v_int[1], f.servo_integral_gain)
+            v1 = servo.SMOOTHING * v1 + (1.0 - servo.SMOOTHING) * sim.wall_vel[BOTTOM]
         else:
             v1 = axial_rate * height / 2
         servo.set_axis_speed(sim.wall_vel, 1, v1)
 
     def _at_equilibrium(self) -> bool:
-        s1, s3 = self._wall_stresses_kpa()
+        s1, s3 = self._elastic_wall_stresses_kpa()
         tol = self.fidelity.stress_tol
         if abs(s1 - self.target["sigma1"]) > tol * self.target["sigma1"]:
             return False
@@ -512,11 +520,27 @@ class TriaxialCell:
         # equals the wall stress exactly at rest, while platen friction (end restraint) makes the
         # mean lateral stress differ from the lateral walls' even at rest.
         c1, _ = self._contact_stresses_kpa()
-        return abs(c1 - s1) <= tol * self.target["sigma1"]
+        return abs(c1 - self._wall_stresses_kpa(instantaneous=True)[0]) <= tol * self.target["sigma1"]
 
     # -- measurements ---------------------------------------------------------------------
-    def _wall_stresses_kpa(self):
-        s1, s3 = servo.wall_stresses(self.sim.wall_load, self.sim.wall_pos, self.material.thickness)
+    def _elastic_wall_stresses_kpa(self):
+        """``(sigma1, sigma3)`` (kPa) from the wall contact springs alone, ``sum k'_N delta``.
+
+        The servo reads this: a disc hitting a wall gives a dashpot force spike (``eta' v`` is
+        ~100x the force a kPa-level stress puts on a disc) that would make the wall retreat;
+        at rest the dashpot forces vanish and this equals the wall stress.
+        """
+        sim = self.sim
+        overlap = sim.radius[:, None] - WALL_SIDE * (sim.pos[:, WALL_AXIS] - sim.wall_pos)
+        load = self.material.kn_pw * self.material.thickness * np.sum(np.maximum(overlap, 0.0), axis=0)
+        s1, s3 = servo.wall_stresses(load, sim.wall_pos, self.material.thickness)
+        return s1 / 1e3, s3 / 1e3
+
+    def _wall_stresses_kpa(self, instantaneous: bool = False):
+        """``(sigma1, sigma3)`` (kPa) from the wall loads averaged over the last servo interval
+        (or of the last step, to compare with the contact stress of that step)."""
+        load = self.sim.wall_load if instantaneous else self.sim.wall_load_mean
+        s1, s3 = servo.wall_stresses(load, self.sim.wall_pos, self.material.thickness)
         return s1 / 1e3, s3 / 1e3
 
     def _network(self):
