@@ -204,6 +204,18 @@ def test_bad_input_is_refused_with_the_value_named(specimen, call, match):
         call(cell)
 
 
+def test_cell_refuses_a_dt_unstable_for_dense_specimens(specimen):
+    """The single-contact limit is not safe for a contact network: the cell refuses dt above
+    network_dt_fraction x critical and accepts the paper's 2e-7 s (0.309 x critical)."""
+    from dem_lab.cell.triaxial import network_dt_fraction
+
+    make_cell(specimen, dt=2e-7)
+    with pytest.raises(ValueError, match=r"dt = .* unstable for a dense specimen"):
+        make_cell(specimen, dt_fraction=network_dt_fraction(0.0) * 1.05)
+    with pytest.raises(ValueError, match="local_damping = 0.3"):
+        make_cell(specimen, dt_fraction=0.3, local_damping=0.3)
+
+
 def test_stress_ratio_below_one_and_unknown_path_refused(specimen):
     cell = make_cell(specimen)
     cell.compress(p=20)

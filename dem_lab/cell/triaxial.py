@@ -81,6 +81,25 @@ def _no_steps(method, cell, kwargs):
     yield  # a generator that runs the stage at the first next() and asks for no steps
 
 
+def network_dt_fraction(local_damping: float) -> float:
+    """Largest safe ``dt`` of a dense specimen as a fraction of the single-contact critical step.
+
+    Measured on a jammed 800-disc pack at Table I (docs/benchmarks.md): stable up to 0.36-0.39 at
+    coordination 3.3-3.7 without local damping, 0.34 / 0.31 / 0.29 / 0.25 with alpha = 0.1 / 0.2 /
+    0.3 / 0.5. This line stays ~10 % below those points: 0.33 at alpha = 0, 0.255 at 0.3.
+    """
+    return 0.33 - 0.25 * local_damping
+
+
+def _check_network_dt(sim: Simulation) -> None:
+    limit = network_dt_fraction(sim.local_damping) * sim.dt_critical
+    if sim.dt > limit:
+        raise ValueError(
+            f"dt = {sim.dt:.4g} s is unstable for a dense specimen: need dt <= {limit:.4g} s "
+            f"({network_dt_fraction(sim.local_damping):.3g} x the single-contact critical step "
+            f"{sim.dt_critical:.4g} s at local_damping = {sim.local_damping:g})")
+
+
 def _check_stress(name: str, value: float) -> float:
     if value is None or not math.isfinite(value) or value <= 0.0:
         raise ValueError(f"{name} = {value!r} kPa: a net stress must be finite and > 0")
@@ -116,6 +135,7 @@ class TriaxialCell:
             _sim = Simulation(specimen.pos, specimen.radius, specimen.wall_pos, self.material, dt=1e-12,
                               local_damping=f.local_damping, mass_scale=f.mass_scale)
             _sim.dt = f.dt if f.dt is not None else f.dt_fraction * _sim.dt_critical
+            _check_network_dt(_sim)
         self.sim = _sim
         w = np.asarray(specimen.wall_pos, dtype=float)
         self.width0 = float(w[RIGHT] - w[LEFT])
