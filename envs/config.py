@@ -1,0 +1,146 @@
+"""Keywords of the wetting-path environment, validated once at construction.
+
+Every number has its unit in the name or the comment: net stresses and suction in kPa, strains
+dimensionless (compression positive), forces in N. The DEM fidelity knobs (specimen size ``n``,
+equilibrium tolerances, DEM step cap per env step) build the cell's
+:class:`~dem_lab.cell.Fidelity` from :data:`FAST`, a loosened ``Fidelity.quick()``
+(docs/benchmarks.md, "Environment", says what it costs).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass, field, replace
+
+from ..cell import Fidelity
+
+#: Default numerics of the env: ``Fidelity.quick()`` with a 5 % stress tolerance, a 2 % unbalanced
+#: force ratio and walls allowed to strain up to inertial number 5e-3. No local damping: it lets a
+#: metastable (bonded) structure re-stabilise and suppresses the collapse the env is about.
+FAST = Fidelity.quick(stress_tol=0.05, unbalanced_tol=0.02, inertial_number=5e-3, record_interval=20_000)
+
+ACTION_MODES = ("sigma", "pq")
+RESET_OPTIONS = ("sigma1", "sigma3", "p", "suction", "n", "specimen_seed")
+N_RANGE = (20, 5443)  # discs: a specimen this small is mostly boundary; the paper's size is the cap
+
+
+def _finite(name, value, lo=-math.inf, hi=math.inf, lo_open=False):
+    ok = isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
+    ok = ok and (value > lo if lo_open else value >= lo) and value <= hi
+    if not ok:
+        bound = f"({lo:g}, {hi:g}]" if lo_open else f"[{lo:g}, {hi:g}]"
+        raise ValueError(f"{name} = {value!r}: must be a finite number in {bound}")
+    return float(value)
+
+
+def _count(name, value, lo, hi):
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not lo <= value <= hi:
+        raise ValueError(f"{name} = {value!r}: must be an integer in [{lo}, {hi}]")
+    return int(value)
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """All keywords of ``WettingPathEnv`` (see its docstring for the meaning of each)."""
+
+    task: str = "min_collapse"
+    action_mode: str = "sigma"
+    n: int = 150                              # discs per specimen
+    specimen_seeds: tuple = (0, 1, 5, 6, 7)   # library seeds drawn from at reset
+    initial_sigma1: float = 20.0              # kPa
+    initial_sigma3: float = 20.0              # kPa
+    initial_suction: float = 147.0            # kPa (the Kaolin tests' suction, P_s ~ 5 N; seed section 4.1)
+    max_dsigma: float = 25.0                  # kPa per step: d sigma1, d sigma3 (or d p, d q)
+    max_dsuction: float = 30.0                # kPa per step
+    stress_min: float = 5.0                   # kPa, commanded net stresses are kept in [stress_min, stress_max]
+    stress_max: float = 400.0                 # kPa
+    suction_max: float = 300.0                # kPa
+    suction_zero_tol: float = 1.0             # kPa: a commanded suction below this is full wetting (s = 0)
+    failure_ratio: float = 3.0                # principal stress ratio at which the specimen has failed
+    strain_limit: float = 0.15                # |eps1| or |eps3| beyond which the test is stopped
+    stress_tol: float | None = None           # relative; None: FAST's 0.05
+    unbalanced_tol: float | None = None       # None: FAST's 0.02
+    max_dem_steps: int = 50_000               # DEM steps per env step (the cell's stage cap)
+    reset_max_dem_steps: int = 300_000        # DEM step cap of the stages that build the initial state
+    fidelity: Fidelity | None = None          # base numerics (default FAST); the knobs above override it
+    goal_sigma1: float | None = None          # kPa; None: the task's default
+    goal_sigma3: float | None = None          # kPa
+    goal_e: float | None = None               # void ratio (target_void_ratio only)
+    goal_tol: float = 0.05                    # relative stress tolerance of "at the goal stress"
+    e_tol: float = 0.002                      # void ratio tolerance of target_void_ratio
+    render_px: tuple = field(default=(240, 400))  # (width, height) of rgb_array frames
+
+    def __post_init__(self):
+        if self.action_mode not in ACTION_MODES:
+            raise ValueError(f"action_mode = {self.action_mode!r}: must be one of {ACTION_MODES}")
+        _count("n", self.n, *N_RANGE)
+        seeds = tuple(self.specimen_seeds) if isinstance(self.specimen_seeds, (tuple, list)) else None
+        if not seeds or any(isinstance(s, bool) or not isinstance(s, numbers.Integral) or s < 0 for s in seeds):
+            raise ValueError(f"specimen_seeds = {self.specimen_seeds!r}: must be a non-empty sequence of integers >= 0")
+        object.__setattr__(self, "specimen_seeds", tuple(int(s) for s in seeds))
+        _finite("stress_min", self.stress_min, 0.0, 1e4, lo_open=True)
+        _finite("stress_max", self.stress_max, self.stress_min, 1e4, lo_open=True)
+        for name in ("initial_sigma1", "initial_sigma3"):
+            _finite(name, getattr(self, name), self.stress_min, self.stress_max)
+        _finite("suction_max", self.suction_max, 0.0, 1e4, lo_open=True)
+        _finite("initial_suction", self.initial_suction, 0.0, self.suction_max)
+        _finite("max_dsigma", self.max_dsigma, 0.0, self.stress_max, lo_open=True)
+        _finite("max_dsuction", self.max_dsuction, 0.0, self.suction_max, lo_open=True)
+        _finite("suction_zero_tol", self.suction_zero_tol, 0.0, self.suction_max)
+        _finite("failure_ratio", self.failure_ratio, 1.0, 100.0, lo_open=True)
+        _finite("strain_limit", self.strain_limit, 0.0, 0.5, lo_open=True)
+        _count("max_dem_steps", self.max_dem_steps, 1, 10**9)
+        _count("reset_max_dem_steps", self.reset_max_dem_steps, 1, 10**9)
+        if self.stress_tol is not None:
+            _finite("stress_tol", self.stress_tol, 0.0, 1.0, lo_open=True)
+        if self.unbalanced_tol is not None:
+            _finite("unbalanced_tol", self.unbalanced_tol, 0.0, 10.0, lo_open=True)
+        if self.fidelity is not None and not isinstance(self.fidelity, Fidelity):
+            raise ValueError(f"fidelity = {self.fidelity!r}: must be a dem_lab.Fidelity or None")
+        _finite("goal_tol", self.goal_tol, 0.0, 1.0, lo_open=True)
+        _finite("e_tol", self.e_tol, 0.0, 1.0, lo_open=True)
+        px = self.render_px
+        if len(px) != 2 or any(isinstance(v, bool) or not isinstance(v, numbers.Integral) or not 16 <= v <= 4096
+                               for v in px):
+            raise ValueError(f"render_px = {self.render_px!r}: must be (width, height) in pixels, each in [16, 4096]")
+        object.__setattr__(self, "render_px", tuple(int(v) for v in self.render_px))
+
+    def cell_fidelity(self, reset: bool = False) -> Fidelity:
+        """The cell's numerics: the base preset with this env's tolerances and step cap."""
+        changes = {"max_stage_steps": self.reset_max_dem_steps if reset else self.max_dem_steps}
+        if self.stress_tol is not None:
+            changes["stress_tol"] = self.stress_tol
+        if self.unbalanced_tol is not None:
+            changes["unbalanced_tol"] = self.unbalanced_tol
+        return replace(self.fidelity or FAST, **changes)
+
+    def initial_state(self, options: dict | None) -> dict:
+        """The starting stress, suction and specimen size of one reset (options override keywords)."""
+        opts = dict(options or {})
+        unknown = sorted(set(opts) - set(RESET_OPTIONS))
+        if unknown:
+            raise ValueError(f"reset options {unknown}: unknown; allowed are {RESET_OPTIONS}")
+        if "p" in opts and ("sigma1" in opts or "sigma3" in opts):
+            raise ValueError(f"reset options p = {opts['p']!r} and sigma1/sigma3: give one or the other")
+        if "p" in opts:
+            opts["sigma1"] = opts["sigma3"] = opts.pop("p")
+        state = {
+            "sigma1": _finite("reset option sigma1 (kPa)", opts.get("sigma1", self.initial_sigma1),
+                              self.stress_min, self.stress_max),
+            "sigma3": _finite("reset option sigma3 (kPa)", opts.get("sigma3", self.initial_sigma3),
+                              self.stress_min, self.stress_max),
+            "suction": _finite("reset option suction (kPa)", opts.get("suction", self.initial_suction),
+                               0.0, self.suction_max),
+            "n": _count("reset option n", opts.get("n", self.n), *N_RANGE),
+        }
+        ratio = max(state["sigma1"] / state["sigma3"], state["sigma3"] / state["sigma1"])
+        if ratio >= self.failure_ratio:
+            raise ValueError(f"reset options sigma1 = {state['sigma1']:g}, sigma3 = {state['sigma3']:g} kPa: stress "
+                             f"ratio {ratio:.3g} is at or beyond failure_ratio = {self.failure_ratio:g}")
+        if "specimen_seed" in opts:
+            seed = opts["specimen_seed"]
+            if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+                raise ValueError(f"reset option specimen_seed = {seed!r}: must be an integer >= 0")
+            state["specimen_seed"] = int(seed)
+        return state
