@@ -12,3 +12,5 @@ from .specimen import Specimen  # noqa: E402
 
 __all__ = ["Fidelity", "Material", "Simulation", "SimulationError", "Specimen", "StageError", "SuctionModel",
            "TriaxialCell", "__version__"]
+
+from . import envs as _envs  # noqa: E402,F401  registers Gymnasium ids
