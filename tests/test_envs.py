@@ -1,0 +1,279 @@
+"""The Gymnasium env ``dem_lab/WettingPath-v0`` on tiny specimens (80 discs, small step caps)."""
+
+from __future__ import annotations
+
+import pickle
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from dem_lab.envs import episode as episode_mod
+from dem_lab.envs.baselines import ScriptedPolicy
+from dem_lab.envs.wetting_path import WettingPathEnv
+from gymnasium.utils.env_checker import check_env
+
+import dem_lab
+from dem_lab.core import SimulationError
+
+ENV_ID = "dem_lab/WettingPath-v0"
+TINY = {"n": 80, "specimen_seeds": (0, 1), "max_dem_steps": 20_000, "max_episode_steps": 20}
+
+
+def make(**kw):
+    return gym.make(ENV_ID, **{**TINY, **kw})
+
+
+def random_action(rng):
+    """Random increments biased towards loading (so that most steps run the DEM)."""
+    return (rng.uniform(-1, 1, 3) * [0.5, 0.5, 1.0] + [0.3, 0.3, 0.0]).astype(np.float32)
+
+
+def rollout(env, seed, n_steps=20, action_seed=123):
+    """``n_steps`` seeded random actions with resets; returns everything the env gave back."""
+    rng = np.random.default_rng(action_seed)
+    out = [env.reset(seed=seed)[0]]
+    for _ in range(n_steps):
+        obs, r, te, tr, info = env.step(random_action(rng))
+        out += [obs, r, te, tr, info.get("dem_steps", 0)]
+        if te or tr:
+            out.append(env.reset()[0])
+    return out
+
+
+def assert_same(a, b):
+    assert len(a) == len(b)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+# -- registration -------------------------------------------------------------------------------
+def test_registered_on_import_dem_lab():
+    assert dem_lab.envs.WETTING_PATH_ID in gym.registry
+    spec = gym.spec(ENV_ID)
+    assert spec.entry_point == "dem_lab.envs.wetting_path:WettingPathEnv"
+    assert spec.vector_entry_point == "dem_lab.envs.vector:WettingPathVectorEnv"
+    env = make()
+    assert isinstance(env.unwrapped, WettingPathEnv)
+
+
+def test_registered_in_a_fresh_process_and_import_stays_light():
+    """``gym.make("dem_lab:dem_lab/WettingPath-v0")`` imports dem_lab itself; ``import dem_lab``
+    alone loads neither the env modules nor matplotlib."""
+    code = (
+        "import sys, gymnasium as gym\n"
+        "import dem_lab\n"
+        "assert 'dem_lab.envs.wetting_path' not in sys.modules and 'matplotlib' not in sys.modules\n"
+        "env = gym.make('dem_lab:dem_lab/WettingPath-v0', n=80, specimen_seeds=(0,))\n"
+        "obs, _ = env.reset(seed=0)\n"
+        "print(type(env.unwrapped).__name__, obs.shape)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split()[0] == "WettingPathEnv"
+    code2 = "import gymnasium as gym\nenv = gym.make('dem_lab:dem_lab/WettingPath-v0')\nprint(env.spec.id)\n"
+    out2 = subprocess.run([sys.executable, "-c", code2], capture_output=True, text=True, timeout=120)
+    assert out2.returncode == 0, out2.stderr
+    assert out2.stdout.strip() == ENV_ID
+
+
+# -- API checkers ---------------------------------------------------------------------------------
+def test_gymnasium_check_env_passes_without_warnings():
+    env = make(render_mode="rgb_array")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped)
+    assert [str(w.message) for w in caught] == []
+
+
+@pytest.mark.parametrize("action_mode", ["sigma", "pq"])
+def test_stable_baselines3_check_env_passes(action_mode):
+    sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    env = make(action_mode=action_mode, task="target_void_ratio").unwrapped
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sb3_checker.check_env(env, warn=True)
+    assert [str(w.message) for w in caught] == []
+
+
+# -- actions and observations -------------------------------------------------------------------------
+def test_out_of_space_actions_are_clipped_and_reported_never_wrapped():
+    a = make(max_dsigma=5.0)
+    b = make(max_dsigma=5.0)
+    a.reset(seed=0)
+    b.reset(seed=0)
+    _, _, _, _, info_a = a.step(np.array([7.0, -3.0, np.nan], dtype=np.float32))
+    _, _, _, _, info_b = b.step(np.array([1.0, -1.0, 0.0], dtype=np.float32))
+    assert info_a["action_clipped"] is True and info_b["action_clipped"] is False
+    assert info_a["sigma1_target"] == info_b["sigma1_target"] == 25.0  # 20 kPa + 1 x 5 kPa, not wrapped
+    assert info_a["sigma3_target"] == info_b["sigma3_target"] == 15.0
+    assert info_a["suction"] == 147.0
+    np.testing.assert_array_equal(a.unwrapped.cell.sim.pos, b.unwrapped.cell.sim.pos)
+
+
+def test_pq_actions_move_mean_and_deviator_stress():
+    env = make(action_mode="pq", max_dsigma=20.0)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([0.5, 0.5, -1.0], dtype=np.float32))
+    assert info["sigma1_target"] == pytest.approx(20.0 + 10.0 + 5.0)
+    assert info["sigma3_target"] == pytest.approx(20.0 + 10.0 - 5.0)
+    assert info["suction"] == pytest.approx(147.0 - 30.0)
+
+
+def test_observations_are_finite_float32_and_in_bounds():
+    env = make()
+    for i, x in enumerate(rollout(env, seed=3, n_steps=12)):
+        if isinstance(x, np.ndarray):
+            assert x.dtype == np.float32 and np.isfinite(x).all(), i
+            assert env.observation_space.contains(x), i
+    names = env.unwrapped.observation_names
+    assert len(names) == env.observation_space.shape[0] == 33
+    assert names[:10] == ("eps1", "eps3", "epsv", "e", "sigma1", "sigma3", "sigma1_target", "sigma3_target",
+                          "suction", "P_s")
+
+
+def test_nan_in_a_record_is_replaced_and_reported(monkeypatch):
+    env = make()
+    env.reset(seed=0)
+    real = episode_mod.last_record
+
+    def poisoned(cell):
+        rec = dict(real(cell))
+        rec["e"] = float("nan")
+        rec["sigma1"] = float("inf")
+        return rec
+
+    monkeypatch.setattr(episode_mod, "last_record", poisoned)
+    obs, reward, _, _, info = env.step(np.zeros(3, dtype=np.float32))
+    assert np.isfinite(obs).all() and np.isfinite(reward)
+    assert info["nan_replaced"] is True and info["nan_fields"] == "e,sigma1"
+
+
+# -- episode ends ------------------------------------------------------------------------------------
+def test_stage_error_ends_the_episode_with_info_error():
+    """A step cap the servo cannot meet makes the cell raise StageError: terminated, not raised."""
+    env = make(max_dem_steps=40)
+    env.reset(seed=0)
+    obs, reward, terminated, truncated, info = env.step(np.array([1.0, 1.0, 0.0], dtype=np.float32))
+    assert terminated is True and truncated is False
+    assert info["error"].startswith("StageError") and "did not reach its target" in info["error"]
+    assert info["failure"] == "cell error" and reward < -0.5
+    assert np.isfinite(obs).all()
+
+
+def test_dem_blow_up_ends_the_episode_with_info_error(monkeypatch):
+    env = make()
+    env.reset(seed=0)
+    sim = env.unwrapped.cell.sim
+
+    def blow_up(n_steps):
+        raise SimulationError("non-finite state of disc 3 (test)", sim.step_count, 3)
+
+    monkeypatch.setattr(sim, "run", blow_up)
+    _, _, terminated, _, info = env.step(np.array([0.2, 0.2, 0.0], dtype=np.float32))
+    assert terminated is True and "non-finite state of disc 3" in info["error"]
+
+
+def test_commanded_failure_ratio_is_refused_by_the_interlock():
+    env = make(failure_ratio=2.0, max_dsigma=25.0, goal_sigma1=100.0, goal_sigma3=100.0)
+    env.reset(seed=0)
+    steps_before = env.unwrapped.cell.sim.step_count
+    _, reward, terminated, _, info = env.step(np.array([1.0, 0.0, 0.0], dtype=np.float32))  # 45 / 20 kPa
+    assert terminated is True and info["failure"] == "stress ratio (commanded)"
+    assert env.unwrapped.cell.sim.step_count == steps_before and reward < -0.5
+
+
+def test_truncation_at_the_step_budget():
+    env = make(max_episode_steps=2)
+    env.reset(seed=0)
+    flags = [env.step(np.zeros(3, dtype=np.float32))[2:4] for _ in range(2)]
+    assert flags == [(False, False), (False, True)]
+
+
+@pytest.mark.parametrize("task", ["min_collapse", "target_void_ratio"])
+def test_scripted_path_reaches_the_goal(task):
+    kw = {"goal_e": 0.2615, "e_tol": 0.003} if task == "target_void_ratio" else {}
+    env = make(task=task, **kw)
+    policy = ScriptedPolicy(env)
+    obs, _ = env.reset(seed=0)
+    total = 0.0
+    for _ in range(20):
+        obs, r, te, tr, info = env.step(policy(obs))
+        total += r
+        if te or tr:
+            break
+    assert te and info["is_success"] and "failure" not in info
+    assert total > 1.0
+    if task == "min_collapse":
+        assert info["suction"] == 0.0 and info["collapse_strain"] >= 0.0
+
+
+# -- bad input -------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("kw, match", [
+    ({"task": "max_collapse"}, "task = 'max_collapse'"),
+    ({"action_mode": "xy"}, "action_mode = 'xy'"),
+    ({"n": 5}, "n = 5"),
+    ({"goal_sigma1": 1e5}, "goal_sigma1 = 100000"),
+    ({"goal_sigma1": 350.0, "goal_sigma3": 100.0}, "stress ratio 3.5"),
+    ({"task": "target_void_ratio", "goal_e": 0.05}, "goal_e = 0.05"),
+    ({"goal_e": 0.2}, "goal_e = 0.2"),
+    ({"max_dsigma": -1.0}, "max_dsigma = -1.0"),
+    ({"specimen_seeds": ()}, "specimen_seeds = ()"),
+    ({"render_mode": "human"}, "render_mode = 'human'"),
+])
+def test_bad_construction_values_are_named(kw, match):
+    with pytest.raises(ValueError, match=match.replace("(", r"\(").replace(")", r"\)")):
+        WettingPathEnv(**{**{k: v for k, v in TINY.items() if k != "max_episode_steps"}, **kw})
+
+
+@pytest.mark.parametrize("options, match", [
+    ({"suction": -5.0}, "suction"),
+    ({"sigma1": 1e6}, "sigma1"),
+    ({"p": 50.0, "sigma1": 60.0}, "p = 50.0"),
+    ({"sigma1": 100.0, "sigma3": 10.0}, "stress ratio 10"),
+    ({"temperature": 20}, "temperature"),
+    ({"specimen_seed": -1}, "specimen_seed = -1"),
+])
+def test_bad_reset_options_are_named(options, match):
+    env = make()
+    with pytest.raises(ValueError, match=match):
+        env.reset(seed=0, options=options)
+
+
+def test_reset_options_set_the_initial_state():
+    env = make()
+    _, info = env.reset(seed=0, options={"sigma1": 40.0, "sigma3": 30.0, "suction": 60.0, "specimen_seed": 1})
+    assert (info["sigma1_target"], info["sigma3_target"], info["suction"], info["specimen_seed"]) == (40, 30, 60, 1)
+    ds = env.unwrapped.cell.results
+    assert float(ds.suction[-1]) == 60.0 and abs(float(ds.sigma1[-1]) - 40.0) < 0.05 * 40.0
+
+
+# -- pickling, determinism, rendering ------------------------------------------------------------------------
+def test_pickled_env_continues_identically():
+    env = make()
+    rng = np.random.default_rng(5)
+    env.reset(seed=2)
+    for _ in range(3):
+        assert not any(env.step(rng.uniform(0.1, 0.4, 3).astype(np.float32))[2:4])
+    clone = pickle.loads(pickle.dumps(env))
+    for _ in range(3):
+        a = rng.uniform(-0.2, 0.4, 3).astype(np.float32) * np.float32([1, 1, -1])
+        assert_same(env.step(a)[:4], clone.step(a)[:4])
+
+
+def test_same_seed_same_20_step_rollout():
+    a, b = rollout(make(), seed=11), rollout(make(), seed=11)
+    assert_same(a, b)
+    assert sum(x for x in a if isinstance(x, int) and not isinstance(x, bool)) > 1000  # DEM steps ran
+
+
+def test_rgb_array_render_draws_the_specimen():
+    env = make(render_mode="rgb_array", render_px=(120, 200))
+    env.reset(seed=0)
+    env.step(np.array([0.5, 0.5, -0.5], dtype=np.float32))
+    frame = env.render()
+    assert frame.shape == (200, 120, 3) and frame.dtype == np.uint8
+    assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 10  # discs, chains, walls, background
+    assert (frame < 250).any(axis=-1).mean() > 0.2
