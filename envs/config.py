@@ -16,8 +16,9 @@ from dataclasses import dataclass, field, replace
 from ..cell import Fidelity
 
 #: Default numerics of the env: ``Fidelity.quick()`` with a 5 % stress tolerance, a 2 % unbalanced
-#: force ratio and walls allowed to strain up to inertial number 5e-3. No local damping: it lets a
-#: metastable (bonded) structure re-stabilise and suppresses the collapse the env is about.
+#: force ratio and walls allowed to strain up to inertial number 5e-3. No local damping (the seed's
+#: contact dashpots only): Cundall damping changes how far a collapsing structure falls
+#: (docs/envs.md).
 FAST = Fidelity.quick(stress_tol=0.05, unbalanced_tol=0.02, inertial_number=5e-3, record_interval=20_000)
 
 ACTION_MODES = ("sigma", "pq")

@@ -32,6 +32,7 @@ from .tasks import FAILURE_PENALTY, StepState
 CELL_ERRORS = (StageError, SimulationError, ValueError, ArithmeticError)
 _INITIAL: OrderedDict = OrderedDict()
 _INITIAL_CACHE_SIZE = 64
+_POOLS_CHECKED: set = set()
 
 
 def _specimen(n: int, seed: int) -> Specimen:
@@ -40,6 +41,15 @@ def _specimen(n: int, seed: int) -> Specimen:
     except RuntimeError as exc:
         raise ValueError(f"specimen seed {seed} with n = {n}: the specimen library cannot generate it ({exc}); "
                          "choose other specimen_seeds") from exc
+
+
+def check_pool(n: int, seeds) -> None:
+    """Make sure every specimen of the pool exists (once per process), so that a bad seed is named at
+    the first reset and never surfaces inside a vector env's autoreset."""
+    if (n, tuple(seeds)) not in _POOLS_CHECKED:
+        for seed in seeds:
+            _specimen(n, seed)
+        _POOLS_CHECKED.add((n, tuple(seeds)))
 
 
 def initial_cell(config, n: int, seed: int, sigma1: float, sigma3: float, suction: float) -> TriaxialCell:
@@ -94,6 +104,7 @@ class SpecimenEpisode:
         cfg = self.config
         init = cfg.initial_state(options)
         seeds = cfg.specimen_seeds
+        check_pool(init["n"], seeds)
         seed = init["specimen_seed"] if "specimen_seed" in init else seeds[int(rng.integers(len(seeds)))]
         self.cell = initial_cell(cfg, init["n"], seed, init["sigma1"], init["sigma3"], init["suction"])
         self.steps = 0

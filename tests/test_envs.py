@@ -242,6 +242,12 @@ def test_bad_reset_options_are_named(options, match):
         env.reset(seed=0, options=options)
 
 
+def test_a_specimen_the_library_cannot_generate_is_named_at_the_first_reset():
+    env = make(n=60, specimen_seeds=(3, 0))  # 60 discs, seed 0: the relaxation does not converge
+    with pytest.raises(ValueError, match="specimen seed 0 with n = 60"):
+        env.reset(seed=0)
+
+
 def test_reset_options_set_the_initial_state():
     env = make()
     _, info = env.reset(seed=0, options={"sigma1": 40.0, "sigma3": 30.0, "suction": 60.0, "specimen_seed": 1})
