@@ -1,0 +1,262 @@
+"""A test programme: a TOML file of tests, each an ordered list of cell stages (docs/programmes.md).
+
+A programme scripts the virtual cell as a technician scripts a suction-controlled triaxial cell
+(seed section 3.2): the same specimen recipe, material and numerics for every test, then per
+test ``set_adhesion`` / ``set_suction``, ``compress``, ``hold``, ``wet``, ``shear``. Two scales
+share one file: ``quick`` (a few hundred discs, ``Fidelity.quick()``) and ``paper`` (5443 discs,
+``Fidelity.paper()``), selected by ``[scale.quick]`` / ``[scale.paper]`` tables that override the
+base ``[specimen]``, ``[material]``, ``[fidelity]`` and ``[suction_model]`` tables.
+:func:`load_programme` checks the whole file (both scales) before anything runs.
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from dem_lab.cell import Fidelity, SuctionModel
+from dem_lab.core import Material
+from dem_lab.specimen import PAPER_E0, PAPER_N
+
+from . import schema
+from .schema import Problems, ProgrammeError
+from .sweep import expand, fmt
+
+#: Built-in specimen size of each scale when no table gives ``n`` (discs).
+SCALE_N = {"quick": 600, "paper": PAPER_N}
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One cell stage: the :class:`~dem_lab.cell.TriaxialCell` method and its keyword arguments
+    in the cell's units (kPa, N, 1, 1/s)."""
+
+    kind: str
+    kwargs: dict
+    label: str
+
+
+@dataclass(frozen=True)
+class TestSpec:
+    """One test after sweep expansion: its stages and the result attrs of docs/results.md."""
+
+    test_id: str
+    seed: int
+    stages: tuple[Stage, ...]
+    attrs: dict                                 # figures, path, initial_P_s, wet_p, wet_stress_ratio
+    sweep: dict = field(default_factory=dict)   # grid point this test comes from
+    table: dict = field(default_factory=dict)   # the test's TOML table (expanded)
+
+
+@dataclass(frozen=True)
+class Programme:
+    """A checked programme at one scale."""
+
+    name: str
+    file: str
+    text: str
+    scale: str
+    specimen: dict          # n (discs), e0 (1), seed (default of the tests)
+    material: Material
+    fidelity: Fidelity
+    suction_model: SuctionModel
+    track_void_ratio: bool
+    tests: tuple[TestSpec, ...]
+
+    def test(self, test_id: str) -> TestSpec:
+        for t in self.tests:
+            if t.test_id == test_id:
+                return t
+        raise KeyError(test_id)
+
+    def task(self, test: TestSpec, out) -> dict:
+        """Everything a worker needs to run ``test`` into directory ``out`` (plain, picklable)."""
+        return {
+            "out": str(out), "test_id": test.test_id, "programme": self.name, "scale": self.scale,
+            "programme_file": Path(self.file).name,
+            "specimen": {"n": self.specimen["n"], "seed": test.seed, "e0": self.specimen["e0"]},
+            "material": {k: getattr(self.material, k) for k in self.material.__dataclass_fields__},
+            "fidelity": {k: getattr(self.fidelity, k) for k in self.fidelity.__dataclass_fields__},
+            "suction_model": {"a": self.suction_model.a, "b": self.suction_model.b},
+            "track_void_ratio": self.track_void_ratio,
+            "stages": [(s.kind, s.kwargs, s.label) for s in test.stages],
+            "attrs": dict(test.attrs), "sweep": dict(test.sweep),
+            "test_json": json.dumps(test.table, sort_keys=False),
+        }
+
+
+def load_programme(path, scale: str = "quick") -> Programme:
+    """Read and check a programme file; raises :class:`ProgrammeError` naming file, key and value."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ProgrammeError(path, [f"cannot read the programme file ({exc.strerror})"]) from exc
+    return parse_programme(text, str(path), scale)
+
+
+def parse_programme(text: str, file: str = "<programme>", scale: str = "quick") -> Programme:
+    """Check ``text`` (TOML) at both scales and build the programme at ``scale``."""
+    if scale not in schema.SCALES:
+        raise ProgrammeError(file, [f"scale = {scale!r}: must be one of {', '.join(schema.SCALES)}"])
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ProgrammeError(file, [f"not valid TOML: {exc}"]) from exc
+    problems = Problems()
+    for key, value in doc.items():
+        if key not in schema.TOP_KEYS:
+            problems.add(key, value, f"unknown top-level key (allowed: {', '.join(schema.TOP_KEYS)})")
+    head = schema.check_table(doc.get("programme", {}), schema.PROGRAMME_KEYS, "programme", problems,
+                              "the [programme] table")
+    base = {name: schema.check_table(doc.get(name, {}), keys, name, problems, f"the [{name}] table")
+            for name, keys in schema.SCALE_TABLES.items()}
+    scales = {}
+    raw_scales = doc.get("scale", {})
+    if not isinstance(raw_scales, dict):
+        problems.add("scale", raw_scales, "must be a table of [scale.quick] / [scale.paper] tables")
+        raw_scales = {}
+    for name, table in raw_scales.items():
+        if name not in schema.SCALES:
+            problems.add(f"scale.{name}", table, f"unknown scale (allowed: {', '.join(schema.SCALES)})")
+            continue
+        if not isinstance(table, dict):
+            problems.add(f"scale.{name}", table, "must be a table")
+            continue
+        for sub, value in table.items():
+            if sub not in schema.SCALE_TABLES:
+                problems.add(f"scale.{name}.{sub}", value,
+                             f"unknown key for a scale (allowed: {', '.join(schema.SCALE_TABLES)})")
+        scales[name] = {sub: schema.check_table(table.get(sub, {}), keys, f"scale.{name}.{sub}", problems,
+                                                f"the [scale.{name}.{sub}] table")
+                        for sub, keys in schema.SCALE_TABLES.items()}
+    settings = {s: _settings(s, base, scales.get(s, {}), problems) for s in schema.SCALES}
+    tests = _tests(doc, settings[scale]["specimen"]["seed"], problems)
+    if problems:
+        raise ProgrammeError(file, list(dict.fromkeys(problems)))
+    name = head.get("name") or Path(file).stem
+    return Programme(name=name, file=file, text=text, scale=scale, tests=tuple(tests), **settings[scale])
+
+
+def _settings(scale: str, base: dict, over: dict, problems: Problems) -> dict:
+    """Merge base tables with the scale's tables (scale wins) and build Material, Fidelity, model."""
+    merged = {k: {**base[k], **over.get(k, {})} for k in schema.SCALE_TABLES}
+    sp = merged["specimen"]
+    specimen = {"n": sp.get("n", SCALE_N[scale]), "seed": sp.get("seed", 0), "e0": sp.get("e0", PAPER_E0)}
+    where = {k: f"scale.{scale}.{k}" if over.get(k) else k for k in schema.SCALE_TABLES}
+    mat = {schema.MATERIAL_KEYS[k].field: v for k, v in merged["material"].items()}
+    material = fidelity = model = None
+    try:
+        material = Material(**mat)
+    except ValueError as exc:
+        problems.add(where["material"], merged["material"], str(exc))
+    fid = merged["fidelity"]
+    preset = fid.get("preset", scale)
+    kw = {schema.FIDELITY_KEYS[k].field: v for k, v in fid.items() if k != "preset"}
+    try:
+        fidelity = getattr(Fidelity, preset)(**kw)
+    except ValueError as exc:
+        problems.add(where["fidelity"], fid, str(exc))
+    sm = merged["suction_model"]
+    try:
+        model = SuctionModel(sm.get("a", SuctionModel.a), sm.get("b_per_kPa", SuctionModel.b))
+    except ValueError as exc:
+        problems.add(where["suction_model"], sm, str(exc))
+    return {"specimen": specimen, "material": material, "fidelity": fidelity, "suction_model": model,
+            "track_void_ratio": bool(sm.get("track_void_ratio", False))}
+
+
+def _tests(doc: dict, default_seed: int, problems: Problems) -> list[TestSpec]:
+    raw = doc.get("test")
+    if raw is None:
+        problems.missing("test", "a programme needs at least one [[test]]")
+        return []
+    if not isinstance(raw, list) or not raw:
+        problems.add("test", raw, "must be an array of [[test]] tables")
+        return []
+    out, seen = [], {}
+    for i, t in enumerate(raw):
+        if not isinstance(t, dict):
+            problems.add(f"test[{i}]", t, "must be a [[test]] table")
+            continue
+        for where, test, point in expand(t, f"test[{i}]", problems):
+            spec = _test(test, where, point, default_seed, problems)
+            if spec is None:
+                continue
+            if spec.test_id in seen:
+                problems.add(f"{where}.id", spec.test_id, f"duplicate test id (also {seen[spec.test_id]})")
+            seen[spec.test_id] = where
+            out.append(spec)
+    return out
+
+
+def _test(test: dict, where: str, point: dict, default_seed: int, problems: Problems) -> TestSpec | None:
+    n = len(problems)
+    top = schema.check_table(test, schema.TEST_KEYS, where, problems, "a test", skip=schema.TEST_SPECIAL)
+    tid = top.get("id")
+    if tid is not None and not schema.ID_RE.match(tid):
+        problems.add(f"{where}.id", tid, "a test id is a file name: letters, digits and _ . + - only")
+    raw_stages = test.get("stages")
+    if raw_stages is None:
+        problems.missing(f"{where}.stages", "a test needs a list of stages")
+        return None
+    if not isinstance(raw_stages, list) or not raw_stages:
+        problems.add(f"{where}.stages", raw_stages, "must be a non-empty list of stage tables")
+        return None
+    stages = [schema.check_stage(s, f"{where}.stages[{k}]", problems) for k, s in enumerate(raw_stages)]
+    if len(problems) > n:
+        return None
+    attrs = schema.check_sequence(stages, top, where, problems)
+    if len(problems) > n:
+        return None
+    attrs["figures"] = top["figures"]
+    if "description" in top:
+        attrs["description"] = top["description"]
+    return TestSpec(test_id=tid, seed=top.get("seed", default_seed), stages=tuple(_cell_stages(stages)),
+                    attrs=attrs, sweep=point, table=test)
+
+
+def _cell_stages(stages: list[dict]) -> list[Stage]:
+    """Programme stages -> cell stages (a compress list or ``via_kPa`` gives one stage per stress)."""
+    out, p_now = [], 0.0
+    for st in stages:
+        kind = st["stage"]
+        if kind == "set_adhesion":
+            out.append(Stage(kind, {"p_s": st["P_s_N"]}, f"set_adhesion P_s = {fmt(st['P_s_N'])} N"))
+        elif kind == "set_suction":
+            out.append(Stage(kind, {"suction": st["suction_kPa"]}, f"set_suction s = {fmt(st['suction_kPa'])} kPa"))
+        elif kind == "compress":
+            targets = st["p_kPa"] if isinstance(st["p_kPa"], list) else [st["p_kPa"]]
+            for p in targets:
+                lo, hi = sorted((p_now, p))
+                via = sorted((v for v in st.get("via_kPa", []) if lo < v < hi), reverse=p < p_now)
+                for v in via + [p]:
+                    out.append(Stage(kind, {"p": v}, f"compress p = {fmt(v)} kPa"))
+                p_now = p
+        elif kind == "load":
+            s1, s3 = st["sigma1_kPa"], st["sigma3_kPa"]
+            out.append(Stage(kind, {"sigma1": s1, "sigma3": s3}, f"load sigma1 = {fmt(s1)}, sigma3 = {fmt(s3)} kPa"))
+            p_now = 0.5 * (s1 + s3)
+        elif kind == "hold":
+            kw = {"stress_ratio": st["stress_ratio"], "path": st["path"]}
+            kw.update({c: st[k] for k, c in (("p_kPa", "p"), ("sigma3_kPa", "sigma3")) if k in st})
+            out.append(Stage(kind, kw, f"hold ratio {fmt(st['stress_ratio'])} ({st['path']})"))
+        elif kind == "wet":
+            kw = {"increments": st["increments"]} if "increments" in st else {}
+            rate = st.get("rate_N_per_s", st.get("rate_kPa_per_s"))
+            if rate is not None:
+                kw["rate"] = rate
+            out.append(Stage(kind, kw, "wet" + (f" in {st['increments']} increments" if "increments" in st else "")))
+        elif kind == "shear":
+            kw = {"path": st["path"], "axial_strain": st["axial_strain"]}
+            kw.update({c: st[k] for k, c in (("p_kPa", "p"), ("sigma3_kPa", "sigma3"),
+                                             ("strain_rate_per_s", "strain_rate")) if k in st})
+            out.append(Stage(kind, kw, f"shear {st['path']} +{fmt(st['axial_strain'])}"))
+    return out
+
+
+def validate_file(path) -> dict[str, Programme]:
+    """Check a programme file at every scale; returns ``{scale: Programme}``."""
+    return {s: load_programme(path, s) for s in schema.SCALES}

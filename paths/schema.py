@@ -1,0 +1,336 @@
+"""The schema of a test programme file (TOML), checked before anything runs (docs/programmes.md).
+
+Every dimensional key names its unit (``p_kPa``, ``P_s_N``, ``suction_kPa``, ``dt_s``); keys
+without a unit suffix are dimensionless (``stress_ratio``, ``axial_strain``) or counts. A
+problem is reported as ``FILE: KEY.PATH = VALUE: reason``; all problems of a file are collected
+into one :class:`ProgrammeError`.
+
+The stage keys map to the :class:`~dem_lab.cell.TriaxialCell` stages of seed section 3.2:
+``set_adhesion`` (``P_s``, N, Eq. 5), ``set_suction`` (kPa, Eq. 4 inverted), ``compress``,
+``load``, ``hold``, ``wet`` and ``shear``.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+
+PATHS = ("constant_p", "constant_sigma3")
+TEST_PATHS = ("isotropic",) + PATHS
+SCALES = ("quick", "paper")
+PRESETS = ("quick", "paper")
+ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
+
+
+class ProgrammeError(ValueError):
+    """A malformed programme: every problem found, each naming the file, the key path and the value."""
+
+    def __init__(self, file, problems: list[str]):
+        self.file = str(file)
+        self.problems = list(problems)
+        super().__init__("\n".join(f"{self.file}: {p}" for p in self.problems))
+
+
+class Problems(list):
+    """Problems found so far (strings ``KEY.PATH = VALUE: reason``)."""
+
+    def add(self, where: str, value, reason: str) -> None:
+        self.append(f"{where} = {_show(value)}: {reason}")
+
+    def missing(self, where: str, reason: str) -> None:
+        self.append(f"{where} is missing: {reason}")
+
+
+def _show(value) -> str:
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {_show(v)}" for k, v in value.items()) + "}"
+    if isinstance(value, float):
+        return repr(value)
+    return repr(value) if isinstance(value, str) else str(value).lower() if isinstance(value, bool) else str(value)
+
+
+@dataclass(frozen=True)
+class Key:
+    """One allowed key: its type, unit (the key's suffix), whether required, its range."""
+
+    type: str                 # number, int, str, bool, numbers, number|numbers
+    unit: str = ""            # unit of the value, e.g. "kPa"; "" for strings and counts
+    suffix: str = ""          # unit suffix of the key name, e.g. "kPa" in p_kPa
+    required: bool = False
+    check: str = ""           # ">0", ">=0", ">=1", "(0,0.5)", "(0.15,2)", "[0,1)", "<=4"
+    choices: tuple = ()
+    field: str = ""           # target field name (material and fidelity keys)
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _in_range(v: float, check: str) -> bool:
+    if not math.isfinite(v):
+        return False
+    if not check:
+        return True
+    if check[0] in "([":
+        lo, hi = (float(x) for x in check[1:-1].split(","))
+        ok_lo = v >= lo if check[0] == "[" else v > lo
+        ok_hi = v <= hi if check[-1] == "]" else v < hi
+        return ok_lo and ok_hi
+    op, x = re.match(r"(>=|<=|>|<)(.*)", check).groups()
+    x = float(x)
+    return {">": v > x, ">=": v >= x, "<": v < x, "<=": v <= x}[op]
+
+
+def _range_text(check: str, unit: str) -> str:
+    u = f" {unit}" if unit and unit != "1" else ""
+    if check[0] in "([":
+        return f"must be in {check}{u}"
+    op, x = re.match(r"(>=|<=|>|<)(.*)", check).groups()
+    return f"must be finite and {op} {x}{u}"
+
+
+def check_value(key: Key, value, where: str, problems: Problems):
+    """Type and range of one value; returns it (floats as float) or None after adding a problem."""
+    t = key.type
+    if t == "str":
+        if not isinstance(value, str):
+            return problems.add(where, value, "must be a string")
+        if key.choices and value not in key.choices:
+            return problems.add(where, value, f"must be one of {', '.join(key.choices)}")
+        return value
+    if t == "bool":
+        return value if isinstance(value, bool) else problems.add(where, value, "must be true or false")
+    if t == "int":
+        if not isinstance(value, int) or isinstance(value, bool):
+            return problems.add(where, value, "must be an integer")
+        if key.check and not _in_range(value, key.check):
+            return problems.add(where, value, _range_text(key.check, key.unit))
+        return value
+    if t == "numbers" or (t == "number|numbers" and isinstance(value, list)):
+        if not isinstance(value, list) or not value:
+            return problems.add(where, value, f"must be a non-empty list of numbers ({key.unit})")
+        out = [check_value(Key("number", key.unit, check=key.check), v, f"{where}[{i}]", problems)
+               for i, v in enumerate(value)]
+        return None if any(v is None for v in out) else out
+    if not _is_number(value):
+        kind = "a number or a list of numbers" if t == "number|numbers" else "a number"
+        return problems.add(where, value, f"must be {kind}" + (f" (in {key.unit})" if key.unit else ""))
+    if key.check and not _in_range(float(value), key.check):
+        return problems.add(where, value, _range_text(key.check, key.unit))
+    return float(value)
+
+
+def check_table(table, keys: dict[str, Key], where: str, problems: Problems, what: str,
+                skip: tuple = ()) -> dict:
+    """Check a TOML table against ``keys``; returns the valid entries (unknown keys reported)."""
+    if not isinstance(table, dict):
+        problems.add(where, table, f"must be a table ({what})")
+        return {}
+    out = {}
+    for name, value in table.items():
+        path = f"{where}.{name}" if where else name
+        if name in skip:
+            continue
+        if name not in keys:
+            problems.add(path, value, unknown_key_reason(name, keys, what))
+            continue
+        v = check_value(keys[name], value, path, problems)
+        if v is not None:
+            out[name] = v
+    for name, key in keys.items():
+        if key.required and name not in table:
+            unit = f" (in {key.unit})" if key.unit and key.unit != "1" else ""
+            problems.missing(f"{where}.{name}" if where else name, f"required for {what}{unit}")
+    return out
+
+
+def unknown_key_reason(name: str, keys: dict[str, Key], what: str) -> str:
+    """'unknown key' with a hint when the name is an allowed key with the wrong (or no) unit."""
+    for k, key in keys.items():
+        if key.suffix:
+            base = k[: -len(key.suffix) - 1]
+            if name == base or (name.startswith(base + "_") and name != k):
+                return f"wrong or missing unit in the key name for {what}: write {k} (value in {key.unit})"
+    return f"unknown key for {what} (allowed: {', '.join(keys)})"
+
+
+# ----------------------------------------------------------------------------- tables of keys
+def _num(unit, suffix="", required=False, check="", field=""):
+    return Key("number", unit, suffix, required, check, field=field)
+
+
+PROGRAMME_KEYS = {"name": Key("str"), "description": Key("str")}
+SPECIMEN_KEYS = {
+    "n": Key("int", "discs", check=">=2"),
+    "seed": Key("int", check=">=0"),
+    "e0": _num("1", check="(0.15,2)"),
+}
+# Material fields (dem_lab.core.Material, seed Table I, values per unit out-of-plane length)
+_MATERIAL_UNITS = {"kn": ("N/m/m", "N_per_m2"), "ks": ("N/m/m", "N_per_m2"),
+                   "etan": ("N s/m/m", "Ns_per_m2"), "etas": ("N s/m/m", "Ns_per_m2")}
+MATERIAL_KEYS = {}
+for _kind, (_unit, _suffix) in _MATERIAL_UNITS.items():
+    for _side in ("pp", "pw"):
+        MATERIAL_KEYS[f"{_kind}_{_side}_{_suffix}"] = _num(_unit, _suffix, check=">=0", field=f"{_kind}_{_side}")
+for _f in ("phi_pp_deg", "phi_pw_deg", "phi_lateral_deg"):
+    MATERIAL_KEYS[_f] = _num("deg", "deg", check="[0,90)", field=_f)
+MATERIAL_KEYS["density_kg_per_m3"] = _num("kg/m^3", "kg_per_m3", check=">0", field="density")
+MATERIAL_KEYS["thickness_m"] = _num("m", "m", check=">0", field="thickness")
+
+SUCTION_KEYS = {
+    "a": _num("1", check=">0"),
+    "b_per_kPa": _num("1/kPa", "per_kPa", check=">=0"),
+    "track_void_ratio": Key("bool"),
+}
+# Fidelity fields (dem_lab.cell.Fidelity); preset quick() or paper(), the rest overrides
+FIDELITY_KEYS = {
+    "preset": Key("str", choices=PRESETS),
+    "dt_s": _num("s", "s", check=">0", field="dt"),
+    "dt_fraction": _num("1", check="(0,1]", field="dt_fraction"),
+    "local_damping": _num("1", check="[0,1)", field="local_damping"),
+    "mass_scale": _num("1", check=">0", field="mass_scale"),
+    "inertial_number": _num("1", check=">0", field="inertial_number"),
+    "stress_tol": _num("1", check="(0,1)", field="stress_tol"),
+    "unbalanced_tol": _num("1", check=">0", field="unbalanced_tol"),
+    "servo_gain": _num("1", check="(0,4]", field="servo_gain"),
+    "servo_integral_gain": _num("1", check="[0,1]", field="servo_integral_gain"),
+    "servo_interval_steps": Key("int", "steps", "steps", check=">=1", field="servo_interval"),
+    "record_interval_steps": Key("int", "steps", "steps", check=">=1", field="record_interval"),
+    "max_stage_steps": Key("int", "steps", check=">=1", field="max_stage_steps"),
+    "wet_increments": Key("int", check=">=1", field="wet_increments"),
+    "n_angle_bins": Key("int", check=">=2", field="n_angle_bins"),
+}
+SCALE_TABLES = {"specimen": SPECIMEN_KEYS, "material": MATERIAL_KEYS, "fidelity": FIDELITY_KEYS,
+                "suction_model": SUCTION_KEYS}
+TOP_KEYS = ("programme", *SCALE_TABLES, "scale", "test")
+
+TEST_KEYS = {
+    "id": Key("str", required=True),
+    "figures": Key("str", required=True),
+    "description": Key("str"),
+    "seed": Key("int", check=">=0"),
+    "path": Key("str", choices=TEST_PATHS),
+    "initial_P_s_N": _num("N", "N", check=">=0"),
+    "wet_p_kPa": _num("kPa", "kPa", check=">0"),
+    "wet_stress_ratio": _num("1", check=">=1"),
+}
+TEST_SPECIAL = ("sweep", "stages")
+
+STAGE_KEYS = {
+    "set_adhesion": {"P_s_N": _num("N", "N", True, ">=0")},
+    "set_suction": {"suction_kPa": _num("kPa", "kPa", True, ">=0")},
+    "compress": {"p_kPa": Key("number|numbers", "kPa", "kPa", True, ">0"),
+                 "via_kPa": Key("numbers", "kPa", "kPa", False, ">0")},
+    "load": {"sigma1_kPa": _num("kPa", "kPa", True, ">0"), "sigma3_kPa": _num("kPa", "kPa", True, ">0")},
+    "hold": {"stress_ratio": _num("1", "", True, ">=1"), "path": Key("str", required=True, choices=PATHS),
+             "p_kPa": _num("kPa", "kPa", False, ">0"), "sigma3_kPa": _num("kPa", "kPa", False, ">0")},
+    "wet": {"increments": Key("int", check=">=1"), "rate_N_per_s": _num("N/s", "N_per_s", False, ">0"),
+            "rate_kPa_per_s": _num("kPa/s", "kPa_per_s", False, ">0")},
+    "shear": {"path": Key("str", required=True, choices=PATHS), "axial_strain": _num("1", "", True, "(0,0.5)"),
+              "p_kPa": _num("kPa", "kPa", False, ">0"), "sigma3_kPa": _num("kPa", "kPa", False, ">0"),
+              "strain_rate_per_s": _num("1/s", "per_s", False, ">0")},
+}
+
+
+def check_stage(stage, where: str, problems: Problems) -> dict | None:
+    """One ``{stage = KIND, ...}`` table -> ``{"stage": KIND, key: value, ...}`` or None."""
+    if not isinstance(stage, dict):
+        problems.add(where, stage, "a stage must be a table like {stage = \"compress\", p_kPa = 98}")
+        return None
+    kind = stage.get("stage")
+    if kind is None:
+        problems.missing(f"{where}.stage", f"the stage kind, one of {', '.join(STAGE_KEYS)}")
+        return None
+    if kind not in STAGE_KEYS:
+        problems.add(f"{where}.stage", kind, f"unknown stage (allowed: {', '.join(STAGE_KEYS)})")
+        return None
+    n = len(problems)
+    out = check_table(stage, STAGE_KEYS[kind], where, problems, f"a '{kind}' stage", skip=("stage",))
+    return {"stage": kind, **out} if len(problems) == n else None
+
+
+def check_sequence(stages: list[dict], test: dict, where: str, problems: Problems) -> dict:
+    """Check the stage order as the cell will see it; infer the result attrs (docs/results.md).
+
+    Returns ``path``, ``initial_P_s`` (N, None when set by suction at run time), ``wet_p`` (kPa)
+    and ``wet_stress_ratio`` (1) of the first wetting (None when only known at run time).
+    """
+    mode, bond, target = None, 0.0, None       # target: (sigma1, sigma3) kPa, "unknown" after shear
+    initial, paths, first_wet = None, [], None
+    for i, st in enumerate(stages):
+        at, kind = f"{where}.stages[{i}]", st["stage"]
+        if kind in ("set_adhesion", "set_suction"):
+            value = st.get("P_s_N", st.get("suction_kPa"))
+            if mode is None:
+                initial = value if kind == "set_adhesion" else None
+            mode, bond = ("adhesion" if kind == "set_adhesion" else "suction"), value
+            continue
+        if kind == "compress":
+            p = st["p_kPa"][-1] if isinstance(st["p_kPa"], list) else st["p_kPa"]
+            target = (p, p)
+            continue
+        if kind == "load":
+            target = (st["sigma1_kPa"], st["sigma3_kPa"])
+            continue
+        if target is None:
+            problems.add(f"{at}.stage", kind, "needs a stress state first: put a compress (or load) stage before it")
+            continue
+        if kind in ("hold", "shear"):
+            paths.append(st["path"])
+            other = "sigma3_kPa" if st["path"] == "constant_p" else "p_kPa"
+            if other in st:
+                problems.add(f"{at}.{other}", st[other], f"does not apply on path {st['path']}")
+        if kind == "hold":
+            r, known = st["stress_ratio"], target != "unknown"
+            if st["path"] == "constant_p":
+                p = st.get("p_kPa", 0.5 * (target[0] + target[1]) if known else None)
+                target = "unknown" if p is None else (2 * p * r / (1 + r), 2 * p / (1 + r))
+            else:
+                s3 = st.get("sigma3_kPa", target[1] if known else None)
+                target = "unknown" if s3 is None else (r * s3, s3)
+        elif kind == "shear":
+            target = "unknown"
+        elif kind == "wet":
+            if bond <= 0.0:
+                problems.add(f"{at}.stage", kind, "nothing to release: set a positive P_s_N (set_adhesion) or "
+                             "suction_kPa (set_suction) before wetting")
+            rate = [k for k in ("rate_N_per_s", "rate_kPa_per_s") if k in st]
+            if rate and "increments" in st:
+                problems.add(f"{at}.{rate[0]}", st[rate[0]], "give either increments or a rate, not both")
+            want = {"adhesion": "rate_N_per_s", "suction": "rate_kPa_per_s"}.get(mode)
+            for k in rate:
+                if k != want:
+                    problems.add(f"{at}.{k}", st[k], f"wrong unit for the release rate in {mode} mode: write {want}")
+            if first_wet is None:
+                first_wet = target
+            bond = 0.0
+    path = test.get("path")
+    if path is None:
+        if len(set(paths)) > 1:
+            problems.add(f"{where}.stages", "...", "the stages use both stress paths: state the test's path")
+        path = paths[0] if paths else "isotropic"
+    attrs = {"path": path, "initial_P_s": initial if mode else 0.0, "wet_p": None, "wet_stress_ratio": None}
+    if first_wet not in (None, "unknown"):
+        if path == "isotropic":
+            attrs["wet_p"] = 0.5 * (first_wet[0] + first_wet[1])
+        else:
+            attrs["wet_stress_ratio"] = first_wet[0] / first_wet[1]
+    for key, name, unit in (("initial_P_s_N", "initial_P_s", "N"), ("wet_p_kPa", "wet_p", "kPa"),
+                            ("wet_stress_ratio", "wet_stress_ratio", "")):
+        if key not in test:
+            continue
+        stated, inferred = test[key], attrs[name]
+        if key == "initial_P_s_N" and mode == "suction":
+            problems.add(f"{where}.{key}", stated, "the test sets suction: its initial P_s is measured by the run")
+        elif name.startswith("wet") and first_wet is None:
+            problems.add(f"{where}.{key}", stated, "the test has no wet stage")
+        elif key == "wet_p_kPa" and path != "isotropic":
+            problems.add(f"{where}.{key}", stated, f"a {path} test states wet_stress_ratio, not wet_p_kPa")
+        elif key == "wet_stress_ratio" and path == "isotropic":
+            problems.add(f"{where}.{key}", stated, "an isotropic test states wet_p_kPa, not wet_stress_ratio")
+        elif inferred is not None and not math.isclose(stated, inferred, rel_tol=1e-9, abs_tol=1e-12):
+            problems.add(f"{where}.{key}", stated, f"the stages give {inferred:g} {unit}".rstrip())
+        else:
+            attrs[name] = stated
+    return attrs
