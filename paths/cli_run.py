@@ -1,0 +1,115 @@
+"""Run a test programme (TOML): one netCDF result per test, a manifest, optionally the report.
+
+``dem-lab run PROGRAMME [--out DIR] [--scale quick|paper] [--workers N] [--dask ADDRESS] [--report]``
+
+PROGRAMME is a file, or the name of a shipped programme (``quick``, ``fig6a``, ``fig6b_7``,
+``fig8``, ``fig9``, ``fig10``). The whole file is checked (both scales) before anything runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .schema import SCALES
+
+HERE = Path(__file__).resolve().parent
+
+
+def shipped() -> dict[str, Path]:
+    """Programme files shipped with dem-lab: ``quick`` and ``programmes/*.toml``, by name."""
+    files = {"quick": HERE / "quick.toml"}
+    files.update({f.stem: f for f in sorted((HERE / "programmes").glob("*.toml"))})
+    return files
+
+
+def resolve(name: str) -> Path:
+    p = Path(name)
+    if p.exists() or p.suffix == ".toml" or name not in shipped():
+        return p
+    return shipped()[name]
+
+
+def add_common(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--workers", type=int, default=1, metavar="N",
+                        help="tests run in parallel on a local process pool (default 1: in this process)")
+    parser.add_argument("--dask", metavar="ADDRESS", default=None,
+                        help="run the tests on a Dask distributed scheduler at ADDRESS ('local': a LocalCluster "
+                             "of --workers processes); needs dem-lab[cluster] and DIR on a shared file system")
+    parser.add_argument("--report", action="store_true", help="write the comparison report (dem-lab report DIR)")
+    parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                        help="progress bars (default: when stderr is a terminal)")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("programme", metavar="PROGRAMME", help="programme file (TOML, docs/programmes.md) or "
+                        f"shipped name ({', '.join(shipped())})")
+    parser.add_argument("--out", metavar="DIR", default=None, help="output directory (default runs/NAME-SCALE)")
+    parser.add_argument("--scale", choices=SCALES, default="quick",
+                        help="quick: a few hundred discs, Fidelity.quick(); paper: 5443 discs, Fidelity.paper()")
+    parser.add_argument("--check", action="store_true", help="only check the file (both scales) and list its tests")
+    add_common(parser)
+
+
+def finish(manifest, args) -> int:
+    """Summary line, the report if asked, exit code (1 if a test failed or is not done)."""
+    status = [t["status"] for t in manifest.tests.values()]
+    counts = {s: status.count(s) for s in ("done", "failed", "pending", "running") if status.count(s)}
+    print(f"{manifest.directory}: " + ", ".join(f"{n} {s}" for s, n in counts.items()), file=sys.stderr)
+    for tid, t in manifest.tests.items():
+        if t["status"] == "failed":
+            print(f"  failed {tid}: {t.get('error', '')}", file=sys.stderr)
+    if args.report:
+        from dem_lab.reports import build_report
+        print(build_report(manifest.directory))
+    return 0 if counts.get("done", 0) == len(status) else 1
+
+
+def _check_workers(args) -> str | None:
+    if args.workers < 1:
+        return f"--workers {args.workers}: must be >= 1"
+    if args.dask is not None:
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            return "--dask needs Dask distributed: pip install 'dem-lab[cluster]'"
+    return None
+
+
+def main(args: argparse.Namespace) -> int:
+    from .programme import load_programme, validate_file
+    from .runner import run_programme
+    from .schema import ProgrammeError
+
+    path = resolve(args.programme)
+    try:
+        progs = validate_file(path)
+    except ProgrammeError as exc:
+        print(f"dem-lab run: the programme is not valid:\n{exc}", file=sys.stderr)
+        return 2
+    prog = progs[args.scale]
+    if args.check:
+        for s, p in progs.items():
+            print(f"{path}: scale {s}: {len(p.tests)} tests, {p.specimen['n']} discs, "
+                  f"{sum(len(t.stages) for t in p.tests)} stages")
+        for t in prog.tests:
+            print(f"  {t.test_id}: figures {t.attrs['figures']}, {t.attrs['path']}, "
+                  + " -> ".join(s.label for s in t.stages))
+        return 0
+    problem = _check_workers(args)
+    if problem:
+        print(f"dem-lab run: {problem}", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else Path("runs") / f"{prog.name}-{args.scale}"
+    try:
+        manifest = run_programme(load_programme(path, args.scale), out, args.workers, args.dask, args.progress,
+                                 command=" ".join(sys.argv))
+    except FileExistsError as exc:
+        print(f"dem-lab run: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"dem-lab run: interrupted; finished tests are in {out}; continue with: dem-lab resume {out}",
+              file=sys.stderr)
+        raise
+    return finish(manifest, args)

@@ -1,0 +1,427 @@
+"""Run a programme's tests: serially, on a local process pool, or on a Dask cluster.
+
+Each test is independent (its own specimen from the library, its own cell) and is a pure
+function of its task, so the three ways of running give identical result files. A test
+checkpoints through ``TriaxialCell(autosave=...)`` into ``DIR/checkpoints/<test_id>.nc`` after
+every stage (``set_suction`` / ``set_adhesion`` do not autosave, so the runner saves after them);
+``TriaxialCell.restore`` continues bit-identically, so an interrupted programme resumed with
+``dem-lab resume DIR`` gives the same files as an uninterrupted one. A checkpoint that does not
+end on a closed stage (written by a failing stage) is discarded and the test restarts.
+
+Finished tests are written atomically to ``DIR/<test_id>.nc`` (temporary file, then
+``os.replace``); the manifest (``paths.manifest``) is written by the scheduling process only.
+Ctrl-C or SIGTERM stops the workers, marks the running tests ``pending`` and leaves every
+finished file and checkpoint on disk.
+
+Worker processes load the Numba kernels from the on-disk cache, which the scheduling process
+warms once before the pool starts (DESIGN.md section 4); they ignore SIGINT, the scheduler
+stops them.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import json
+import math
+import multiprocessing as mp
+import os
+import queue as queue_mod
+import signal
+import sys
+import time
+import traceback
+import uuid
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+
+from .manifest import Manifest, now
+from .programme import Programme
+
+CHECKPOINTS = "checkpoints"
+NO_AUTOSAVE = ("set_suction", "set_adhesion")   # stages of TriaxialCell that do not write autosave
+
+
+# ============================================================================ one test (worker side)
+def run_test(task: dict, emit=None) -> dict:
+    """Run (or continue from its checkpoint) one test; returns a summary, never raises for a
+    failing test (``status`` is ``done`` or ``failed`` with the error). ``emit`` receives
+    progress messages ``("start", id, first_stage, n)``, ``("stage", id, k, n, label)``."""
+    emit = emit or (lambda msg: None)
+    tid, stages = task["test_id"], task["stages"]
+    out = Path(task["out"])
+    ckpt = out / CHECKPOINTS / f"{tid}.nc"
+    t0, start, k = time.perf_counter(), 0, 0
+    try:
+        cell, start = _open_cell(task, ckpt)
+        emit(("start", tid, start, len(stages)))
+        for k in range(start, len(stages)):
+            kind, kwargs, label = stages[k]
+            emit(("stage", tid, k, len(stages), label))
+            getattr(cell, kind)(**kwargs)
+            if cell.stage_index != k:
+                raise RuntimeError(f"the cell counted stage {cell.stage_index} where the programme is at stage {k}")
+            if kind in NO_AUTOSAVE:
+                cell.save(ckpt)
+        k = len(stages)
+        ds = cell.results
+        ds.attrs.update(result_attrs(ds, task))
+        write_atomic(ds, out / f"{tid}.nc")
+        ckpt.unlink(missing_ok=True)
+        return {"test_id": tid, "status": "done", "stages_done": k, "resumed_from": start,
+                "seconds": time.perf_counter() - t0, "steps": int(ds["step"].values[-1])}
+    except Exception as exc:  # noqa: BLE001 - a failing test is recorded, the programme goes on
+        return {"test_id": tid, "status": "failed", "stages_done": k, "resumed_from": start,
+                "seconds": time.perf_counter() - t0,
+                "error": f"stage {k} ({stages[k][2] if k < len(stages) else 'writing results'}): "
+                         f"{type(exc).__name__}: {exc}",
+                "traceback": traceback.format_exc(limit=-6)}
+
+
+def _open_cell(task: dict, ckpt: Path):
+    """The test's cell: restored from a checkpoint that closes a stage of this test, else new."""
+    from dem_lab.cell import Fidelity, SuctionModel, TriaxialCell
+    from dem_lab.core import Material
+    from dem_lab.specimen import Specimen
+
+    kinds = [s[0] for s in task["stages"]]
+    if ckpt.exists():
+        try:
+            cell = TriaxialCell.restore(ckpt, autosave=ckpt, progress=False)
+            ds = cell.results
+            last = int(cell.stage_index)
+            closed = ds.sizes["record"] > 0 and int(ds["end_of_stage"].values[-1]) == 1 \
+                and int(ds["stage_index"].values[-1]) == last
+            ran = [str(ds["stage"].values[ds["stage_index"].values == i][0]) for i in range(last + 1)]
+            if closed and last < len(kinds) and ran == kinds[: last + 1]:
+                return cell, last + 1
+        except (OSError, ValueError, KeyError, IndexError):
+            pass
+        ckpt.unlink(missing_ok=True)
+    sp = task["specimen"]
+    spec = Specimen.paper(n=sp["n"], seed=sp["seed"], e0=sp["e0"])
+    sm = task["suction_model"]
+    cell = TriaxialCell(spec, Material(**task["material"]), Fidelity(**task["fidelity"]),
+                        SuctionModel(sm["a"], sm["b"]), task["track_void_ratio"], autosave=ckpt, progress=False)
+    ckpt.parent.mkdir(parents=True, exist_ok=True)
+    return cell, 0
+
+
+def result_attrs(ds, task: dict) -> dict:
+    """The attrs a programme adds to a result file (docs/results.md): test_id, programme, scale,
+    figures, path, initial_P_s (N), wet_p (kPa) or wet_stress_ratio; measured when the programme
+    could not know them (suction mode, wetting after a shear stage)."""
+    a = task["attrs"]
+    stage = ds["stage"].values.astype(str)
+    out = {"test_id": task["test_id"], "programme": task["programme"], "programme_file": task["programme_file"],
+           "scale": task["scale"], "figures": a["figures"], "path": a["path"],
+           "test_json": task["test_json"], "sweep_json": json.dumps(task["sweep"])}
+    if a.get("description"):
+        out["description"] = a["description"]
+    initial = a.get("initial_P_s")
+    if initial is None:
+        bonded = np.flatnonzero(np.isin(stage, NO_AUTOSAVE))
+        initial = float(ds["P_s"].values[bonded[0]]) if bonded.size else 0.0
+    out["initial_P_s"] = float(initial)
+    wet = np.flatnonzero(stage == "wet")
+    if wet.size:
+        before = max(int(wet[0]) - 1, 0)
+        if a["path"] == "isotropic":
+            out["wet_p"] = float(a["wet_p"] if a.get("wet_p") is not None else ds["p"].values[before])
+        else:
+            r = a.get("wet_stress_ratio")
+            out["wet_stress_ratio"] = float(r if r is not None else ds["stress_ratio"].values[before])
+    return out
+
+
+def write_atomic(ds, path: Path) -> None:
+    """netCDF4 file via a temporary file in the same directory and ``os.replace``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    try:
+        ds.to_netcdf(tmp, engine="netcdf4")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def warm_up() -> None:
+    """Compile (or load from the on-disk cache) every kernel the stages use, on an 80-disc cell."""
+    from dem_lab.cell import Fidelity, TriaxialCell
+    from dem_lab.specimen import Specimen
+
+    cell = TriaxialCell(Specimen.generate(n=80, seed=0), fidelity=Fidelity.quick(max_stage_steps=20_000),
+                        progress=False)
+    try:
+        cell.set_suction(50.0)
+        cell.compress(20.0)
+        cell.hold(1.2, "constant_p")
+        cell.wet(increments=1)
+        cell.shear("constant_p", axial_strain=0.001)
+    except Exception:  # noqa: BLE001 - only the compilation matters here
+        pass
+
+
+# ============================================================================ worker entry points
+_QUEUE = None
+
+
+def _init_worker(q) -> None:
+    global _QUEUE
+    _QUEUE = q
+    signal.signal(signal.SIGINT, signal.SIG_IGN)   # the scheduler stops the pool on Ctrl-C
+
+
+def _pool_task(task: dict) -> dict:
+    return run_test(task, _QUEUE.put)
+
+
+def _dask_task(task: dict, queue_name: str) -> dict:
+    try:
+        from distributed import Queue
+        q = Queue(queue_name)
+        emit = q.put
+    except Exception:  # noqa: BLE001 - progress is optional
+        emit = None
+    return run_test(task, emit)
+
+
+# ============================================================================ progress
+class Progress:
+    """tqdm bars: the programme (tests, fractional by stages, with time remaining) and one per
+    running test (stages); without a terminal, one line per finished test."""
+
+    def __init__(self, total: int, done: int, enabled: bool):
+        self.enabled, self.total, self.done = enabled, total, done
+        self.running: dict[str, list] = {}   # id -> [stages_done, n, bar]
+        self.slots: dict[str, int] = {}
+        self.overall = None
+        if enabled:
+            from tqdm.auto import tqdm
+            self._tqdm = tqdm
+            self.overall = tqdm(total=total, initial=done, desc="programme", unit="test", position=0,
+                                bar_format="{l_bar}{bar}| {n:.1f}/{total} tests [{elapsed}<{remaining}]")
+
+    def handle(self, msg) -> None:
+        kind, tid = msg[0], msg[1]
+        if kind == "start":
+            _, _, first, n = msg
+            bar = None
+            if self.enabled:
+                slot = min(set(range(1, len(self.slots) + 2)) - set(self.slots.values()))
+                self.slots[tid] = slot
+                bar = self._tqdm(total=n, initial=first, desc=tid, unit="stage", position=slot, leave=False)
+            self.running[tid] = [first, n, bar]
+        elif kind == "stage" and tid in self.running:
+            _, _, k, n, label = msg
+            entry = self.running[tid]
+            entry[0] = k
+            if entry[2] is not None:
+                entry[2].n = k
+                entry[2].set_postfix_str(label, refresh=True)
+        self._refresh()
+
+    def finish(self, result: dict) -> None:
+        entry = self.running.pop(result["test_id"], None)
+        self.slots.pop(result["test_id"], None)
+        if entry and entry[2] is not None:
+            entry[2].close()
+        self.done += 1
+        line = f"{result['status']:6s} {result['test_id']} ({result.get('seconds', 0):.1f} s)"
+        if result["status"] == "failed":
+            line += f": {result.get('error', '')}"
+        if self.enabled:
+            self.overall.write(line, file=sys.stderr)
+        else:
+            print(f"[{self.done}/{self.total}] {line}", file=sys.stderr, flush=True)
+        self._refresh()
+
+    def _refresh(self) -> None:
+        if self.overall is not None:
+            self.overall.n = self.done + sum(k / max(n, 1) for k, n, _ in self.running.values())
+            self.overall.refresh()
+
+    def close(self) -> None:
+        for _, _, bar in self.running.values():
+            if bar is not None:
+                bar.close()
+        if self.overall is not None:
+            self.overall.close()
+
+
+# ============================================================================ the scheduler
+def run_programme(prog: Programme, out, workers: int = 1, dask=None, progress: bool | None = None,
+                  command: str = "") -> Manifest:
+    """Start ``prog`` in a new output directory ``out`` (refused if it holds a run already)."""
+    out = Path(out)
+    if (out / "manifest.json").exists():
+        raise FileExistsError(f"{out} already holds a programme run (manifest.json); continue it with "
+                              f"'dem-lab resume {out}' or choose another --out")
+    manifest = Manifest.create(out, prog)
+    return execute(manifest, prog, workers, dask, progress, command=command)
+
+
+def resume_programme(out, workers: int = 1, dask=None, progress: bool | None = None, retry_failed: bool = False,
+                     command: str = "") -> Manifest:
+    """Continue the run in ``out``: done tests are skipped, the others continue from their checkpoint."""
+    manifest = Manifest.load(out)
+    return execute(manifest, manifest.programme(), workers, dask, progress, retry_failed, command)
+
+
+def execute(manifest: Manifest, prog: Programme, workers: int = 1, dask=None, progress: bool | None = None,
+            retry_failed: bool = False, command: str = "") -> Manifest:
+    out = manifest.directory
+    for tmp in [*out.glob("*.tmp"), *(out / CHECKPOINTS).glob("*.tmp")]:
+        tmp.unlink(missing_ok=True)
+    todo = []
+    for t in prog.tests:
+        entry = manifest.tests[t.test_id]
+        if entry["status"] == "done" and (out / entry["file"]).exists():
+            continue
+        if entry["status"] == "failed" and not retry_failed:
+            continue
+        if entry["status"] != "pending":
+            manifest.set(t.test_id, "pending")
+        todo.append(t)
+    manifest.start_run(command, workers, None if dask is None else str(dask))
+    if not todo:
+        return manifest
+    _prepare_specimens(prog, todo)
+    show = sys.stderr.isatty() if progress is None else bool(progress)
+    bars = Progress(len(prog.tests), len(prog.tests) - len(todo), show)
+    old_term = signal.signal(signal.SIGTERM, _raise_interrupt) if _main_thread() else None
+    try:
+        if dask is not None:
+            _run_dask(manifest, prog, todo, dask, workers, bars)
+        elif workers > 1:
+            _run_pool(manifest, prog, todo, workers, bars)
+        else:
+            for t in todo:
+                manifest.set(t.test_id, "running", started=now())
+                try:
+                    result = run_test(prog.task(t, out), bars.handle)
+                except BaseException:
+                    manifest.set(t.test_id, "pending", note="interrupted; continue with dem-lab resume")
+                    raise
+                _record(manifest, bars, result)
+    finally:
+        bars.close()
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
+    return manifest
+
+
+def _main_thread() -> bool:
+    import threading
+    return threading.current_thread() is threading.main_thread()
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def _prepare_specimens(prog: Programme, tests) -> None:
+    """Generate each specimen once, here, so workers only read the library."""
+    from dem_lab.specimen import Specimen
+    for seed in sorted({t.seed for t in tests}):
+        Specimen.paper(n=prog.specimen["n"], seed=seed, e0=prog.specimen["e0"])
+
+
+def _record(manifest: Manifest, bars: Progress, result: dict) -> None:
+    info = {k: result[k] for k in ("stages_done", "seconds", "steps", "error", "traceback") if k in result}
+    info["seconds"] = round(info.get("seconds", math.nan), 3)
+    info["finished"] = now()
+    manifest.set(result["test_id"], result["status"], **info)
+    bars.finish(result)
+
+
+def _schedule(manifest, prog, todo, executor, capacity, submit, drain, bars) -> None:
+    """Keep ``capacity`` tests in flight on ``executor``; drain progress; record results."""
+    pending, inflight = deque(todo), {}
+    try:
+        while pending or inflight:
+            while pending and len(inflight) < capacity:
+                t = pending.popleft()
+                manifest.set(t.test_id, "running", started=now())
+                inflight[submit(prog.task(t, manifest.directory))] = t.test_id
+            done, _ = cf.wait(list(inflight), timeout=0.25, return_when=cf.FIRST_COMPLETED)
+            drain()
+            for fut in done:
+                tid = inflight.pop(fut)
+                try:
+                    result = fut.result()
+                except Exception as exc:  # noqa: BLE001 - a worker died or the task could not run
+                    result = {"test_id": tid, "status": "failed", "stages_done": 0,
+                              "error": f"worker: {type(exc).__name__}: {exc}"}
+                _record(manifest, bars, result)
+    except BaseException:
+        for tid in inflight.values():
+            manifest.set(tid, "pending", note="interrupted; continue with dem-lab resume")
+        raise
+
+
+def _run_pool(manifest, prog, todo, workers, bars) -> None:
+    warm_up()
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    executor = cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(q,))
+
+    def drain():
+        while True:
+            try:
+                bars.handle(q.get_nowait())
+            except queue_mod.Empty:
+                return
+    try:
+        _schedule(manifest, prog, todo, executor, workers, lambda task: executor.submit(_pool_task, task),
+                  drain, bars)
+    except BaseException:
+        procs = list(getattr(executor, "_processes", {}).values())
+        executor.shutdown(wait=False, cancel_futures=True)
+        for p in procs:
+            p.terminate()
+        raise
+    else:
+        executor.shutdown(wait=True)
+    finally:
+        q.close()
+
+
+def _run_dask(manifest, prog, todo, dask, workers, bars) -> None:
+    """Tasks on a Dask distributed cluster: ``dask`` is a Client, a scheduler address, or
+    ``"local"`` (a LocalCluster of ``workers`` single-threaded processes). Workers must see the
+    output directory at the same path (shared file system)."""
+    from distributed import Client, LocalCluster, Queue
+
+    own = []
+    if isinstance(dask, Client):
+        client = dask
+    elif dask == "local":
+        cluster = LocalCluster(n_workers=max(workers, 1), threads_per_worker=1)
+        client = Client(cluster)
+        own = [client, cluster]
+    else:
+        client = Client(dask)
+        own = [client]
+    try:
+        qname = f"dem-lab-progress-{uuid.uuid4().hex}"
+        q = Queue(qname, client=client)
+        capacity = workers if workers > 1 else max(sum(client.nthreads().values()), 1)
+        executor = client.get_executor(pure=False)
+
+        def drain():
+            try:
+                for msg in q.get(batch=True):
+                    bars.handle(tuple(msg))
+            except Exception:  # noqa: BLE001 - progress is optional
+                pass
+        try:
+            _schedule(manifest, prog, todo, executor, capacity, lambda task: executor.submit(_dask_task, task, qname),
+                      drain, bars)
+        except BaseException:
+            executor.shutdown(wait=False)
+            raise
+    finally:
+        for obj in own:
+            obj.close()
