@@ -22,7 +22,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from .runner import resume_programme
+    from .runner import WorkersLost, resume_programme
     from .schema import ProgrammeError
 
     out = Path(args.directory)
@@ -39,6 +39,9 @@ def main(args: argparse.Namespace) -> int:
     except (ProgrammeError, ValueError) as exc:
         print(f"dem-lab resume: {exc}", file=sys.stderr)
         return 2
+    except WorkersLost as exc:
+        print(f"dem-lab resume: {exc}", file=sys.stderr)
+        return 3
     except KeyboardInterrupt:
         print(f"dem-lab resume: interrupted; continue with: dem-lab resume {out}", file=sys.stderr)
         raise

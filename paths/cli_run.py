@@ -79,7 +79,7 @@ def _check_workers(args) -> str | None:
 
 def main(args: argparse.Namespace) -> int:
     from .programme import load_programme, validate_file
-    from .runner import run_programme
+    from .runner import WorkersLost, run_programme
     from .schema import ProgrammeError
 
     path = resolve(args.programme)
@@ -108,6 +108,9 @@ def main(args: argparse.Namespace) -> int:
     except FileExistsError as exc:
         print(f"dem-lab run: {exc}", file=sys.stderr)
         return 2
+    except WorkersLost as exc:
+        print(f"dem-lab run: {exc}", file=sys.stderr)
+        return 3
     except KeyboardInterrupt:
         print(f"dem-lab run: interrupted; finished tests are in {out}; continue with: dem-lab resume {out}",
               file=sys.stderr)

@@ -99,8 +99,8 @@ class Manifest:
             raise ValueError(f"status {status!r}: must be one of {STATUSES}")
         entry = self.tests[test_id]
         entry["status"] = status
-        if status != "failed":
-            entry.pop("error", None)
+        for stale in ("error", "traceback", "note"):
+            entry.pop(stale, None)
         entry.update(info)
         self.save()
 

@@ -32,6 +32,7 @@ import time
 import traceback
 import uuid
 from collections import deque
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +41,12 @@ from .manifest import Manifest, now
 from .programme import Programme
 
 CHECKPOINTS = "checkpoints"
+
+
+class WorkersLost(RuntimeError):
+    """The process pool broke (a worker was killed); the run is resumable."""
+
+
 NO_AUTOSAVE = ("set_suction", "set_adhesion")   # stages of TriaxialCell that do not write autosave
 
 
@@ -351,7 +358,12 @@ def _schedule(manifest, prog, todo, executor, capacity, submit, drain, bars) -> 
                 tid = inflight.pop(fut)
                 try:
                     result = fut.result()
-                except Exception as exc:  # noqa: BLE001 - a worker died or the task could not run
+                except BrokenProcessPool as exc:   # not the test's fault: it stays resumable
+                    manifest.set(tid, "pending", note=f"worker process died ({exc}); continue with dem-lab resume")
+                    raise WorkersLost(f"a worker process died while running {tid} ({exc}); finished tests and "
+                                      f"checkpoints are kept: continue with dem-lab resume {manifest.directory}") \
+                        from exc
+                except Exception as exc:  # noqa: BLE001 - the task could not run (e.g. KilledWorker)
                     result = {"test_id": tid, "status": "failed", "stages_done": 0,
                               "error": f"worker: {type(exc).__name__}: {exc}"}
                 _record(manifest, bars, result)
@@ -404,6 +416,7 @@ def _run_dask(manifest, prog, todo, dask, workers, bars) -> None:
     else:
         client = Client(dask)
         own = [client]
+    warm_up()
     try:
         qname = f"dem-lab-progress-{uuid.uuid4().hex}"
         q = Queue(qname, client=client)
