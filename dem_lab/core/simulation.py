@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from . import integrator
+from . import integrator, parallel
 from .material import Material
 from .state import ContactTable, check_discs, check_inside, disc_mass
 from .walls import WALL_AXIS, WALL_SIDE, check_walls
@@ -65,11 +65,15 @@ class Simulation:
     mass_scale : density scaling factor (>= 1 raises the critical step; quasi-static use only).
     skin : Verlet skin (m); default 0.2 x the smallest radius.
     vel, omega : initial velocities (m/s) and spins (rad/s); default zero.
+    threads : ``None`` (default) steps with the serial kernel ``integrator.run_steps``; an integer
+        uses ``parallel.run_steps_parallel`` on that many Numba threads (1: bit-identical to the
+        serial kernel; more: equal to round-off).
     """
 
     def __init__(self, pos, radius, wall_pos, material: Material | None = None, dt: float = 2e-7,
                  p_s: float = 0.0, local_damping: float = 0.0, mass_scale: float = 1.0,
-                 skin: float | None = None, vel=None, omega=None, contacts: ContactTable | None = None):
+                 skin: float | None = None, vel=None, omega=None, contacts: ContactTable | None = None,
+                 threads: int | None = None):
         self.pos, self.radius = check_discs(pos, radius)
         self.pos = self.pos.copy()
         self.wall_pos = np.array(wall_pos, dtype=np.float64)
@@ -114,6 +118,7 @@ class Simulation:
         self.time = 0.0
         self.rebuilds = 0
         self._params = None
+        self.threads = threads
 
     # -- parameters that the cell changes between runs -------------------------------------
     @property
@@ -150,6 +155,14 @@ class Simulation:
         self._alpha = float(value)
 
     @property
+    def threads(self) -> int | None:
+        return self._threads
+
+    @threads.setter
+    def threads(self, value: int | None) -> None:
+        self._threads = None if value is None else parallel.check_threads(value)
+
+    @property
     def n(self) -> int:
         return self.radius.size
 
@@ -157,38 +170,47 @@ class Simulation:
     def run(self, n_steps: int) -> int:
         """Advance ``n_steps`` steps with the current wall velocities; return steps done."""
         done = 0
-        mat = self.material.contact_params()
-        c = self.contacts
+        kernel = integrator.run_steps if self._threads is None else parallel.run_steps_parallel
         while done < n_steps:
-            integrator.run_steps(
-                self.pos, self.vel, self.omega, self.radius, self.inv_mass, self.inv_inertia,
+            with parallel.threads(self._threads):
+                kernel(*self.kernel_args(int(n_steps - done)))
+            done += self.account(*(int(v) for v in self._info))
+        return done
+
+    def kernel_args(self, n_steps: int) -> tuple:
+        """Arguments of ``integrator.run_steps`` for ``n_steps`` steps of this simulation."""
+        c = self.contacts
+        return (self.pos, self.vel, self.omega, self.radius, self.inv_mass, self.inv_inertia,
                 self.wall_pos, self.wall_vel, WALL_AXIS, WALL_SIDE,
                 c.pair_i, c.pair_j, c.pair_fs, c.pair_fn, c.pair_ft, c.n_pairs,
                 c.wall_fs, c.wall_fn, c.wall_ft, self.pos_ref,
-                *mat, self._p_s, self._dt, self._alpha, self.skin, int(n_steps - done),
+                *self.material.contact_params(), self._p_s, self._dt, self._alpha, self.skin, n_steps,
                 self._needs_build, self.force, self.torque, self.wall_load, self.wall_shear,
-                self.wall_contacts, self._info,
-            )
-            steps, status, detail, rebuilds = (int(v) for v in self._info)
-            done += steps
-            self.step_count += steps
-            self.time += steps * self._dt
-            self.rebuilds += rebuilds
-            self._needs_build = False
-            if status == integrator.STATUS_OVERFLOW:
-                c.grow(detail)
-                self._needs_build = True
-                continue
-            if status == integrator.STATUS_NONFINITE:
-                raise SimulationError(
-                    f"non-finite state of disc {detail} at step {self.step_count} "
-                    f"(t = {self.time:.6g} s, dt = {self._dt:.3g} s)", self.step_count, detail)
-            if status == integrator.STATUS_ESCAPED:
-                raise SimulationError(
-                    f"disc {detail} left the cell at step {self.step_count} "
-                    f"(position {self.pos[detail].tolist()} m, walls {self.wall_pos.tolist()} m)",
-                    self.step_count, detail)
-        return done
+                self.wall_contacts, self._info)
+
+    def account(self, steps: int, status: int, detail: int, rebuilds: int) -> int:
+        """Book a kernel call's ``info``; return the steps done.
+
+        Grows the contact table on overflow (the caller runs the remaining steps again) and
+        raises :class:`SimulationError` on a non-finite state or an escaped disc.
+        """
+        self.step_count += steps
+        self.time += steps * self._dt
+        self.rebuilds += rebuilds
+        self._needs_build = False
+        if status == integrator.STATUS_OVERFLOW:
+            self.contacts.grow(detail)
+            self._needs_build = True
+        elif status == integrator.STATUS_NONFINITE:
+            raise SimulationError(
+                f"non-finite state of disc {detail} at step {self.step_count} "
+                f"(t = {self.time:.6g} s, dt = {self._dt:.3g} s)", self.step_count, detail)
+        elif status == integrator.STATUS_ESCAPED:
+            raise SimulationError(
+                f"disc {detail} left the cell at step {self.step_count} "
+                f"(position {self.pos[detail].tolist()} m, walls {self.wall_pos.tolist()} m)",
+                self.step_count, detail)
+        return steps
 
     # -- views of the contact network ----------------------------------------------------------
     def active_pairs(self):
