@@ -152,12 +152,14 @@ def run_steps(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel
               wall_fs, wall_fn, wall_ft, pos_ref,
               kn, ks, etan, etas, mu, kn_w, ks_w, etan_w, etas_w, mu_w, p_s,
               dt, alpha, skin, n_steps, force_rebuild,
-              force, torque, wall_load, wall_shear, wall_contacts, info):
+              force, torque, wall_load, wall_shear, wall_contacts, wall_load_mean, info):
     """Advance ``n_steps`` leap-frog steps (see module docstring); state arrays change in place.
 
     Parameters are scalars in SI for the slab (``Material.contact_params``). After return,
     ``force``/``torque`` hold the undamped contact forces of the last step, ``wall_load`` etc.
-    the last step's wall sums, and ``info = [steps_done, status, detail, rebuilds]``.
+    the last step's wall sums, ``wall_load_mean`` the wall loads averaged over the steps of this
+    call (the servo reads it: one step's load on a wall with few contacts is noisy), and
+    ``info = [steps_done, status, detail, rebuilds]``.
     """
     n = pos.shape[0]
     n_pairs = n_pairs_io[0]
@@ -167,6 +169,7 @@ def run_steps(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel
     info[1] = STATUS_OK
     info[2] = 0
     info[3] = 0
+    load_sum = np.zeros(4)
     for step in range(n_steps):
         if need_rebuild:
             count = _rebuild(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs)
@@ -189,6 +192,9 @@ def run_steps(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel
         wall_forces(pos, vel, omega, radius, wall_pos, wall_vel, wall_axis, wall_side,
                     wall_fs, wall_fn, wall_ft, kn_w, ks_w, etan_w, etas_w, mu_w, dt,
                     force, torque, wall_load, wall_shear, wall_contacts)
+        for w in range(4):
+            load_sum[w] += wall_load[w]
+            wall_load_mean[w] = load_sum[w] / (step + 1)
         max_d2 = 0.0
         for i in range(n):
             for a in range(2):

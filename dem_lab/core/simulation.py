@@ -113,6 +113,7 @@ class Simulation:
         self.wall_load = np.zeros(4)
         self.wall_shear = np.zeros(4)
         self.wall_contacts = np.zeros(4, dtype=np.int64)
+        self.wall_load_mean = np.zeros(4)  # N, wall loads averaged over the last run() call
         self._info = np.zeros(4, dtype=np.int64)
         self.step_count = 0
         self.time = 0.0
@@ -186,7 +187,7 @@ class Simulation:
                 c.wall_fs, c.wall_fn, c.wall_ft, self.pos_ref,
                 *self.material.contact_params(), self._p_s, self._dt, self._alpha, self.skin, n_steps,
                 self._needs_build, self.force, self.torque, self.wall_load, self.wall_shear,
-                self.wall_contacts, self._info)
+                self.wall_contacts, self.wall_load_mean, self._info)
 
     def account(self, steps: int, status: int, detail: int, rebuilds: int) -> int:
         """Book a kernel call's ``info``; return the steps done.
