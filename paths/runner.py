@@ -41,13 +41,11 @@ from .manifest import Manifest, now
 from .programme import Programme
 
 CHECKPOINTS = "checkpoints"
+NO_AUTOSAVE = ("set_suction", "set_adhesion")   # stages of TriaxialCell that do not write autosave
 
 
 class WorkersLost(RuntimeError):
     """The process pool broke (a worker was killed); the run is resumable."""
-
-
-NO_AUTOSAVE = ("set_suction", "set_adhesion")   # stages of TriaxialCell that do not write autosave
 
 
 # ============================================================================ one test (worker side)
@@ -103,7 +101,7 @@ def _open_cell(task: dict, ckpt: Path):
             ran = [str(ds["stage"].values[ds["stage_index"].values == i][0]) for i in range(last + 1)]
             if closed and last < len(kinds) and ran == kinds[: last + 1]:
                 return cell, last + 1
-        except (OSError, ValueError, KeyError, IndexError):
+        except Exception:  # noqa: BLE001 - an unreadable checkpoint only costs a restart
             pass
         ckpt.unlink(missing_ok=True)
     sp = task["specimen"]
