@@ -32,8 +32,9 @@ def resolve(name: str) -> Path:
 
 
 def add_common(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--workers", type=int, default=1, metavar="N",
-                        help="tests run in parallel on a local process pool (default 1: in this process)")
+    parser.add_argument("--workers", type=int, default=None, metavar="N",
+                        help="tests run in parallel on a local process pool (default: one per CPU; "
+                             "1 runs them in this process)")
     parser.add_argument("--dask", metavar="ADDRESS", default=None,
                         help="run the tests on a Dask distributed scheduler at ADDRESS ('local': a LocalCluster "
                              "of --workers processes); needs dem-lab[cluster] and DIR on a shared file system")
@@ -67,7 +68,7 @@ def finish(manifest, args) -> int:
 
 
 def _check_workers(args) -> str | None:
-    if args.workers < 1:
+    if args.workers is not None and args.workers < 1:
         return f"--workers {args.workers}: must be >= 1"
     if args.dask is not None:
         try:

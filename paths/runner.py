@@ -256,7 +256,7 @@ class Progress:
 
 
 # ============================================================================ the scheduler
-def run_programme(prog: Programme, out, workers: int = 1, dask=None, progress: bool | None = None,
+def run_programme(prog: Programme, out, workers: int | None = 1, dask=None, progress: bool | None = None,
                   command: str = "") -> Manifest:
     """Start ``prog`` in a new output directory ``out`` (refused if it holds a run already)."""
     out = Path(out)
@@ -267,15 +267,17 @@ def run_programme(prog: Programme, out, workers: int = 1, dask=None, progress: b
     return execute(manifest, prog, workers, dask, progress, command=command)
 
 
-def resume_programme(out, workers: int = 1, dask=None, progress: bool | None = None, retry_failed: bool = False,
+def resume_programme(out, workers: int | None = 1, dask=None, progress: bool | None = None, retry_failed: bool = False,
                      command: str = "") -> Manifest:
     """Continue the run in ``out``: done tests are skipped, the others continue from their checkpoint."""
     manifest = Manifest.load(out)
     return execute(manifest, manifest.programme(), workers, dask, progress, retry_failed, command)
 
 
-def execute(manifest: Manifest, prog: Programme, workers: int = 1, dask=None, progress: bool | None = None,
+def execute(manifest: Manifest, prog: Programme, workers: int | None = 1, dask=None, progress: bool | None = None,
             retry_failed: bool = False, command: str = "") -> Manifest:
+    """Run the tests of ``prog`` that are not done. ``workers``: tests at a time (None: one per CPU,
+    or with Dask the cluster's threads); one runs them in this process."""
     out = manifest.directory
     for tmp in [*out.glob("*.tmp"), *(out / CHECKPOINTS).glob("*.tmp")]:
         tmp.unlink(missing_ok=True)
@@ -289,6 +291,8 @@ def execute(manifest: Manifest, prog: Programme, workers: int = 1, dask=None, pr
         if entry["status"] != "pending":
             manifest.set(t.test_id, "pending")
         todo.append(t)
+    if dask is None:
+        workers = max(min(workers or os.cpu_count() or 1, len(todo)), 1)
     manifest.start_run(command, workers, None if dask is None else str(dask))
     if not todo:
         return manifest
@@ -400,7 +404,8 @@ def _run_pool(manifest, prog, todo, workers, bars) -> None:
 
 def _run_dask(manifest, prog, todo, dask, workers, bars) -> None:
     """Tasks on a Dask distributed cluster: ``dask`` is a Client, a scheduler address, or
-    ``"local"`` (a LocalCluster of ``workers`` single-threaded processes). Workers must see the
+    ``"local"`` (a LocalCluster of ``workers`` single-threaded processes, default one per CPU);
+    ``workers`` tests in flight (default: the cluster's threads). Workers must see the
     output directory at the same path (shared file system)."""
     from distributed import Client, LocalCluster, Queue
 
@@ -408,7 +413,7 @@ def _run_dask(manifest, prog, todo, dask, workers, bars) -> None:
     if isinstance(dask, Client):
         client = dask
     elif dask == "local":
-        cluster = LocalCluster(n_workers=max(workers, 1), threads_per_worker=1)
+        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1)
         client = Client(cluster)
         own = [client, cluster]
     else:
@@ -418,7 +423,7 @@ def _run_dask(manifest, prog, todo, dask, workers, bars) -> None:
     try:
         qname = f"dem-lab-progress-{uuid.uuid4().hex}"
         q = Queue(qname, client=client)
-        capacity = workers if workers > 1 else max(sum(client.nthreads().values()), 1)
+        capacity = workers or max(sum(client.nthreads().values()), 1)
         executor = client.get_executor(pure=False)
 
         def drain():

@@ -83,7 +83,7 @@ def reference(programme, tmp_path_factory):
         return run(self, n)
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(Simulation, "run", counting)
-        assert cli(["run", str(programme), "--out", str(out), "--report", "--no-progress"]) == 0
+        assert cli(["run", str(programme), "--out", str(out), "--workers", "1", "--report", "--no-progress"]) == 0
     return out, calls["n"]
 
 
@@ -159,7 +159,7 @@ def test_keyboard_interrupt_inside_a_stage_then_resume_is_identical(reference, p
         assert (out / f"{t}.nc").exists() == (s == "done")
     assert list((out / "checkpoints").glob("*.nc")), "the interrupted test keeps its last closed stage"
     monkeypatch.setattr(Simulation, "run", run)
-    assert cli(["resume", str(out), "--no-progress"]) == 0
+    assert cli(["resume", str(out), "--workers", "1", "--no-progress"]) == 0
     assert_same_results(ref, out)
 
 
@@ -221,7 +221,7 @@ def test_failed_test_is_recorded_and_cli_errors(programme, tmp_path, capsys):
     f = tmp_path / "fail.toml"
     f.write_text(PROGRAMME.replace("record_interval_steps = 500", "max_stage_steps = 40"))
     out = tmp_path / "run"
-    assert cli(["run", str(f), "--out", str(out), "--no-progress"]) == 1
+    assert cli(["run", str(f), "--out", str(out), "--workers", "1", "--no-progress"]) == 1
     tests = json.loads((out / "manifest.json").read_text())["tests"]
     assert tests["iso_Ps5"]["status"] == "failed"
     assert "StageError" in tests["iso_Ps5"]["error"] and "compress p = 1 kPa" in tests["iso_Ps5"]["error"]
