@@ -239,6 +239,7 @@ def dataset(spec: dict, thickness: float = 0.011) -> xr.Dataset:
         "inertial_number": _var(np.full(n, 1e-5), rec, "1", "inertial number"),
         "kinetic_energy": _var(np.full(n, 1e-9), rec, "J", "kinetic energy"),
         "rho_mean": _var(np.array([f[3] for f in fab]), rec, "1", "mean stability index"),
+        "max_overlap": _var(np.full(n, 1e-4), rec, "1", "largest overlap / smaller radius"),
         "contact_normals": _var(np.array([f[0] for f in fab]), ("record", "angle"), "1", "contacts per bin"),
         "rho_by_angle": _var(np.array([f[1] for f in fab]), ("record", "angle"), "1", "mean rho per bin"),
     }
