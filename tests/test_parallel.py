@@ -1,0 +1,216 @@
+"""Parallel and batched kernels against the serial reference (``core.parallel``, ``core.batch``).
+
+Scene: a generated 400-disc paper-grading specimen (seed 3), Table I, ``P_s = 5 N``, compressed
+by the walls for 20 000 steps (about 700 contacts, coordination 3.5), then stepped 3 000 more
+steps with the walls still moving (so Verlet rebuilds and wall contacts are exercised).
+
+Tolerances:
+
+* parallel kernel on 1 thread against the serial ``integrator.run_steps``: **bit-identical**
+  (the force sums are formed in the serial order);
+* N threads against 1 thread (and against the serial kernel): the pair forces of a disc are
+  summed per block of the pair list, so results differ by round-off, which the dynamics then
+  amplifies. Measured on this scene after 3 000 steps on 2 threads: ``max |dx| = 5e-13 r_min``,
+  ``max |dv| = 7e-11 max |v|``; asserted: ``max |dx| <= 1e-10 r_min`` and
+  ``max |dv| <= 1e-8 max |v|``, with the same steps, rebuilds and contact count;
+* a fixed thread count run to run: **bit-identical**;
+* batched kernel against stepping the specimens one by one: **bit-identical** (each specimen is
+  stepped by the serial kernel on its own arrays).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+import pytest
+
+from dem_lab.cell.batch import advance_all
+from dem_lab.core import Material, Simulation, SimulationError, threads
+from dem_lab.core.batch import step_batch
+from dem_lab.core.state import ContactTable
+
+STEPS = 3000
+POOL = numba.config.NUMBA_NUM_THREADS
+needs_two = pytest.mark.skipif(POOL < 2, reason="needs NUMBA_NUM_THREADS >= 2")
+STATE = ("pos", "vel", "omega", "force", "torque", "wall_pos", "wall_load", "wall_shear", "wall_contacts")
+TABLE = ("pair_i", "pair_j", "pair_fs", "pair_fn", "pair_ft")
+
+
+def _inward(wall_pos, speed=0.2):
+    w = np.asarray(wall_pos)
+    return speed * np.array([1.0, -1.0, 1.0, -1.0]) * np.r_[[w[1] - w[0]] * 2, [w[3] - w[2]] * 2] / (w[3] - w[2])
+
+
+@pytest.fixture(scope="module")
+def compressed():
+    """Factory: a fresh Simulation of the compressed 400-disc scene, walls moving inwards."""
+    from dem_lab.specimen import Specimen
+
+    spec = Specimen.generate(n=400, seed=3)
+    sim = Simulation(spec.pos, spec.radius, spec.wall_pos, dt=2e-7, p_s=5.0)
+    sim.wall_vel[:] = _inward(spec.wall_pos)
+    sim.run(20_000)
+    assert len(sim.active_pairs()) > 600
+
+    def make(threads=None, capacity=None):
+        table = ContactTable.from_arrays(sim.n, sim.contacts.arrays())
+        if capacity is not None:
+            table = ContactTable(sim.n, capacity=capacity)
+        out = Simulation(sim.pos, sim.radius, sim.wall_pos, Material(), dt=sim.dt, p_s=sim.p_s, vel=sim.vel,
+                         omega=sim.omega, contacts=table, threads=threads)
+        out._needs_build = capacity is not None
+        out.wall_vel[:] = sim.wall_vel
+        return out
+
+    return make
+
+
+def _assert_same(a, b):
+    for name in STATE:
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    k = int(a.contacts.n_pairs[0])
+    assert k == int(b.contacts.n_pairs[0])
+    for name in TABLE:
+        np.testing.assert_array_equal(getattr(a.contacts, name)[:k], getattr(b.contacts, name)[:k], err_msg=name)
+    for name in ("wall_fs", "wall_fn", "wall_ft"):
+        np.testing.assert_array_equal(getattr(a.contacts, name), getattr(b.contacts, name), err_msg=name)
+    assert (a.step_count, a.rebuilds) == (b.step_count, b.rebuilds)
+
+
+def _run(sim, chunks=(1000, 1500, 500)):
+    for n in chunks:
+        sim.run(n)
+    return sim
+
+
+def _assert_close(ref, sim):
+    r_min = float(ref.radius.min())
+    assert np.abs(sim.pos - ref.pos).max() <= 1e-10 * r_min
+    assert np.abs(sim.vel - ref.vel).max() <= 1e-8 * np.abs(ref.vel).max()
+    assert np.abs(sim.omega - ref.omega).max() <= 1e-8 * np.abs(ref.omega).max()
+    assert (sim.step_count, sim.rebuilds, int(sim.contacts.n_pairs[0]), len(sim.active_pairs())) == (
+        ref.step_count, ref.rebuilds, int(ref.contacts.n_pairs[0]), len(ref.active_pairs()))
+    np.testing.assert_array_equal(sim.wall_contacts, ref.wall_contacts)
+
+
+def test_one_thread_equals_serial_reference(compressed):
+    one = _run(compressed(threads=1))
+    assert one.rebuilds > 0 and one.wall_contacts.sum() > 0
+    _assert_same(_run(compressed()), one)
+
+
+@needs_two
+def test_threads_equal_one_thread_within_roundoff(compressed):
+    one = _run(compressed(threads=1))
+    for n in range(2, POOL + 1):
+        _assert_close(one, _run(compressed(threads=n)))
+
+
+@needs_two
+def test_bit_identical_run_to_run(compressed):
+    _assert_same(_run(compressed(threads=2)), _run(compressed(threads=2)))
+
+
+def test_parallel_grows_contact_table_like_serial(compressed):
+    serial, par = compressed(capacity=40), compressed(threads=min(2, POOL), capacity=40)
+    serial.run(500)
+    par.run(500)
+    assert par.contacts.capacity == serial.contacts.capacity > 40
+    _assert_close(serial, par)
+
+
+def _poison(sim):
+    sim.vel[37, 1] = np.nan  # non-finite at the first step
+
+
+def _throw_left(sim):
+    sim.vel[int(np.argmin(sim.pos[:, 0])), 0] = -1e5  # through the left wall in one step
+
+
+def test_parallel_reports_failures_like_serial(compressed):
+    for mutate in (_poison, _throw_left):
+        errors = []
+        for t in (None, min(2, POOL)):
+            sim = compressed(threads=t)
+            mutate(sim)
+            with pytest.raises(SimulationError) as info:
+                sim.run(200)
+            errors.append((info.value.step, info.value.particle, str(info.value).split(" at ")[0]))
+        assert errors[0] == errors[1]
+
+
+def test_thread_context_manager_restores():
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        with threads(POOL):
+            assert numba.get_num_threads() == POOL
+        assert numba.get_num_threads() == 1
+        with pytest.raises(RuntimeError), threads(POOL):
+            raise RuntimeError("inside")
+        assert numba.get_num_threads() == 1
+        with threads(None):
+            assert numba.get_num_threads() == 1
+    finally:
+        numba.set_num_threads(before)
+    for bad in (0, POOL + 1, 1.5, True):
+        with pytest.raises(ValueError, match="threads"):
+            with threads(bad):
+                pass
+        with pytest.raises(ValueError, match="threads"):
+            Simulation([[0.0, 0.0]], [2.5e-3], [-1.0, 1.0, -1.0, 1.0], threads=bad)
+
+
+def _batch_scene(compressed):
+    from dem_lab.specimen import Specimen
+
+    out = [compressed(), compressed(capacity=40)]  # the second one overflows its table
+    spec = Specimen.generate(n=150, seed=1)
+    out.append(Simulation(spec.pos, spec.radius, spec.wall_pos, p_s=20.0, local_damping=0.1))
+    out[-1].wall_vel[:] = _inward(spec.wall_pos, 0.5)
+    return out
+
+
+def test_batch_equals_one_by_one(compressed):
+    seq, bat = _batch_scene(compressed), _batch_scene(compressed)
+    for n in (700, 1300):
+        for s in seq:
+            s.run(n)
+        with threads(min(2, POOL)):
+            assert step_batch(bat, [n] * len(bat)) == [None] * len(bat)
+    for a, b in zip(seq, bat, strict=True):
+        _assert_same(a, b)
+        np.testing.assert_array_equal(a.wall_load_mean, b.wall_load_mean)
+        assert a.contacts.capacity == b.contacts.capacity
+
+
+def test_advance_all_reports_each_failure(compressed):
+    def scene():
+        out = _batch_scene(compressed)
+        _poison(out[0])
+        _throw_left(out[2])
+        return out
+
+    seq, bat = scene(), scene()
+    expected = []
+    for s in seq:
+        try:
+            s.run(400)
+            expected.append(None)
+        except SimulationError as exc:
+            expected.append((exc.step, exc.particle, str(exc)))
+    with threads(min(2, POOL)):
+        got = advance_all(bat, [400] * len(bat))
+    assert [None if e is None else (e.step, e.particle, str(e)) for e in got] == expected
+    assert expected[0] is not None and expected[1] is None and expected[2] is not None
+    _assert_same(seq[1], bat[1])
+
+
+def test_batchable_only_for_serial_kernel_simulations(compressed):
+    from dem_lab.core.batch import batchable
+
+    a, b = compressed(), compressed(threads=1)
+    assert batchable([a, b])
+    assert not batchable([a, a])
+    if POOL >= 2:
+        assert not batchable([a, compressed(threads=2)])
