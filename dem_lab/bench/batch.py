@@ -1,0 +1,240 @@
+"""Parallel and batched kernels: threads on the paper specimen, batched against one-by-one specimens.
+
+**Threads.** The kernel benchmark's reference scene (``kernel.reference_state``: the paper
+specimen, 5443 discs, Table I, ``P_s = 5 N``, compressed to a held 50 kPa, walls fixed). Copies
+of it are stepped ``--steps`` steps by the serial kernel (``Simulation(threads=None)``,
+``integrator.run_steps``) and by the parallel kernel (``parallel.run_steps_parallel``) on 1 and
+on ``--threads`` threads, taking turns for ``--repeat`` rounds so that load from other processes
+hits every variant alike; the medians and the median per-round ratios are reported. With
+``--before DIR`` (a copy of ``dem_lab/core`` from an earlier commit, e.g.
+``git archive <commit> dem_lab/core | tar -x -C /tmp/before``, then ``--before
+/tmp/before/dem_lab/core``) that copy's ``Simulation`` takes its turn too: the serial kernel
+before and after, side by side.
+
+**Batch.** ``--specimens`` specimens ``Specimen.paper(n=--batch-n, seed=k)``, Table I,
+``P_s = 5 N``, relaxed for 2 000 steps and compressed by the walls for 5 000 steps (top/bottom at
+0.1 m/s, sides in proportion), then stepped with the walls still moving in requests of
+``--chunk`` steps (default 20, the cell's servo interval) for ``--batch-steps`` steps per round:
+one after another (``Simulation.run``, serial kernel) and batched (``core.batch.step_batch``,
+one specimen per thread on ``--threads`` threads) on identical copies, taking turns. The two sets
+are checked to be bit-identical at the end.
+"""
+
+from __future__ import annotations
+
+import datetime
+import importlib.util
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import kernel as kernel_bench
+
+INWARD = np.array([1.0, -1.0, 1.0, -1.0])
+
+
+def _load_core(path):
+    """Import a copy of ``dem_lab/core`` at ``path`` as a separate package; return it."""
+    path = Path(path)
+    name = "dem_lab_core_before"
+    spec = importlib.util.spec_from_file_location(name, path / "__init__.py", submodule_search_locations=[str(path)])
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    importlib.import_module(name + ".simulation")
+    importlib.import_module(name + ".state")
+    return mod
+
+
+def clone(sim, core=None, **kw):
+    """A fresh ``Simulation`` (of ``core``, default ``dem_lab.core``) in the state of ``sim``."""
+    if core is None:
+        from dem_lab import core
+    table = core.state.ContactTable.from_arrays(sim.n, sim.contacts.arrays())
+    out = core.simulation.Simulation(sim.pos, sim.radius, sim.wall_pos, core.Material(), dt=sim.dt, p_s=sim.p_s,
+                                     vel=sim.vel, omega=sim.omega, contacts=table, **kw)
+    out.wall_vel[:] = sim.wall_vel
+    return out
+
+
+def _median_ratio(a, b):
+    return statistics.median(x / y for x, y in zip(a, b, strict=True))
+
+
+def _cpu_ticks():
+    """(idle, total) CPU ticks of the machine from /proc/stat, or None."""
+    try:
+        v = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    except (OSError, ValueError):
+        return None
+    return v[3] + v[4], sum(v)
+
+
+class _Load:
+    """Machine load while a part runs: load average and the share of CPU time used by other
+    processes (busy time of the machine minus this process's CPU time)."""
+
+    def __enter__(self):
+        self.ticks, self.cpu, self.wall = _cpu_ticks(), time.process_time(), time.perf_counter()
+        return self
+
+    def __exit__(self, *exc):
+        self.result = {"loadavg_1min_end": os.getloadavg()[0]}
+        end = _cpu_ticks()
+        if self.ticks and end:
+            idle, total = end[0] - self.ticks[0], end[1] - self.ticks[1]
+            cpus = os.cpu_count() or 1
+            busy = (total - idle) / max(total, 1) * cpus * (time.perf_counter() - self.wall)
+            ours = time.process_time() - self.cpu
+            self.result["other_processes_cores"] = max(0.0, busy - ours) / (time.perf_counter() - self.wall)
+
+
+def bench_threads(steps=2000, repeat=5, threads=2, before=None, verbose=False) -> dict:
+    """Particle-steps per second of the serial and parallel kernels on the reference scene."""
+    ref = kernel_bench.reference_state(verbose=verbose)
+    variants = {"serial": clone(ref), "parallel_1": clone(ref, threads=1), f"parallel_{threads}":
+                clone(ref, threads=threads)}
+    if before is not None:
+        variants["serial_before"] = clone(ref, core=_load_core(before))
+    for sim in variants.values():
+        sim.run(1)  # compile or load from the cache
+    times = {k: [] for k in variants}
+    with _Load() as load:
+        for _ in range(repeat):
+            for k, sim in variants.items():
+                t0 = time.perf_counter()
+                sim.run(steps)
+                times[k].append(time.perf_counter() - t0)
+    n = ref.n
+    out = {"particles": n, "steps": steps, "repeat": repeat, "seconds": times, **load.result,
+           "particle_steps_per_s": {k: n * steps / statistics.median(v) for k, v in times.items()},
+           f"speedup_{threads}_over_1": _median_ratio(times["parallel_1"], times[f"parallel_{threads}"]),
+           f"speedup_{threads}_over_serial": _median_ratio(times["serial"], times[f"parallel_{threads}"]),
+           "parallel_1_over_serial": _median_ratio(times["serial"], times["parallel_1"])}
+    if before is not None:
+        out["serial_after_over_before"] = _median_ratio(times["serial_before"], times["serial"])
+    return out
+
+
+def batch_specimens(count=8, n=800, seed0=0, p_s=5.0):
+    """``count`` compressed specimens of ``n`` discs (module docstring), walls moving inwards."""
+    from dem_lab.core import Material, Simulation
+    from dem_lab.specimen import Specimen
+
+    sims = []
+    for k in range(count):
+        spec = Specimen.paper(n=n, seed=seed0 + k)
+        sim = Simulation(spec.pos, spec.radius, spec.wall_pos, Material(), dt=kernel_bench.DT, p_s=p_s)
+        sim.run(2000)
+        w = spec.wall_pos
+        sim.wall_vel[:] = 0.1 * INWARD * np.r_[[w[1] - w[0]] * 2, [w[3] - w[2]] * 2] / (w[3] - w[2])
+        sim.run(5000)
+        sims.append(sim)
+    return sims
+
+
+def bench_batch(count=8, n=800, chunk=20, steps=2000, repeat=5, threads=2) -> dict:
+    """Throughput of ``count`` specimens stepped one after another against batched."""
+    from dem_lab.core import threads as use_threads
+    from dem_lab.core.batch import step_batch
+
+    base = batch_specimens(count, n)
+    seq = [clone(s) for s in base]
+    bat = [clone(s) for s in base]
+    with use_threads(threads):
+        step_batch(bat, [1] * count)  # compile or load from the cache
+    for s in seq:
+        s.run(1)
+    rebuilds0 = [s.rebuilds for s in seq]
+    times = {"sequential": [], "batched": []}
+    with _Load() as load:
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            for _ in range(steps // chunk):
+                for s in seq:
+                    s.run(chunk)
+            times["sequential"].append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            with use_threads(threads):
+                for _ in range(steps // chunk):
+                    errors = step_batch(bat, [chunk] * count)
+                    if any(errors):
+                        raise next(e for e in errors if e is not None)
+            times["batched"].append(time.perf_counter() - t0)
+    identical = all(np.array_equal(a.pos, b.pos) and np.array_equal(a.vel, b.vel) and a.step_count == b.step_count
+                    for a, b in zip(seq, bat, strict=True))
+    total = sum(s.n for s in base) * (steps // chunk) * chunk
+    return {"specimens": count, "particles_each": n, "chunk_steps": chunk, "steps": steps, "repeat": repeat,
+            "threads": threads, "seconds": times, **load.result,
+            "particle_steps_per_s": {k: total / statistics.median(v) for k, v in times.items()},
+            "batched_over_sequential": _median_ratio(times["sequential"], times["batched"]),
+            "bit_identical": bool(identical),
+            "rebuilds_per_specimen": [s.rebuilds - r for s, r in zip(seq, rebuilds0, strict=True)]}
+
+
+def run(steps=2000, repeat=5, threads=2, before=None, count=8, n=800, chunk=20, batch_steps=2000,
+        parts=("threads", "batch"), verbose=False) -> dict:
+    import numba
+
+    out = {"benchmark": "batch", "cpu": kernel_bench.cpu_model(), "cpus": os.cpu_count(),
+           "numba_threading_layer": None, "python": platform.python_version(), "numba": numba.__version__,
+           "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")}
+    if "threads" in parts:
+        out["threads"] = bench_threads(steps, repeat, threads, before, verbose)
+    if "batch" in parts:
+        out["batch"] = bench_batch(count, n, chunk, batch_steps, repeat, threads)
+    try:
+        out["numba_threading_layer"] = numba.threading_layer()
+    except ValueError:
+        pass
+    return out
+
+
+def _load_text(r) -> str:
+    other = r.get("other_processes_cores")
+    return (f" [other processes used {other:.2f} cores, load average {r['loadavg_1min_end']:.1f}]"
+            if other is not None else "")
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--threads", type=int, default=2, help="thread count of the parallel and batched runs (default 2)")
+    p.add_argument("--steps", type=int, default=2000, help="timed steps per round on the paper specimen")
+    p.add_argument("--repeat", type=int, default=5, help="rounds; medians are reported")
+    p.add_argument("--before", default=None, help="a copy of dem_lab/core from an earlier commit, timed alongside")
+    p.add_argument("--specimens", type=int, default=8, help="batched specimens (default 8)")
+    p.add_argument("--batch-n", type=int, default=800, help="discs per batched specimen (default 800)")
+    p.add_argument("--chunk", type=int, default=20, help="steps per request in the batch part (default 20)")
+    p.add_argument("--batch-steps", type=int, default=2000, help="steps per specimen per round in the batch part")
+    p.add_argument("--only", choices=("threads", "batch"), default=None, help="run one part only")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def main(args) -> int:
+    parts = (args.only,) if args.only else ("threads", "batch")
+    out = run(args.steps, args.repeat, args.threads, args.before, args.specimens, args.batch_n, args.chunk,
+              args.batch_steps, parts, verbose=not args.json)
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    t = args.threads
+    if "threads" in out:
+        r = out["threads"]
+        rates = ", ".join(f"{k} {v / 1e6:.2f}" for k, v in r["particle_steps_per_s"].items())
+        before = (f"; serial after/before {r['serial_after_over_before']:.3f}"
+                  if "serial_after_over_before" in r else "")
+        print(f"threads: {r['particles']} discs, M particle-steps/s: {rates}; {t} threads / 1 thread "
+              f"{r[f'speedup_{t}_over_1']:.2f}x, / serial {r[f'speedup_{t}_over_serial']:.2f}x, "
+              f"1 thread / serial {r['parallel_1_over_serial']:.2f}x{before}{_load_text(r)}")
+    if "batch" in out:
+        r = out["batch"]
+        print(f"batch: {r['specimens']} x {r['particles_each']} discs in requests of {r['chunk_steps']} steps: "
+              f"sequential {r['particle_steps_per_s']['sequential'] / 1e6:.2f}, batched "
+              f"{r['particle_steps_per_s']['batched'] / 1e6:.2f} M particle-steps/s = "
+              f"{r['batched_over_sequential']:.2f}x on {t} threads; bit-identical {r['bit_identical']}{_load_text(r)}")
+    return 0
