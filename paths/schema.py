@@ -145,12 +145,21 @@ def check_table(table, keys: dict[str, Key], where: str, problems: Problems, wha
     return out
 
 
+_UNITS = {"s", "ms", "us", "min", "h", "m", "mm", "cm", "km", "deg", "rad", "N", "kN", "mN", "Pa", "kPa", "MPa",
+          "GPa", "psi", "bar", "kg", "g", "N_per_m", "N_per_m2", "N_per_s", "kPa_per_s", "per_s", "per_kPa"}
+
+
+def _looks_like_unit(text: str) -> bool:
+    return text in _UNITS or text.removeprefix("per_") in _UNITS or any(c.isupper() for c in text)
+
+
 def unknown_key_reason(name: str, keys: dict[str, Key], what: str) -> str:
     """'unknown key' with a hint when the name is an allowed key with the wrong (or no) unit."""
     for k, key in keys.items():
         if key.suffix:
             base = k[: -len(key.suffix) - 1]
-            if name == base or (name.startswith(base + "_") and name != k):
+            unit = name[len(base) + 1:] if name.startswith(base + "_") else None
+            if name == base or (unit and _looks_like_unit(unit)):
                 return f"wrong or missing unit in the key name for {what}: write {k} (value in {key.unit})"
     return f"unknown key for {what} (allowed: {', '.join(keys)})"
 
