@@ -2,22 +2,24 @@
 
 **Threads.** The kernel benchmark's reference scene (``kernel.reference_state``: the paper
 specimen, 5443 discs, Table I, ``P_s = 5 N``, compressed to a held 50 kPa, walls fixed). Copies
-of it are stepped ``--steps`` steps by the serial kernel (``Simulation(threads=None)``,
-``integrator.run_steps``) and by the parallel kernel (``parallel.run_steps_parallel``) on 1 and
-on ``--threads`` threads, taking turns for ``--repeat`` rounds so that load from other processes
-hits every variant alike; the medians and the median per-round ratios are reported. With
-``--before DIR`` (a copy of ``dem_lab/core`` from an earlier commit, e.g.
-``git archive <commit> dem_lab/core | tar -x -C /tmp/before``, then ``--before
-/tmp/before/dem_lab/core``) that copy's ``Simulation`` takes its turn too: the serial kernel
-before and after, side by side.
+of it are stepped by the serial kernel (``Simulation(threads=None)``, ``integrator.run_steps``)
+and by the parallel kernel (``parallel.run_steps_parallel``) on 1 and on ``--threads`` threads,
+in ``run(--chunk)`` calls taken in turn (in a new random order each time) so that load from
+other processes hits every variant alike; ``--steps`` steps per variant per round, ``--repeat``
+rounds, medians and the median per-round ratios reported. With ``--before DIR`` (a copy of
+``dem_lab/core`` from an earlier commit, e.g. ``git archive <commit> dem_lab/core | tar -x -C
+/tmp/before``, then ``--before /tmp/before/dem_lab/core``) that copy's ``Simulation`` takes its
+turn too: the serial kernel before and after, side by side.
 
 **Batch.** ``--specimens`` specimens ``Specimen.paper(n=--batch-n, seed=k)``, Table I,
 ``P_s = 5 N``, relaxed for 2 000 steps and compressed by the walls for 5 000 steps (top/bottom at
 0.1 m/s, sides in proportion), then stepped with the walls still moving in requests of
-``--chunk`` steps (default 20, the cell's servo interval) for ``--batch-steps`` steps per round:
-one after another (``Simulation.run``, serial kernel) and batched (``core.batch.step_batch``,
-one specimen per thread on ``--threads`` threads) on identical copies, taking turns. The two sets
-are checked to be bit-identical at the end.
+``--chunk`` steps for ``--batch-steps`` steps per round: one after another (``Simulation.run``,
+serial kernel) and batched (``core.batch.step_batch`` on ``--threads`` threads) on identical
+copies, taking turns request by request. The two sets are checked to be bit-identical at the end.
+
+The other processes' CPU use during each part is reported (from ``/proc/stat``): the machine
+this was written on has 2 cores shared with other work, and a parallel kernel needs free cores.
 """
 
 from __future__ import annotations
@@ -95,7 +97,7 @@ class _Load:
             self.result["other_processes_cores"] = max(0.0, busy - ours) / (time.perf_counter() - self.wall)
 
 
-def bench_threads(steps=2000, repeat=5, threads=2, before=None, verbose=False) -> dict:
+def bench_threads(steps=2000, repeat=5, threads=2, before=None, chunk=20, verbose=False) -> dict:
     """Particle-steps per second of the serial and parallel kernels on the reference scene."""
     ref = kernel_bench.reference_state(verbose=verbose)
     variants = {"serial": clone(ref), "parallel_1": clone(ref, threads=1), f"parallel_{threads}":
@@ -105,14 +107,21 @@ def bench_threads(steps=2000, repeat=5, threads=2, before=None, verbose=False) -
     for sim in variants.values():
         sim.run(1)  # compile or load from the cache
     times = {k: [] for k in variants}
+    names = list(variants)
+    rng = np.random.default_rng(0)  # a fresh order per call: no variant always follows another
     with _Load() as load:
         for _ in range(repeat):
-            for k, sim in variants.items():
-                t0 = time.perf_counter()
-                sim.run(steps)
-                times[k].append(time.perf_counter() - t0)
+            spent = dict.fromkeys(names, 0.0)
+            for _ in range(steps // chunk):
+                for k in rng.permutation(names):
+                    t0 = time.perf_counter()
+                    variants[k].run(chunk)
+                    spent[k] += time.perf_counter() - t0
+            for k in names:
+                times[k].append(spent[k])
+    steps = steps // chunk * chunk
     n = ref.n
-    out = {"particles": n, "steps": steps, "repeat": repeat, "seconds": times, **load.result,
+    out = {"particles": n, "steps": steps, "chunk_steps": chunk, "repeat": repeat, "seconds": times, **load.result,
            "particle_steps_per_s": {k: n * steps / statistics.median(v) for k, v in times.items()},
            f"speedup_{threads}_over_1": _median_ratio(times["parallel_1"], times[f"parallel_{threads}"]),
            f"speedup_{threads}_over_serial": _median_ratio(times["serial"], times[f"parallel_{threads}"]),
@@ -155,18 +164,21 @@ def bench_batch(count=8, n=800, chunk=20, steps=2000, repeat=5, threads=2) -> di
     times = {"sequential": [], "batched": []}
     with _Load() as load:
         for _ in range(repeat):
-            t0 = time.perf_counter()
-            for _ in range(steps // chunk):
-                for s in seq:
-                    s.run(chunk)
-            times["sequential"].append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            with use_threads(threads):
-                for _ in range(steps // chunk):
-                    errors = step_batch(bat, [chunk] * count)
-                    if any(errors):
-                        raise next(e for e in errors if e is not None)
-            times["batched"].append(time.perf_counter() - t0)
+            spent = {"sequential": 0.0, "batched": 0.0}
+            for c in range(steps // chunk):
+                for name in (("sequential", "batched") if c % 2 == 0 else ("batched", "sequential")):
+                    t0 = time.perf_counter()
+                    if name == "sequential":
+                        for s in seq:
+                            s.run(chunk)
+                    else:
+                        with use_threads(threads):
+                            errors = step_batch(bat, [chunk] * count)
+                        if any(errors):
+                            raise next(e for e in errors if e is not None)
+                    spent[name] += time.perf_counter() - t0
+            for name, v in spent.items():
+                times[name].append(v)
     identical = all(np.array_equal(a.pos, b.pos) and np.array_equal(a.vel, b.vel) and a.step_count == b.step_count
                     for a, b in zip(seq, bat, strict=True))
     total = sum(s.n for s in base) * (steps // chunk) * chunk
@@ -186,7 +198,7 @@ def run(steps=2000, repeat=5, threads=2, before=None, count=8, n=800, chunk=20, 
            "numba_threading_layer": None, "python": platform.python_version(), "numba": numba.__version__,
            "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")}
     if "threads" in parts:
-        out["threads"] = bench_threads(steps, repeat, threads, before, verbose)
+        out["threads"] = bench_threads(steps, repeat, threads, before, chunk, verbose)
     if "batch" in parts:
         out["batch"] = bench_batch(count, n, chunk, batch_steps, repeat, threads)
     try:
@@ -209,7 +221,8 @@ def add_arguments(p) -> None:
     p.add_argument("--before", default=None, help="a copy of dem_lab/core from an earlier commit, timed alongside")
     p.add_argument("--specimens", type=int, default=8, help="batched specimens (default 8)")
     p.add_argument("--batch-n", type=int, default=800, help="discs per batched specimen (default 800)")
-    p.add_argument("--chunk", type=int, default=20, help="steps per request in the batch part (default 20)")
+    p.add_argument("--chunk", type=int, default=20, help="steps per run() call or batch request (default 20, the "
+                   "cell's servo interval); the variants take turns chunk by chunk")
     p.add_argument("--batch-steps", type=int, default=2000, help="steps per specimen per round in the batch part")
     p.add_argument("--only", choices=("threads", "batch"), default=None, help="run one part only")
     p.add_argument("--json", action="store_true", help="print one JSON object")
