@@ -20,10 +20,12 @@ SUBCOMMANDS = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="dem-lab", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
-    for name, module in SUBCOMMANDS.items():
+def add_module_subcommands(sub, subcommands: dict, main_attr: str) -> None:
+    """Add one subparser per ``name -> module``; each module defines ``add_arguments`` and ``main``.
+
+    A module that is not installed (yet) is skipped; its ``main`` is stored as ``main_attr``.
+    """
+    for name, module in subcommands.items():
         try:
             mod = importlib.import_module(module)
         except ModuleNotFoundError as exc:
@@ -32,7 +34,12 @@ def build_parser() -> argparse.ArgumentParser:
             continue
         p = sub.add_parser(name, help=(mod.__doc__ or "").strip().splitlines()[0])
         mod.add_arguments(p)
-        p.set_defaults(_main=mod.main)
+        p.set_defaults(**{main_attr: mod.main})
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="dem-lab", description=__doc__.splitlines()[0])
+    add_module_subcommands(parser.add_subparsers(dest="command", required=True), SUBCOMMANDS, "_main")
     return parser
 
 

@@ -7,8 +7,6 @@ skipped, as ``dem_lab.cli`` does for subcommands.
 
 from __future__ import annotations
 
-import importlib
-
 SUBCOMMANDS = {
     "kernel": "dem_lab.bench.kernel",
     "batch": "dem_lab.bench.batch",
@@ -17,17 +15,9 @@ SUBCOMMANDS = {
 
 
 def add_arguments(parser) -> None:
-    sub = parser.add_subparsers(dest="bench_command", required=True)
-    for name, module in SUBCOMMANDS.items():
-        try:
-            mod = importlib.import_module(module)
-        except ModuleNotFoundError as exc:
-            if exc.name != module:
-                raise
-            continue
-        p = sub.add_parser(name, help=(mod.__doc__ or "").strip().splitlines()[0])
-        mod.add_arguments(p)
-        p.set_defaults(_bench_main=mod.main)
+    from ..cli import add_module_subcommands
+
+    add_module_subcommands(parser.add_subparsers(dest="bench_command", required=True), SUBCOMMANDS, "_bench_main")
 
 
 def main(args) -> int:
