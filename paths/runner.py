@@ -345,6 +345,13 @@ def _record(manifest: Manifest, bars: Progress, result: dict) -> None:
     bars.finish(result)
 
 
+def _workers_lost(manifest: Manifest, tid: str, exc: BaseException):
+    """A pool worker died: ``tid`` stays pending (resumable) and the run stops with WorkersLost."""
+    manifest.set(tid, "pending", note=f"worker process died ({exc}); continue with dem-lab resume")
+    raise WorkersLost(f"a worker process died while running {tid} ({exc}); finished tests and "
+                      f"checkpoints are kept: continue with dem-lab resume {manifest.directory}") from exc
+
+
 def _schedule(manifest, prog, todo, executor, capacity, submit, drain, bars) -> None:
     """Keep ``capacity`` tests in flight on ``executor``; drain progress; record results."""
     pending, inflight = deque(todo), {}
@@ -353,7 +360,10 @@ def _schedule(manifest, prog, todo, executor, capacity, submit, drain, bars) -> 
             while pending and len(inflight) < capacity:
                 t = pending.popleft()
                 manifest.set(t.test_id, "running", started=now())
-                inflight[submit(prog.task(t, manifest.directory))] = t.test_id
+                try:
+                    inflight[submit(prog.task(t, manifest.directory))] = t.test_id
+                except BrokenProcessPool as exc:   # a worker died before this test could start
+                    _workers_lost(manifest, t.test_id, exc)
             done, _ = cf.wait(list(inflight), timeout=0.25, return_when=cf.FIRST_COMPLETED)
             drain()
             for fut in done:
@@ -361,10 +371,7 @@ def _schedule(manifest, prog, todo, executor, capacity, submit, drain, bars) -> 
                 try:
                     result = fut.result()
                 except BrokenProcessPool as exc:   # not the test's fault: it stays resumable
-                    manifest.set(tid, "pending", note=f"worker process died ({exc}); continue with dem-lab resume")
-                    raise WorkersLost(f"a worker process died while running {tid} ({exc}); finished tests and "
-                                      f"checkpoints are kept: continue with dem-lab resume {manifest.directory}") \
-                        from exc
+                    _workers_lost(manifest, tid, exc)
                 except Exception as exc:  # noqa: BLE001 - the task could not run (e.g. KilledWorker)
                     result = {"test_id": tid, "status": "failed", "stages_done": 0,
                               "error": f"worker: {type(exc).__name__}: {exc}"}
