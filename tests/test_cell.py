@@ -231,6 +231,8 @@ def test_unreachable_target_raises_and_keeps_records(specimen, tmp_path):
     cell = TriaxialCell(specimen, fidelity=Fidelity.quick(max_stage_steps=200), progress=False,
                         autosave=tmp_path / "auto.nc")
     cell.set_adhesion(1.0)
+    restored = TriaxialCell.restore(tmp_path / "auto.nc", progress=False)  # autosaved after set_adhesion
+    assert restored.sim.p_s == 1.0 and restored.stage_index == 0
     with pytest.raises(StageError, match=r"compress.*target sigma1 = 500 kPa"):
         cell.compress(p=500)
     n = cell.results.sizes["record"]

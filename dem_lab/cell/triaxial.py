@@ -160,6 +160,7 @@ class TriaxialCell:
         self._apply_suction(float(suction))
         self._begin("set_suction")
         self._record(end=True)
+        self._autosave()
         return self.sim.p_s
 
     def set_adhesion(self, p_s: float) -> None:
@@ -170,6 +171,7 @@ class TriaxialCell:
         self.suction = math.nan
         self._begin("set_adhesion")
         self._record(end=True)
+        self._autosave()
 
     @_stepping
     def compress(self, p: float) -> None:
@@ -432,6 +434,9 @@ class TriaxialCell:
     def _end(self, snapshot_label: str | None = None) -> None:
         self._record(end=True)
         self._snapshot(snapshot_label or f"end:{self._stage}")
+        self._autosave()
+
+    def _autosave(self) -> None:
         if self.autosave:
             self.save(self.autosave)
 
