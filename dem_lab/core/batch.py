@@ -7,21 +7,23 @@ writes the simulations' arrays in place). Specimens share nothing, so there are 
 every specimen's result is bit-identical to ``Simulation.run`` on its own.
 
 :func:`step_batch` is the Python face. On ``T = numba.get_num_threads()`` threads (set with
-:func:`~dem_lab.core.parallel.threads`) it splits the specimens into ``T`` groups of about equal
-work (``n x steps``, largest first onto the least loaded group) and runs one
-:func:`run_steps_batch` call per group, concurrently: the kernel releases the GIL (``nogil``), the
-calling thread takes one group and a small pool of OS threads the others. OS threads block
-instead of spinning while they wait, so on a machine whose cores are busy with other work the
-batch degrades to about the speed of the one-by-one loop, where a ``prange`` over specimens
-(OpenMP threads spinning at every barrier) ran at 0.3-0.6x of it (docs/benchmarks.md). It books
-each specimen's ``info`` with ``Simulation.account`` exactly as ``Simulation.run`` does (the
-contact table of an overflowing specimen grows and its remaining steps run in another round) and
-returns the :class:`~dem_lab.core.simulation.SimulationError` of each failed specimen.
+:func:`~dem_lab.core.parallel.threads`) the calling thread and ``T - 1`` pooled OS threads take
+the specimens one at a time, largest (``n x steps``) first, each through one
+:func:`run_steps_batch` call, concurrently: the kernel releases the GIL (``nogil``). Taking
+specimens as threads come free keeps all of them busy when sizes differ or when another process
+slows one core down; OS threads block instead of spinning while they wait, so on a machine
+whose cores are busy with other work the batch stays near the speed of the one-by-one loop,
+where a ``prange`` over specimens (OpenMP threads spinning at every barrier) ran at 0.3-0.6x of
+it (docs/benchmarks.md). It books each specimen's ``info`` with ``Simulation.account`` exactly as
+``Simulation.run`` does (the contact table of an overflowing specimen grows and its remaining
+steps run in another round) and returns the
+:class:`~dem_lab.core.simulation.SimulationError` of each failed specimen.
 """
 
 from __future__ import annotations
 
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import numba
@@ -61,16 +63,15 @@ def run_steps_batch(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wa
                   force[b], torque[b], wall_load[b], wall_shear[b], wall_contacts[b], wall_load_mean[b], info[b])
 
 
-def groups(work, n_groups: int) -> list[np.ndarray]:
-    """Split item indices into ``n_groups`` groups of about equal total ``work`` (largest first
-    onto the least loaded group); each group keeps the largest-first order."""
-    loads = [0.0] * n_groups
-    out = [[] for _ in range(n_groups)]
-    for k in sorted(range(len(work)), key=lambda k: -work[k]):
-        g = loads.index(min(loads))
-        out[g].append(k)
-        loads[g] += work[k]
-    return [np.array(g, dtype=np.int64) for g in out if g]
+def _take(queue, lock, args, info) -> None:
+    """Run :func:`run_steps_batch` on the specimens of ``queue`` (one-element ``order`` arrays),
+    one at a time, until it is empty."""
+    while True:
+        with lock:
+            order = next(queue, None)
+        if order is None:
+            return
+        run_steps_batch(*args, order, info)
 
 
 class _Pool:
@@ -158,10 +159,12 @@ def step_batch(sims, steps) -> list:
         rebuild = np.array([bool(s._needs_build) for s in group])
         info = np.zeros((len(group), 4), dtype=np.int64)
         args = (*_cache.get(group), WALL_AXIS, WALL_SIDE, params, mu_w, n_steps, rebuild)
-        parts = groups([float(m) * s.n for m, s in zip(n_steps, group, strict=True)],
-                       min(numba.get_num_threads(), len(group)))
-        pending = [_pool.get(len(parts) - 1).submit(run_steps_batch, *args, order, info) for order in parts[1:]]
-        run_steps_batch(*args, parts[0], info)
+        work = n_steps * np.array([s.n for s in group])
+        queue = iter([np.array([b], dtype=np.int64) for b in np.argsort(-work, kind="stable")])
+        lock = threading.Lock()
+        n_threads = min(numba.get_num_threads(), len(group))
+        pending = [_pool.get(n_threads - 1).submit(_take, queue, lock, args, info) for _ in range(n_threads - 1)]
+        _take(queue, lock, args, info)
         for f in pending:
             f.result()
         for b, k in enumerate(live):
