@@ -26,6 +26,10 @@ given thread count gives bit-identical results run to run (static blocks, fixed 
 Verlet rebuild is the serial one (``integrator._rebuild``).
 
 Thread counts are set with :func:`threads`, a context manager over ``numba.set_num_threads``.
+The kernel synchronises its threads twice per step, so it needs free cores: with other busy
+processes on the machine (and Linux's per-session CPU shares, ``sched_autogroup``) the extra
+threads get no extra CPU and every barrier waits for a descheduled thread; it then runs far
+slower than on one thread (docs/benchmarks.md). Use it on otherwise idle cores.
 """
 
 from __future__ import annotations
