@@ -3,8 +3,9 @@ release of ``P_s``, very high stress, 1:10 size ratio, platen impacts, the time-
 holds, escaped discs and non-finite states.
 
 Each test's docstring names the protection it guards; the test fails if that protection is
-removed. The default run uses 300-disc specimens at ``Fidelity.quick()`` (about 40 s on 2
-cores); the ``validate`` tests repeat the cases on 800-disc specimens at ``Fidelity.paper()``.
+removed. The default run uses 300-disc specimens at the fixed settings ``fast()`` (real disc
+masses, so that nothing here depends on how the presets are tuned; about 30 s on 2 cores); the
+``validate`` tests repeat the cases on 800-disc specimens at ``Fidelity.paper()``.
 """
 
 from __future__ import annotations
@@ -25,6 +26,14 @@ from dem_lab.core.walls import WALL_AXIS, WALL_SIDE
 OVERLAP_BOUND = 0.01  # largest particle overlap / smaller radius accepted at 2000 kPa
 
 
+def fast(**changes) -> Fidelity:
+    """Fast settings of the default hard cases (the quick preset of 2026-12-14 before mass scaling):
+    dt 0.3 of critical, inertial number 2e-3, 1 % stress and 0.01 unbalanced-force tolerance."""
+    base = dict(dt_fraction=0.3, local_damping=0.0, mass_scale=1.0, inertial_number=2e-3, stress_tol=0.01,
+                unbalanced_tol=0.01, record_interval=2000, wet_increments=5)
+    return Fidelity(**{**base, **changes})
+
+
 @pytest.fixture(scope="module")
 def specimen():
     # 300 discs: smaller specimens of the paper's grading are jammed by the walls and do not collapse
@@ -32,7 +41,7 @@ def specimen():
 
 
 def make_cell(spec, fidelity=None, **kw):
-    return TriaxialCell(spec, fidelity=fidelity or Fidelity.quick(), progress=False, **kw)
+    return TriaxialCell(spec, fidelity=fidelity or fast(), progress=False, **kw)
 
 
 STATE_VARS = ("sigma1", "sigma3", "sigma1_contact", "sigma3_contact", "eps1", "eps3", "e", "kinetic_energy",
@@ -121,7 +130,7 @@ def test_adhesion_far_above_contact_forces_reaches_equilibrium(specimen):
     records, overlaps < 0.1 % of a radius, every disc inside. Measured with the unbalanced
     criterion removed: the stage ends at an unbalanced ratio of 1.0e-4 (3.5e-4 with only the
     stress criterion left)."""
-    _adhesion_at_low_stress(specimen, Fidelity.quick(unbalanced_tol=3e-5))
+    _adhesion_at_low_stress(specimen, fast(unbalanced_tol=3e-5))
 
 
 def _release(spec, fidelity, p):
@@ -149,7 +158,7 @@ def test_instantaneous_release_collapses_and_stays_finite(specimen):
     collapse). Measured: de = 0.031, the re-hold moves e by ~1e-6; with the unbalanced criterion
     removed the stage ends at an unbalanced ratio of 4e-3 (0.066 with only the stress criterion
     left: discs still falling), and with no equilibrium test at all it ends mid-collapse."""
-    de, drift = _release(specimen, Fidelity.quick(unbalanced_tol=1e-4), 50.0)
+    de, drift = _release(specimen, fast(unbalanced_tol=1e-4), 50.0)
     assert de > 0.01
     assert drift < 0.02 * de
 
@@ -191,7 +200,7 @@ def test_size_ratio_1_to_10(size_ratio_10):
     m, _ = disc_mass(np.array([5e-4]), material.density, material.thickness)
     kn, _, etan, *_ = material.contact_params()
     assert critical_time_step(spec.radius, material) <= single_contact_dt_limit(kn, etan, m[0] / 2)
-    cell = make_cell(spec, Fidelity.quick(dt_fraction=0.33))
+    cell = make_cell(spec, fast(dt_fraction=0.33))
     assert cell.sim.dt <= 0.33 * single_contact_dt_limit(kn, etan, m[0] / 2)
     cell.set_adhesion(5.0)
     cell.compress(100.0)
@@ -228,7 +237,7 @@ def test_disc_hits_platen_at_table1_stiffness(speed):
 @pytest.fixture(scope="module")
 def dense_state(specimen):
     """The specimen compressed to 65 MPa (coordination 3.6, overlaps up to 5 %) at 0.33 x critical."""
-    cell = make_cell(specimen, Fidelity.quick(dt_fraction=0.33))
+    cell = make_cell(specimen, fast(dt_fraction=0.33))
     cell.compress(65000.0)
     return cell.sim
 
@@ -246,8 +255,8 @@ def test_dt_just_below_the_limit_is_stable_and_just_above_is_refused(specimen, d
     sim = dense_state
     limit = network_dt_fraction(0.0) * sim.dt_critical
     with pytest.raises(ValueError, match=rf"dt = {1.01 * limit:.4g} s .*need dt <= {limit:.4g} s"):
-        make_cell(specimen, Fidelity.quick(dt=1.01 * limit))
-    make_cell(specimen, Fidelity.quick(dt=0.999 * limit))
+        make_cell(specimen, fast(dt=1.01 * limit))
+    make_cell(specimen, fast(dt=0.999 * limit))
     with pytest.raises(ValueError, match=rf"dt = {1.001 * sim.dt_critical!r} s.*need 0 < dt <= "
                                          rf"{sim.dt_critical:.4g} s"):
         Simulation(sim.pos, sim.radius, sim.wall_pos, dt=1.001 * sim.dt_critical)
@@ -325,7 +334,7 @@ def test_nonfinite_state_raises_within_one_record_and_keeps_results(specimen, tm
     one record interval of the fault; the records before it are finite and kept in
     ``cell.results`` and in the autosave file. Without the check the NaN spreads through the
     contacts without an error naming it."""
-    f = Fidelity.quick(record_interval=200)
+    f = fast(record_interval=200)
     cell = make_cell(specimen, f, autosave=tmp_path / "auto.nc")
     cell.set_adhesion(5.0)
     cell.compress(10.0)
