@@ -28,12 +28,16 @@ spin; seed section 3.1 gives 3 DOF per disc) and ``no_tangential_history`` sets
 the reference's absolute ``dt``.
 
 The specimen-size knob runs ``SIZE_FIDELITY`` on ``--sizes`` x ``--size-seeds``; its reference
-is the largest size, seed 0, and each row reports the mean error over seeds and the spread
-(max - min) of each metric over the seeds (specimen realisation). Two ``noise`` rows re-run the
-reference with ``dt`` x 0.999 and x 1.001: the chaotic divergence of one realisation, the error floor below
-which a knob's error means nothing. Recording knobs (``record_interval``, ``n_angle_bins``) do
-not change the dynamics; their rows measure what output costs (plus a direct timing of one
-record). All runs of one invocation are sequential in one process, so time ratios hold.
+is the largest size, seed 0; each (size, seed) row has its error against it, and ``spread_*``
+the range (max - min) of each metric over the seeds of that size (specimen realisation). Two
+``noise`` rows re-run the reference with ``dt`` x 0.999 and x 1.001: the chaotic divergence of
+one realisation, the error floor below which a knob's error means nothing. The ``preset`` knob
+compares ``Fidelity.paper()`` and ``Fidelity.quick()`` on ``--preset-seeds`` specimens, each
+against the reference on the same specimen, with paper's own noise floor. Recording knobs
+(``record_interval``, ``n_angle_bins``) do not change the dynamics; their rows measure what
+output costs, and ``record_cost`` times one record directly. All runs of one invocation are
+sequential in one process, so its time ratios hold; CPU seconds (``time.process_time``) are
+reported beside wall seconds because the machine may be shared.
 """
 
 from __future__ import annotations
