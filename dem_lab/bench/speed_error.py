@@ -391,17 +391,18 @@ def pareto_plot(result: dict, path: Path) -> None:
                                       ("err_peak", "peak stress ratio")), strict=True):
         for k, knob in enumerate(knobs):
             rs = [r for r in rows if r["knob"] == knob and math.isfinite(r.get(key, math.nan))]
-            ax.scatter([r["cpu_seconds"] for r in rs], [max(r[key], floor) for r in rs], label=knob,
-                       marker="os^vD<>ph*"[k % 10], s=40)
+            label = f"{knob} ({SIZE_FIDELITY}(), vs largest n)" if knob == "size" else knob
+            ax.scatter([r["cpu_seconds"] for r in rs], [max(r[key], floor) for r in rs], label=label,
+                       marker="os^vD<>ph*PX"[k % 12], color=plt.cm.tab20(k % 20), s=40)
             for r in rs:
                 if knob == "preset":
                     ax.annotate(r["setting"], (r["cpu_seconds"], max(r[key], floor)), fontsize=7)
         noise = [r[key] for r in rows if r["knob"] == "noise" and math.isfinite(r.get(key, math.nan))]
         if noise:
             ax.axhline(max(max(noise), floor), color="grey", ls=":", lw=1, label="noise floor")
-        for r in result["rows"]:
-            if r["knob"] == "reference":
-                ax.axvline(r["cpu_seconds"], color="k", ls="--", lw=0.8, label="reference")
+        refs = [r["cpu_seconds"] for r in result["rows"] if r["knob"] == "reference"]
+        for k, cpu in enumerate(refs):
+            ax.axvline(cpu, color="k", ls="--", lw=0.8, label="reference (knob rows)" if k == 0 else None)
         ax.set(xscale="log", yscale="log", xlabel="CPU seconds (scenes A + B)", ylabel=f"|error| in {name}",
                title=name)
     axes[0].legend(fontsize=7)
