@@ -3,7 +3,8 @@
 Every knob that trades speed against error lives here, so a result file's attrs say exactly how
 it was computed. ``Fidelity.paper()`` is the seed's setting (Table I ``dt = 2e-7 s``, contact
 dashpots only); ``Fidelity.quick()`` is the default of the quick programme. The speed-error
-benchmark (``dem-lab bench speed-error``) measures what each choice costs.
+benchmark (``dem-lab bench speed-error``) measures what each choice costs and how far it moves
+the results; the presets are chosen from it (docs/fidelity.md).
 """
 
 from __future__ import annotations
@@ -67,14 +68,27 @@ class Fidelity:
 
     @classmethod
     def paper(cls, **changes) -> Fidelity:
-        """The seed's numerics: dt = 2e-7 s, no local damping, no mass scaling, slow loading."""
+        """The seed's numerics (Table I: dt = 2e-7 s, contact dashpots only: no local damping, no
+        mass scaling), loading at inertial number 1e-3 (GDR MiDi 2004), equilibrium at 1 % stress
+        and 0.005 unbalanced force, 10 wetting increments. Against the converged reference of
+        ``dem-lab bench speed-error`` (800 discs, three specimens): e within 0.006, collapse de
+        within 0.008, 4x less CPU time (docs/fidelity.md)."""
         return replace(cls(dt=2e-7, inertial_number=1e-3, stress_tol=0.01, unbalanced_tol=0.005), **changes)
 
     @classmethod
     def quick(cls, **changes) -> Fidelity:
-        """Faster numerics for small specimens; errors against ``paper()`` in docs/benchmarks.md."""
-        return replace(cls(dt_fraction=0.3, local_damping=0.0, inertial_number=2e-3, stress_tol=0.01,
-                           unbalanced_tol=0.01, record_interval=2000, wet_increments=5), **changes)
+        """2.3x less CPU time than ``paper()`` with its errors at paper's noise floor (800 discs,
+        three specimens: e within 0.0007, collapse de within 0.0066 of paper, where paper with dt
+        x 0.999 moves them by 0.0018 and 0.0061; docs/fidelity.md). Each value is from the
+        speed-error table: dt 0.32 of the critical step (below the dense-network limit 0.33 of
+        ``TriaxialCell``), density x 2 (``mass_scale``; the inertial-number cap uses the scaled
+        density; 4 raises the shear peak), inertial number 2e-3 (5e-3 breaks the constant-p
+        shear), equilibrium at 1 % stress and 0.005 unbalanced force (0.01 lets a bonded specimen
+        stop before it yields at 196 kPa), 5 wetting increments (1 collapses more), no local
+        damping (it buys at most 1.15x)."""
+        return replace(cls(dt_fraction=0.32, local_damping=0.0, mass_scale=2.0, inertial_number=2e-3,
+                           stress_tol=0.01, unbalanced_tol=0.005, record_interval=2000, wet_increments=5),
+                       **changes)
 
     def to_attrs(self, prefix: str = "cell_") -> dict:
         return {prefix + k: (float("nan") if v is None else v) for k, v in asdict(self).items()}
