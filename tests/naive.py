@@ -211,7 +211,7 @@ def leapfrog_with_external_force(pos, vel, omega, radius, inv_mass, inv_inertia,
 
     The same update as ``integrator.run_steps`` (forces at ``x_n`` with dashpots at
     ``v_{n-1/2}``, then ``v += F (1/m) dt``, ``x += v dt``, in the kernel's operation order so
-    that with ``f_ext = 0`` it reproduces ``Simulation.run`` bit for bit), with contact forces from the real
+    that with ``f_ext = 0`` it reproduces ``Simulation.run`` to round-off), with contact forces from the real
     :func:`dem_lab.core.integrator.pair_forces` kernel over *all* pairs (no Verlet list, so no
     neighbour search is involved) plus ``f_ext`` (N, shape (N, 2)) on every disc. ``params`` is
     ``Material.contact_params()``. Arrays change in place; returns the pair table

@@ -208,12 +208,14 @@ def _random_path_check(n_discs, seed, p_s):
                     kn, ks, etan, etas, mu, p_s, dt, force, torque)
         f_ref, t_ref, fs_ref, fn_ref, ft_ref, slip = naive_pair_forces(pos, vel, omega, radius, pairs, fs_ref,
                                                                  kn, ks, etan, etas, mu, p_s, dt)
+        # round-off only: the kernel is compiled with fused multiply-add and reciprocal
+        # multiplication (core.jit) and carries its own spring history; measured <= 5e-12 relative
         scale = max(1.0, np.abs(f_ref).max())
-        np.testing.assert_allclose(force, f_ref, rtol=1e-12, atol=1e-12 * scale)
-        np.testing.assert_allclose(torque, t_ref, rtol=1e-12, atol=1e-12 * scale * 5e-3)
-        np.testing.assert_allclose(fs, fs_ref, rtol=1e-12, atol=1e-12 * scale)
-        np.testing.assert_allclose(fn, fn_ref, rtol=1e-12, atol=1e-12 * scale)
-        np.testing.assert_allclose(ft, ft_ref, rtol=1e-12, atol=1e-12 * scale)
+        np.testing.assert_allclose(force, f_ref, rtol=1e-10, atol=1e-11 * scale)
+        np.testing.assert_allclose(torque, t_ref, rtol=1e-10, atol=1e-11 * scale * 5e-3)
+        np.testing.assert_allclose(fs, fs_ref, rtol=1e-10, atol=1e-11 * scale)
+        np.testing.assert_allclose(fn, fn_ref, rtol=1e-10, atol=1e-11 * scale)
+        np.testing.assert_allclose(ft, ft_ref, rtol=1e-10, atol=1e-11 * scale)
         touched += int(np.count_nonzero(fn_ref > 0))
         slipped += int(np.count_nonzero(slip))
         # mean-reverting random walk of the centres: overlaps wander about 2 um +- 3 um
@@ -282,18 +284,18 @@ def _adhering_pair(material, p_s):
 
 
 def test_external_force_harness_reproduces_simulation(make_two_discs):
-    """With zero external force the harness of :func:`naive.leapfrog_with_external_force` is
-    bit-identical to ``Simulation.run`` (same kernel, same update order), so what it shows under a
-    pull is what the simulation would do."""
+    """With zero external force the harness of :func:`naive.leapfrog_with_external_force` equals
+    ``Simulation.run`` to round-off (same force kernel, same update order; the kernel's update uses
+    fused multiply-add, ``core.jit``), so what it shows under a pull is what the simulation would do."""
     sim = make_two_discs(r_i=R_SMALL, r_j=R_LARGE, gap=-1e-7, v_rel=0.3, material=Material(), dt=2e-7, p_s=5.0)
     sim.omega[:] = [30.0, -10.0]
     pos, vel, omega = sim.pos.copy(), sim.vel.copy(), sim.omega.copy()
     sim.run(600)
     leapfrog_with_external_force(pos, vel, omega, sim.radius, sim.inv_mass, sim.inv_inertia, np.zeros((2, 2)),
                                  sim.material.contact_params(), sim.p_s, sim.dt, 600)
-    np.testing.assert_array_equal(pos, sim.pos)
-    np.testing.assert_array_equal(vel, sim.vel)
-    np.testing.assert_array_equal(omega, sim.omega)
+    np.testing.assert_allclose(pos, sim.pos, rtol=0, atol=1e-12 * R_SMALL)
+    np.testing.assert_allclose(vel, sim.vel, rtol=0, atol=1e-9 * 0.3)
+    np.testing.assert_allclose(omega, sim.omega, rtol=0, atol=1e-9 * 30.0)
 
 
 @pytest.mark.parametrize("p_s", [5.0, 20.0])

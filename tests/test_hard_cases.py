@@ -307,6 +307,26 @@ def test_escaped_disc_raises_naming_particle_and_step():
     assert sim.step_count == 5
 
 
+@pytest.mark.parametrize("threads", [None, 1])
+@pytest.mark.parametrize("field, index", [("pos", (1, 0)), ("pos", (1, 1)), ("vel", (1, 0)), ("vel", (1, 1)),
+                                          ("omega", (1,))])
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_each_nonfinite_degree_of_freedom_is_caught_at_the_next_step(field, index, bad, threads):
+    """A NaN or infinity in any of a disc's five state values (x, y, v_x, v_y, omega) stops the
+    run at the next step naming that disc.
+
+    Guards the kernel's finiteness test against a compiler that folds it away: with the
+    ``reassoc`` and ``nsz`` fast-math flags (left out of ``core.jit`` for this reason) a NaN or
+    infinite position went undetected."""
+    sim = Simulation([[0.0, 0.0], [0.02, 0.0], [0.04, 0.0]], [2.5e-3] * 3, [-0.1, 0.1, -0.1, 0.1],
+                     threads=threads)
+    sim.run(3)
+    getattr(sim, field)[index] = bad
+    with pytest.raises(SimulationError, match=r"non-finite state of disc 1 at step 4") as info:
+        sim.run(10)
+    assert info.value.particle == 1 and info.value.step == 4
+
+
 def test_escape_in_a_cell_raises_stage_error(specimen, tmp_path):
     """The topmost disc is given 1e5 m/s upwards during a stage and jumps over the top platen.
 

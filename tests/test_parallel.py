@@ -6,8 +6,9 @@ steps with the walls still moving (so Verlet rebuilds and wall contacts are exer
 
 Tolerances:
 
-* parallel kernel on 1 thread against the serial ``integrator.run_steps``: **bit-identical**
-  (the force sums are formed in the serial order);
+* the serial kernel of ``Simulation`` (``parallel.run_steps_serial``) and the parallel kernel on
+  1 thread against the reference ``integrator.run_steps``: **bit-identical** (the force sums are
+  formed in the reference's order; only the wall tests of discs far from the walls are skipped);
 * N threads against 1 thread (and against the serial kernel): the pair forces of a disc are
   summed per block of the pair list, so results differ by round-off, which the dynamics then
   amplifies. Measured on this scene after 3 000 steps on 2 threads: ``max |dx| = 5e-13 r_min``,
@@ -93,10 +94,23 @@ def _assert_close(ref, sim):
     np.testing.assert_array_equal(sim.wall_contacts, ref.wall_contacts)
 
 
-def test_one_thread_equals_serial_reference(compressed):
-    one = _run(compressed(threads=1))
-    assert one.rebuilds > 0 and one.wall_contacts.sum() > 0
-    _assert_same(_run(compressed()), one)
+def _run_reference(sim, chunks=(1000, 1500, 500)):
+    """``_run`` with the reference kernel ``integrator.run_steps`` in place of ``Simulation.run``'s."""
+    from dem_lab.core.integrator import run_steps
+
+    for n in chunks:
+        done = 0
+        while done < n:
+            run_steps(*sim.kernel_args(n - done))
+            done += sim.account(*(int(v) for v in sim._info))
+    return sim
+
+
+def test_serial_and_one_thread_kernels_equal_the_reference(compressed):
+    ref = _run_reference(compressed())
+    assert ref.rebuilds > 0 and ref.wall_contacts.sum() > 0
+    _assert_same(ref, _run(compressed()))
+    _assert_same(ref, _run(compressed(threads=1)))
 
 
 @needs_two
@@ -214,3 +228,18 @@ def test_batchable_only_for_serial_kernel_simulations(compressed):
     assert not batchable([a, a])
     if POOL >= 2:
         assert not batchable([a, compressed(threads=2)])
+
+
+def test_specimens_are_numbered_in_spatial_order_which_brings_neighbours_close(compressed):
+    """``Specimen.generate`` numbers discs by ``spatial_order`` (protocol step 5): re-sorting is the
+    identity, and contact partners are far closer in index than under a random numbering."""
+    from dem_lab.core.neighbours import spatial_order
+    from dem_lab.specimen import Specimen
+
+    spec = Specimen.generate(n=400, seed=3)
+    np.testing.assert_array_equal(spatial_order(spec.pos, spec.radius), np.arange(spec.n))
+    sim = compressed()
+    k = int(sim.contacts.n_pairs[0])
+    i, j = sim.contacts.pair_i[:k], sim.contacts.pair_j[:k]
+    new = np.random.default_rng(0).permutation(sim.n)
+    assert np.mean(np.abs(i - j)) < 0.2 * np.mean(np.abs(new[i] - new[j]))

@@ -1,7 +1,8 @@
 """Batched kernel: many independent specimens (any sizes) advanced in one call.
 
 :func:`run_steps_batch` is one compiled call that advances the specimens listed in ``order``,
-each by the serial reference kernel :func:`~dem_lab.core.integrator.run_steps`. Its arguments are,
+each by the serial kernel :func:`~dem_lab.core.parallel.run_steps_serial` (bit-identical to the
+reference :func:`~dem_lab.core.integrator.run_steps`). Its arguments are,
 per state field, a ``numba.typed.List`` holding each specimen's own array (no copies: the kernel
 writes the simulations' arrays in place). Specimens share nothing, so there are no races and
 every specimen's result is bit-identical to ``Simulation.run`` on its own.
@@ -28,9 +29,10 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
-from numba import njit, typed
+from numba import typed
 
-from .integrator import run_steps
+from .jit import kernel
+from .parallel import _run_steps_parallel
 from .simulation import Simulation, SimulationError
 from .walls import WALL_AXIS, WALL_SIDE
 
@@ -39,12 +41,12 @@ SIM_FIELDS = ("pos", "vel", "omega", "radius", "inv_mass", "inv_inertia", "wall_
 CONTACT_FIELDS = ("pair_i", "pair_j", "pair_fs", "pair_fn", "pair_ft", "n_pairs", "wall_fs", "wall_fn", "wall_ft")
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def run_steps_batch(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel, pos_ref,
                     force, torque, wall_load, wall_shear, wall_contacts, wall_load_mean,
                     pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs, wall_fs, wall_fn, wall_ft,
                     wall_axis, wall_side, params, mu_w, n_steps, force_rebuild, order, info):
-    """Advance specimen ``b`` by ``n_steps[b]`` steps of ``integrator.run_steps`` for each ``b`` in
+    """Advance specimen ``b`` by ``n_steps[b]`` steps of ``parallel.run_steps_serial`` for each ``b`` in
     ``order``.
 
     List arguments hold one array per specimen (the arguments of ``run_steps`` of the same
@@ -55,12 +57,14 @@ def run_steps_batch(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wa
     for q in range(order.shape[0]):
         b = order[q]
         c = params[b]
-        run_steps(pos[b], vel[b], omega[b], radius[b], inv_mass[b], inv_inertia[b], wall_pos[b], wall_vel[b],
-                  wall_axis, wall_side, pair_i[b], pair_j[b], pair_fs[b], pair_fn[b], pair_ft[b], n_pairs[b],
-                  wall_fs[b], wall_fn[b], wall_ft[b], pos_ref[b],
-                  c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], mu_w[b], c[9],
-                  c[10], c[11], c[12], n_steps[b], force_rebuild[b],
-                  force[b], torque[b], wall_load[b], wall_shear[b], wall_contacts[b], wall_load_mean[b], info[b])
+        _run_steps_parallel(pos[b], vel[b], omega[b], radius[b], inv_mass[b], inv_inertia[b], wall_pos[b],
+                            wall_vel[b], wall_axis, wall_side, pair_i[b], pair_j[b], pair_fs[b], pair_fn[b],
+                            pair_ft[b], n_pairs[b],
+                            wall_fs[b], wall_fn[b], wall_ft[b], pos_ref[b],
+                            c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], mu_w[b], c[9],
+                            c[10], c[11], c[12], n_steps[b], force_rebuild[b],
+                            force[b], torque[b], wall_load[b], wall_shear[b], wall_contacts[b], wall_load_mean[b],
+                            info[b], 1)
 
 
 def _take(queue, lock, args, info) -> None:

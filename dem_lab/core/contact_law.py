@@ -23,10 +23,10 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from .jit import kernel
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def normal_force(overlap, overlap_rate, kn, etan):
     """Normal contact force ``N = kn delta + etan d(delta)/dt``, clipped at ``N >= 0``.
 
@@ -37,7 +37,7 @@ def normal_force(overlap, overlap_rate, kn, etan):
     return f if f > 0.0 else 0.0
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def tangential_force(spring_old, v_t, ks, etas, limit, dt):
     """Incremental tangential spring + dashpot with Coulomb slip.
 

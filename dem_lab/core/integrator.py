@@ -23,9 +23,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from .contact_law import normal_force, tangential_force
+from .jit import kernel
 from .neighbours import build_pairs, match_pairs
 from .walls import wall_overlap
 
@@ -35,7 +35,7 @@ STATUS_NONFINITE = 2  # detail = index of the first disc with a non-finite state
 STATUS_ESCAPED = 3    # detail = index of the first disc whose centre left the walls
 
 
-@njit(cache=True)
+@kernel
 def pair_forces(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs,
                 kn, ks, etan, etas, mu, p_s, dt, force, torque):
     """Accumulate particle-particle forces of the Verlet pairs (seed Eq. 5, 7-8).
@@ -45,8 +45,9 @@ def pair_forces(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_
     zeros. See ``contact_law`` for the sign conventions.
     """
     for k in range(n_pairs):
-        i = pair_i[k]
-        j = pair_j[k]
+        # unsigned: a signed index costs a negative-index fix-up at each of the ~20 array reads
+        i = np.uint64(pair_i[k])
+        j = np.uint64(pair_j[k])
         dx = pos[j, 0] - pos[i, 0]
         dy = pos[j, 1] - pos[i, 1]
         dist2 = dx * dx + dy * dy
@@ -79,7 +80,7 @@ def pair_forces(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_
         torque[j] += radius[j] * t_force
 
 
-@njit(cache=True)
+@kernel
 def wall_forces(pos, vel, omega, radius, wall_pos, wall_vel, wall_axis, wall_side,
                 wall_fs, wall_fn, wall_ft, kn, ks, etan, etas, mu, dt,
                 force, torque, wall_load, wall_shear, wall_contacts):
@@ -122,7 +123,7 @@ def wall_forces(pos, vel, omega, radius, wall_pos, wall_vel, wall_axis, wall_sid
             wall_contacts[w] += 1
 
 
-@njit(cache=True)
+@kernel
 def _rebuild(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs):
     """Rebuild the Verlet list in place, carrying each surviving pair's tangential history and
     last forces; return the new count, or ``-needed`` if the capacity is too small."""
@@ -146,7 +147,7 @@ def _rebuild(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pai
     return count
 
 
-@njit(cache=True)
+@kernel
 def run_steps(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel,
               wall_axis, wall_side, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs_io,
               wall_fs, wall_fn, wall_ft, pos_ref,

@@ -20,10 +20,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from .jit import kernel
 
 
-@njit(cache=True)
+@kernel
 def contact_network(pos, radius, pair_i, pair_j, pair_fn, pair_ft, n_pairs, wall_fn, wall_ft,
                     wall_axis, wall_side, wall_pos, p_s, mu, n_bins):
     """One pass over contacts; returns the raw sums the cell turns into a record.
@@ -128,7 +129,7 @@ def mechanical_coordination(per_disc) -> float:
     return float((per_disc.sum() - n1) / rest)
 
 
-@njit(cache=True)
+@kernel
 def unbalanced_force_sum(force):
     """Sum over discs of ``|F_net|`` (N), for Yade's unbalanced force ratio."""
     s = 0.0

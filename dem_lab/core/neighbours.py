@@ -11,10 +11,11 @@ arrays and retry (as JAX MD's ``NeighborList`` does).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from .jit import kernel
 
 
-@njit(cache=True)
+@kernel
 def build_pairs(pos, radius, skin, lo_x, lo_y, hi_x, hi_y, out_i, out_j):
     """Fill ``out_i, out_j`` with the sorted Verlet pairs; return the number of pairs.
 
@@ -88,7 +89,7 @@ def build_pairs(pos, radius, skin, lo_x, lo_y, hi_x, hi_y, out_i, out_j):
     return npairs
 
 
-@njit(cache=True)
+@kernel
 def match_pairs(old_i, old_j, n_old, new_i, new_j, n_new, n_particles):
     """For each new pair, the index of the same pair in the old sorted list, or -1."""
     idx = np.full(n_new, -1, dtype=np.int64)
@@ -102,9 +103,23 @@ def match_pairs(old_i, old_j, n_old, new_i, new_j, n_new, n_particles):
     return idx
 
 
-@njit(cache=True)
+@kernel
 def transfer_history(old_i, old_j, old_fs, n_old, new_i, new_j, new_fs, n_new, n_particles):
     """Copy the tangential spring force of pairs present in both sorted lists; zero the rest."""
     idx = match_pairs(old_i, old_j, n_old, new_i, new_j, n_new, n_particles)
     for b in range(n_new):
         new_fs[b] = old_fs[idx[b]] if idx[b] >= 0 else 0.0
+
+
+def spatial_order(pos, radius) -> np.ndarray:
+    """A numbering of the discs by rows of cells of height ``2 r_max``, bottom to top, and by ``x``
+    within a row: ``pos[order]`` puts neighbours close in memory.
+
+    The Verlet list is sorted by ``(i, j)``, so in this numbering consecutive pairs read nearby
+    memory and each thread's block of pairs touches mostly its own discs. On the paper specimen
+    a step is 6-8 % faster on one thread and 1.2x faster on two than in random numbering
+    (docs/benchmarks.md); ``Specimen.generate`` numbers its discs so.
+    """
+    pos = np.asarray(pos, dtype=np.float64)
+    row = np.floor((pos[:, 1] - pos[:, 1].min()) / (2.0 * float(np.max(radius)))).astype(np.int64)
+    return np.lexsort((pos[:, 0], row))

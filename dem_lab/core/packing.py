@@ -12,12 +12,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from .jit import kernel
 from .neighbours import build_pairs
 
 
-@njit(cache=True)
+@kernel
 def relax_overlaps(pos, radius, box, tol, max_iter, skin):
     """Push discs apart in place until ``max overlap / r_min < tol``; return ``(iters, max_rel)``.
 

@@ -25,6 +25,11 @@ and the ``T`` partial sums added, which differs from the serial order by round-o
 given thread count gives bit-identical results run to run (static blocks, fixed order). The
 Verlet rebuild is the serial one (``integrator._rebuild``).
 
+:func:`run_steps_serial` is the same kernel on one block and no thread pool: the kernel of
+``Simulation(threads=None)`` and of the batched kernel. It does the serial reference's work
+in the reference's order, minus the wall tests of discs far from every wall, with the escape
+test folded into the update loop: bit-identical to ``run_steps`` and faster.
+
 Thread counts are set with :func:`threads`, a context manager over ``numba.set_num_threads``.
 The kernel synchronises its threads twice per step, so it needs free cores: with other busy
 processes on the machine (and Linux's per-session CPU shares, ``sched_autogroup``) the extra
@@ -39,10 +44,11 @@ import math
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import prange
 
 from .contact_law import normal_force, tangential_force
 from .integrator import STATUS_ESCAPED, STATUS_NONFINITE, STATUS_OK, STATUS_OVERFLOW, _rebuild, pair_forces
+from .jit import kernel
 from .walls import wall_overlap
 
 
@@ -73,7 +79,7 @@ def check_threads(n) -> int:
     return int(n)
 
 
-@njit(cache=True, parallel=True)
+@kernel(parallel=True)
 def pair_pass(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs,
               kn, ks, etan, etas, mu, p_s, dt, fbuf, tbuf):
     """Pair forces (seed Eq. 5, 7-8) of block ``t`` of the pair list into ``fbuf[t]``, ``tbuf[t]``,
@@ -88,7 +94,7 @@ def pair_pass(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_ft
                     pair_ft[lo:hi], hi - lo, kn, ks, etan, etas, mu, p_s, dt, fbuf[t], tbuf[t])
 
 
-@njit(cache=True)
+@kernel
 def wall_candidates(pos_ref, radius, wall_pos, wall_axis, wall_side, reach, touch, cand):
     """Bit ``w`` of ``cand[p]``: disc ``p`` at ``pos_ref`` is within ``reach`` (m) of wall ``w``, or it
     touched the wall at the last step (bit ``w`` of ``touch[p]``)."""
@@ -103,7 +109,7 @@ def wall_candidates(pos_ref, radius, wall_pos, wall_axis, wall_side, reach, touc
                 cand[p] |= bit
 
 
-@njit(cache=True)
+@kernel
 def disc_range(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel, wall_axis, wall_side, cand,
                fbuf, tbuf, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn, ks, etan, etas, mu, dt, alpha,
                x_lo, x_hi, y_lo, y_hi, force, torque, lo, hi):
@@ -183,8 +189,10 @@ def disc_range(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_ve
         y = pos[p, 1] + vel[p, 1] * dt
         pos[p, 0] = x
         pos[p, 1] = y
-        if bad == n and not (math.isfinite(x) and math.isfinite(y) and math.isfinite(vel[p, 0])
-                             and math.isfinite(vel[p, 1]) and math.isfinite(omega[p])):
+        # one test for five values: a NaN or infinity in any makes the sum non-finite (so does a
+        # sum of finite values that overflows: that state has blown up too); the flags of
+        # core.jit keep the compiler from folding it
+        if bad == n and not math.isfinite(x + y + vel[p, 0] + vel[p, 1] + omega[p]):
             bad = p
         ddx = x - pos_ref[p, 0]
         ddy = y - pos_ref[p, 1]
@@ -196,7 +204,7 @@ def disc_range(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_ve
     return d2_max, bad, esc, n_touch
 
 
-@njit(cache=True, parallel=True)
+@kernel(parallel=True)
 def disc_pass(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel, wall_axis, wall_side, cand,
               fbuf, tbuf, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn, ks, etan, etas, mu, dt, alpha,
               x_lo, x_hi, y_lo, y_hi, force, torque, blk_d2, blk_bad, blk_esc, blk_touch):
@@ -211,7 +219,7 @@ def disc_pass(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel
             x_lo, x_hi, y_lo, y_hi, force, torque, b * n // n_blocks, (b + 1) * n // n_blocks)
 
 
-@njit(cache=True)
+@kernel
 def wall_sums(wall_fn, wall_ft, touch, touch_list, blk_touch, wall_load, wall_shear, wall_contacts):
     """``wall_load[w]``, ``wall_shear[w]``, ``wall_contacts[w]`` over the touching disc-wall pairs
     listed by :func:`disc_range`, in disc order (the serial kernel's summation order)."""
@@ -231,6 +239,12 @@ def wall_sums(wall_fn, wall_ft, touch, touch_list, blk_touch, wall_load, wall_sh
                     wall_contacts[w] += 1
 
 
+def run_steps_serial(*args):
+    """Advance ``n_steps`` leap-frog steps on the calling thread (module docstring); arguments,
+    outputs and ``info`` as :func:`~dem_lab.core.integrator.run_steps`, results bit-identical."""
+    _run_steps_parallel(*args, 1)
+
+
 def run_steps_parallel(*args):
     """Advance ``n_steps`` leap-frog steps on the current Numba threads (module docstring).
 
@@ -242,7 +256,7 @@ def run_steps_parallel(*args):
     _run_steps_parallel(*args, numba.get_num_threads())
 
 
-@njit(cache=True)
+@kernel
 def _run_steps_parallel(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel,
                         wall_axis, wall_side, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs_io,
                         wall_fs, wall_fn, wall_ft, pos_ref,

@@ -65,8 +65,9 @@ class Simulation:
     mass_scale : density scaling factor (>= 1 raises the critical step; quasi-static use only).
     skin : Verlet skin (m); default 0.2 x the smallest radius.
     vel, omega : initial velocities (m/s) and spins (rad/s); default zero.
-    threads : ``None`` (default) steps with the serial kernel ``integrator.run_steps``; an integer
-        uses ``parallel.run_steps_parallel`` on that many Numba threads (1: bit-identical to the
+    threads : ``None`` (default) steps on the calling thread with ``parallel.run_steps_serial``
+        (bit-identical to the reference kernel ``integrator.run_steps``); an integer uses
+        ``parallel.run_steps_parallel`` on that many Numba threads (1: bit-identical to the
         serial kernel; more: equal to round-off).
     """
 
@@ -171,7 +172,7 @@ class Simulation:
     def run(self, n_steps: int) -> int:
         """Advance ``n_steps`` steps with the current wall velocities; return steps done."""
         done = 0
-        kernel = integrator.run_steps if self._threads is None else parallel.run_steps_parallel
+        kernel = parallel.run_steps_serial if self._threads is None else parallel.run_steps_parallel
         while done < n_steps:
             with parallel.threads(self._threads):
                 kernel(*self.kernel_args(int(n_steps - done)))

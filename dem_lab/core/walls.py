@@ -13,7 +13,8 @@ lies below the disc on that axis (left, bottom) and -1 where above (right, top).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from .jit import kernel
 
 LEFT, RIGHT, BOTTOM, TOP = 0, 1, 2, 3
 WALL_NAMES = ("left", "right", "bottom", "top")
@@ -21,7 +22,7 @@ WALL_AXIS = np.array([0, 0, 1, 1], dtype=np.int64)
 WALL_SIDE = np.array([1.0, -1.0, 1.0, -1.0])
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def wall_overlap(x_axis, r, wall_coord, side):
     """Overlap (m) of a disc of radius ``r`` at axis coordinate ``x_axis`` with a wall."""
     return r - side * (x_axis - wall_coord)
