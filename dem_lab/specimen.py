@@ -16,7 +16,15 @@ Generation protocol (version ``PROTOCOL``), reproducible from ``(n, seed)``:
 4. overlaps are removed by a frictionless Jacobi relaxation (``core.packing``) until the largest
    overlap is below ``1e-4`` of the smallest radius. No stress is applied: the specimen is a
    random, not yet loaded assembly (DESIGN.md section 3: how the specimen is made decides whether
-   anything collapses).
+   anything collapses). A draw that does not relax (small specimens can jam against the walls)
+   is replaced by new centres from the same generator, up to ``attempts`` draws in all;
+5. the discs are numbered in spatial order (``core.neighbours.spatial_order``: rows of height
+   ``2 r_max`` bottom to top, ``x`` within a row), so that neighbours are close in memory; the
+   step kernels run faster, the physics does not depend on the numbering.
+
+Version ``random-jacobi-v1`` was steps 1-4 with one draw, the random numbering and the kernels
+compiled without ``core.jit.FASTMATH``: the same procedure, so the same statistics, but not the
+same assemblies bit for bit.
 
 The library caches each generated specimen as netCDF under ``$DEM_LAB_SPECIMENS`` (default
 ``~/.cache/dem-lab/specimens``) so each is generated once.
@@ -33,9 +41,10 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from .core.neighbours import spatial_order
 from .core.packing import relax_overlaps
 
-PROTOCOL = "random-jacobi-v1"
+PROTOCOL = "random-jacobi-v2"
 D_SMALL = 5e-3   # m, seed section 3.2
 D_LARGE = 9e-3   # m
 AREA_FRACTION_SMALL = 0.6  # 3:2 by area
@@ -100,7 +109,7 @@ class Specimen:
     def generate(cls, n: int = PAPER_N, seed: int = 0, e0: float = PAPER_E0, aspect: float = 2.0,
                  d_small: float = D_SMALL, d_large: float = D_LARGE,
                  area_fraction_small: float = AREA_FRACTION_SMALL, tol: float = 1e-4,
-                 max_iter: int = 200_000) -> Specimen:
+                 max_iter: int = 200_000, attempts: int = 5) -> Specimen:
         """Generate a specimen by the protocol of the module docstring (no cache)."""
         if int(n) != n or n < 2:
             raise ValueError(f"n = {n!r}: need an integer number of discs >= 2")
@@ -110,6 +119,8 @@ class Specimen:
             raise ValueError(f"area_fraction_small = {area_fraction_small!r}: must be in (0, 1)")
         if not (d_small > 0 and d_large > 0 and aspect > 0):
             raise ValueError(f"d_small = {d_small!r} m, d_large = {d_large!r} m, aspect = {aspect!r} must be > 0")
+        if isinstance(attempts, bool) or int(attempts) != attempts or attempts < 1:
+            raise ValueError(f"attempts = {attempts!r}: need an integer number of draws >= 1")
         t0 = time.perf_counter()
         rng = np.random.default_rng(seed)
         ratio = area_fraction_small / (1.0 - area_fraction_small) * (d_large / d_small) ** 2
@@ -121,17 +132,24 @@ class Specimen:
         width = math.sqrt(area / aspect)
         height = aspect * width
         wall_pos = np.array([0.0, width, 0.0, height])
-        pos = np.column_stack([rng.uniform(radius, width - radius), rng.uniform(radius, height - radius)])
-        iters, worst = relax_overlaps(pos, radius, wall_pos, tol, max_iter, float(radius.min()))
-        if worst >= tol:
-            raise RuntimeError(f"specimen generation did not converge: max overlap / r_min = {worst:.3g} "
-                               f"after {iters} iterations (n = {n}, e0 = {e0})")
-        spec = cls(pos, radius, wall_pos)
+        draws = 0
+        while True:
+            draws += 1
+            pos = np.column_stack([rng.uniform(radius, width - radius), rng.uniform(radius, height - radius)])
+            iters, worst = relax_overlaps(pos, radius, wall_pos, tol, max_iter, float(radius.min()))
+            if worst < tol:
+                break
+            if draws == attempts:
+                    raise RuntimeError(f"specimen generation did not converge in {attempts} draws: max overlap / "
+                                   f"r_min = {worst:.3g} after {iters} iterations of the last (n = {n}, seed = "
+                                   f"{seed}, e0 = {e0})")
+        order = spatial_order(pos, radius)
+        spec = cls(pos[order], radius[order], wall_pos)
         spec.info = {
             "protocol": PROTOCOL, "seed": int(seed), "n": int(n), "e0_target": float(e0),
             "aspect": float(aspect), "d_small_m": float(d_small), "d_large_m": float(d_large),
             "area_fraction_small": float(area_fraction_small), "relax_tol": float(tol),
-            "relax_iterations": int(iters), "generation_seconds": time.perf_counter() - t0,
+            "relax_iterations": int(iters), "draws": draws, "generation_seconds": time.perf_counter() - t0,
             "void_ratio": float(spec.void_ratio), "coordination": float(spec.coordination()),
         }
         return spec

@@ -2,14 +2,16 @@
 
 **Threads.** The kernel benchmark's reference scene (``kernel.reference_state``: the paper
 specimen, 5443 discs, Table I, ``P_s = 5 N``, compressed to a held 50 kPa, walls fixed). Copies
-of it are stepped by the serial kernel (``Simulation(threads=None)``, ``integrator.run_steps``)
+of it are stepped by the serial kernel (``Simulation(threads=None)``, ``parallel.run_steps_serial``)
 and by the parallel kernel (``parallel.run_steps_parallel``) on 1 and on ``--threads`` threads,
 in ``run(--chunk)`` calls taken in turn (in a new random order each time) so that load from
 other processes hits every variant alike; ``--steps`` steps per variant per round, ``--repeat``
 rounds, medians and the median per-round ratios reported. With ``--before DIR`` (a copy of
 ``dem_lab/core`` from an earlier commit, e.g. ``git archive <commit> dem_lab/core | tar -x -C
 /tmp/before``, then ``--before /tmp/before/dem_lab/core``) that copy's ``Simulation`` takes its
-turn too: the serial kernel before and after, side by side.
+turn too: the serial kernel before and after, side by side. The kernels also run on a copy
+with the discs renumbered at random (``shuffled_*``; specimens of protocol ``random-jacobi-v1``
+were numbered so): what the spatial numbering of ``Specimen.generate`` buys.
 
 **Batch.** ``--specimens`` specimens ``Specimen.paper(n=--batch-n, seed=k)``, Table I,
 ``P_s = 5 N``, relaxed for 2 000 steps and compressed by the walls for 5 000 steps (top/bottom at
@@ -65,6 +67,33 @@ def clone(sim, core=None, **kw):
     return out
 
 
+def renumbered(sim, order):
+    """A fresh serial ``Simulation`` in the state of ``sim`` with disc ``k`` = ``sim``'s disc ``order[k]``.
+
+    Pairs are re-indexed and re-sorted; a pair's tangential history does not depend on which
+    disc is ``i`` (``n`` and ``t`` both flip), so it is carried as it is.
+    """
+    from dem_lab.core import Material, Simulation
+    from dem_lab.core.state import ContactTable
+
+    n = sim.n
+    new = np.empty(n, dtype=np.int64)
+    new[order] = np.arange(n)
+    c = sim.contacts
+    k = int(c.n_pairs[0])
+    i, j = new[c.pair_i[:k]], new[c.pair_j[:k]]
+    lo, hi = np.minimum(i, j), np.maximum(i, j)
+    srt = np.argsort(lo * n + hi, kind="stable")
+    arrays = {"pair_i": lo[srt], "pair_j": hi[srt], "pair_fs": c.pair_fs[:k][srt], "pair_fn": c.pair_fn[:k][srt],
+              "pair_ft": c.pair_ft[:k][srt], "wall_fs": c.wall_fs[order], "wall_fn": c.wall_fn[order],
+              "wall_ft": c.wall_ft[order]}
+    out = Simulation(sim.pos[order], sim.radius[order], sim.wall_pos, Material(), dt=sim.dt, p_s=sim.p_s,
+                     vel=sim.vel[order], omega=sim.omega[order], contacts=ContactTable.from_arrays(n, arrays))
+    out.pos_ref[:] = sim.pos_ref[order]
+    out.wall_vel[:] = sim.wall_vel
+    return out
+
+
 def _median_ratio(a, b):
     return statistics.median(x / y for x, y in zip(a, b, strict=True))
 
@@ -100,8 +129,10 @@ class _Load:
 def bench_threads(steps=2000, repeat=5, threads=2, before=None, chunk=20, verbose=False) -> dict:
     """Particle-steps per second of the serial and parallel kernels on the reference scene."""
     ref = kernel_bench.reference_state(verbose=verbose)
+    shuf = renumbered(ref, np.random.default_rng(0).permutation(ref.n))
     variants = {"serial": clone(ref), "parallel_1": clone(ref, threads=1), f"parallel_{threads}":
-                clone(ref, threads=threads)}
+                clone(ref, threads=threads), "shuffled_serial": clone(shuf),
+                f"shuffled_parallel_{threads}": clone(shuf, threads=threads)}
     if before is not None:
         variants["serial_before"] = clone(ref, core=_load_core(before))
     for sim in variants.values():
@@ -125,7 +156,10 @@ def bench_threads(steps=2000, repeat=5, threads=2, before=None, chunk=20, verbos
            "particle_steps_per_s": {k: n * steps / statistics.median(v) for k, v in times.items()},
            f"speedup_{threads}_over_1": _median_ratio(times["parallel_1"], times[f"parallel_{threads}"]),
            f"speedup_{threads}_over_serial": _median_ratio(times["serial"], times[f"parallel_{threads}"]),
-           "parallel_1_over_serial": _median_ratio(times["serial"], times["parallel_1"])}
+           "parallel_1_over_serial": _median_ratio(times["serial"], times["parallel_1"]),
+           "serial_over_shuffled_serial": _median_ratio(times["shuffled_serial"], times["serial"]),
+           f"shuffled_speedup_{threads}_over_serial": _median_ratio(times["shuffled_serial"],
+                                                                   times[f"shuffled_parallel_{threads}"])}
     if before is not None:
         out["serial_after_over_before"] = _median_ratio(times["serial_before"], times["serial"])
     return out
@@ -243,7 +277,10 @@ def main(args) -> int:
                   if "serial_after_over_before" in r else "")
         print(f"threads: {r['particles']} discs, M particle-steps/s: {rates}; {t} threads / 1 thread "
               f"{r[f'speedup_{t}_over_1']:.2f}x, / serial {r[f'speedup_{t}_over_serial']:.2f}x, "
-              f"1 thread / serial {r['parallel_1_over_serial']:.2f}x{before}{_load_text(r)}")
+              f"1 thread / serial {r['parallel_1_over_serial']:.2f}x; spatial / random numbering: serial "
+              f"{r['serial_over_shuffled_serial']:.2f}x, random numbering {t} threads / serial "
+              f"{r[f'shuffled_speedup_{t}_over_serial']:.2f}x"
+              f"{before}{_load_text(r)}")
     if "batch" in out:
         r = out["batch"]
         print(f"batch: {r['specimens']} x {r['particles_each']} discs in requests of {r['chunk_steps']} steps: "

@@ -1,4 +1,4 @@
-"""Kernel throughput on the reference scene: particle-steps per second of ``run_steps``.
+"""Kernel throughput on the reference scene: particle-steps per second of ``Simulation.run``.
 
 Reference scene (protocol ``PREP_PROTOCOL``): the paper specimen (``Specimen.paper(n=5443)``,
 seed section 3.2) with Table I contacts and ``P_s = 5 N`` at every particle contact (Eq. 5),
@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-PREP_PROTOCOL = "bench-kernel-v1"
+PREP_PROTOCOL = "bench-kernel-v2"
 DEFAULT_N = 5443
 DEFAULT_P_S = 5.0        # N, seed Table I runs use P_s = 5, 10, 20 N
 DEFAULT_STRESS = 50e3    # Pa, a modest isotropic stress (seed Fig. 6 range 2 - 2000 kPa)
@@ -199,7 +199,7 @@ def run(n: int = DEFAULT_N, steps: int = 2000, threads: int | None = None, repea
                  f"compressed until a held p >= {stress / 1e3:g} kPa, then walls fixed",
         "particles": int(sim.n), "steps": int(steps), "seconds": seconds,
         "particle_steps_per_s": sim.n * steps / seconds,
-        # the serial step kernel (integrator.run_steps) runs on one thread whatever Numba's setting
+        # the serial step kernel (parallel.run_steps_serial) runs on one thread whatever Numba's setting
         "threads": int(threads) if parallel else 1, "numba_threads": int(numba.get_num_threads()),
         "kernel_parallel": parallel, "repeats_seconds": times, "compile_seconds": compile_s,
         "first_call_in_scene_seconds": first_scene_s,
