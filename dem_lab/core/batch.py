@@ -8,11 +8,12 @@ writes the simulations' arrays in place). Specimens share nothing, so there are 
 every specimen's result is bit-identical to ``Simulation.run`` on its own.
 
 :func:`step_batch` is the Python face. On ``T = numba.get_num_threads()`` threads (set with
-:func:`~dem_lab.core.parallel.threads`) the calling thread and ``T - 1`` pooled OS threads take
-the specimens one at a time, largest (``n x steps``) first, each through one
-:func:`run_steps_batch` call, concurrently: the kernel releases the GIL (``nogil``). Taking
-specimens as threads come free keeps all of them busy when sizes differ or when another process
-slows one core down; OS threads block instead of spinning while they wait, so on a machine
+:func:`~dem_lab.core.parallel.threads`) the specimens are split into ``T`` groups of near-equal
+work (``n x steps``, :func:`groups_by_work`); the calling thread and ``T - 1`` pooled OS threads
+each step one group in one :func:`run_steps_batch` call, concurrently: the kernel releases the
+GIL (``nogil``). One call per thread, not per specimen: a call's dispatch (about 20 us for the
+typed-list arguments) is as long as 10 steps of a 150-disc specimen, and the vector env asks
+for 20 steps at a time. OS threads block instead of spinning while they wait, so on a machine
 whose cores are busy with other work the batch stays near the speed of the one-by-one loop,
 where a ``prange`` over specimens (OpenMP threads spinning at every barrier) ran at 0.3-0.6x of
 it (docs/benchmarks.md). It books each specimen's ``info`` with ``Simulation.account`` exactly as
@@ -23,8 +24,10 @@ steps run in another round) and returns the
 
 from __future__ import annotations
 
+import functools
+import itertools
+import operator
 import os
-import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import numba
@@ -67,15 +70,18 @@ def run_steps_batch(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wa
                             info[b], 1)
 
 
-def _take(queue, lock, args, info) -> None:
-    """Run :func:`run_steps_batch` on the specimens of ``queue`` (one-element ``order`` arrays),
-    one at a time, until it is empty."""
-    while True:
-        with lock:
-            order = next(queue, None)
-        if order is None:
-            return
-        run_steps_batch(*args, order, info)
+@functools.lru_cache(maxsize=64)
+def groups_by_work(work: tuple, n_groups: int) -> tuple:
+    """Split specimen indices into ``n_groups`` ``order`` arrays of near-equal total ``work``:
+    largest first, each to the group with the least work so far (LPT scheduling, Graham 1969).
+    Cached: a batch asks for the same split every request."""
+    loads = [0] * n_groups
+    members = [[] for _ in range(n_groups)]
+    for b in sorted(range(len(work)), key=lambda b: -work[b]):
+        g = loads.index(min(loads))
+        members[g].append(b)
+        loads[g] += work[b]
+    return tuple(np.array(m, dtype=np.int64) for m in members if m)
 
 
 class _Pool:
@@ -96,21 +102,32 @@ class _Pool:
 _pool = _Pool()
 
 
+_sim_arrays = operator.attrgetter(*SIM_FIELDS)
+_contact_arrays = operator.attrgetter(*CONTACT_FIELDS)
+
+
 class _Lists:
-    """Typed lists of the simulations' arrays, rebuilt only when some array object changed."""
+    """Typed lists of the simulations' arrays, rebuilt only when some array object changed
+    (the check is by identity, in C: it runs before every batched call)."""
 
     def __init__(self):
         self.arrays = ()
         self.lists = ()
 
+    def holds(self, sims) -> bool:
+        """True when the lists were built from exactly these simulations' arrays."""
+        arrays = self._arrays(sims)
+        return len(arrays) == len(self.arrays) and all(map(operator.is_, arrays, self.arrays))
+
+    @staticmethod
+    def _arrays(sims) -> tuple:
+        return tuple(itertools.chain.from_iterable(_sim_arrays(s) + _contact_arrays(s.contacts) for s in sims))
+
     def get(self, sims):
-        arrays = tuple(tuple(getattr(s, f) for s in sims) for f in SIM_FIELDS) + tuple(
-            tuple(getattr(s.contacts, f) for s in sims) for f in CONTACT_FIELDS)
-        same = len(arrays) == len(self.arrays) and all(
-            len(a) == len(b) and all(x is y for x, y in zip(a, b, strict=True))
-            for a, b in zip(arrays, self.arrays, strict=True))
-        if not same:
-            self.lists = tuple(typed.List(group) for group in arrays)
+        if not self.holds(sims):
+            arrays = self._arrays(sims)
+            k = len(SIM_FIELDS) + len(CONTACT_FIELDS)
+            self.lists = tuple(typed.List(arrays[f::k]) for f in range(k))
             self.arrays = arrays
         return self.lists
 
@@ -126,6 +143,8 @@ def batchable(sims) -> bool:
         return False
     if any(s.threads not in (None, 1) for s in sims):
         return False
+    if _cache.holds(sims):  # these very arrays were checked when the lists were built
+        return True
     for s in sims:
         for f in SIM_FIELDS:
             if not getattr(s, f).flags.c_contiguous:
@@ -163,12 +182,10 @@ def step_batch(sims, steps) -> list:
         rebuild = np.array([bool(s._needs_build) for s in group])
         info = np.zeros((len(group), 4), dtype=np.int64)
         args = (*_cache.get(group), WALL_AXIS, WALL_SIDE, params, mu_w, n_steps, rebuild)
-        work = n_steps * np.array([s.n for s in group])
-        queue = iter([np.array([b], dtype=np.int64) for b in np.argsort(-work, kind="stable")])
-        lock = threading.Lock()
-        n_threads = min(numba.get_num_threads(), len(group))
-        pending = [_pool.get(n_threads - 1).submit(_take, queue, lock, args, info) for _ in range(n_threads - 1)]
-        _take(queue, lock, args, info)
+        work = tuple(int(n) * s.n for n, s in zip(n_steps, group, strict=True))
+        orders = groups_by_work(work, min(numba.get_num_threads(), len(group)))
+        pending = [_pool.get(len(orders) - 1).submit(run_steps_batch, *args, order, info) for order in orders[1:]]
+        run_steps_batch(*args, orders[0], info)
         for f in pending:
             f.result()
         for b, k in enumerate(live):

@@ -102,13 +102,20 @@ class Material:
         Returns ``(kn_pp, ks_pp, etan_pp, etas_pp, mu_pp, kn_pw, ks_pw, etan_pw, etas_pw, mu_w)``
         with stiffness in N/m, dashpots in N s/m (Table I values times ``t``) and ``mu_w`` the
         friction coefficient of each wall ``[left, right, bottom, top]`` (array).
+
+        Computed once per (frozen) material and shared: every kernel call asks for it, so do not
+        modify the returned array.
         """
-        t = self.thickness
-        return (
-            self.kn_pp * t, self.ks_pp * t, self.etan_pp * t, self.etas_pp * t, self.mu_pp,
-            self.kn_pw * t, self.ks_pw * t, self.etan_pw * t, self.etas_pw * t,
-            np.array([self.mu_lateral, self.mu_lateral, self.mu_pw, self.mu_pw]),
-        )
+        cached = self.__dict__.get("_contact_params")
+        if cached is None:
+            t = self.thickness
+            cached = (
+                self.kn_pp * t, self.ks_pp * t, self.etan_pp * t, self.etas_pp * t, self.mu_pp,
+                self.kn_pw * t, self.ks_pw * t, self.etan_pw * t, self.etas_pw * t,
+                np.array([self.mu_lateral, self.mu_lateral, self.mu_pw, self.mu_pw]),
+            )
+            object.__setattr__(self, "_contact_params", cached)  # frozen dataclass: a private cache
+        return cached
 
     def to_attrs(self, prefix: str = "material_") -> dict:
         """Flat attribute dict (for netCDF ``attrs``)."""
