@@ -35,8 +35,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from ..core.walls import BOTTOM, LEFT, RIGHT, TOP
 
 P_REF_FLOOR = 1e3  # Pa: the rate cap never assumes less than 1 kPa of confinement
@@ -72,8 +70,8 @@ def servo_speed(sigma_target, sigma, wall_length, axis_length, thickness, modulu
     if u * v_integral < 0.0:
         # the error has changed sign: unwind the integral fast instead of overshooting
         v_integral *= 0.5
-    v_integral = float(np.clip(v_integral + integral_gain * u, -v_max, v_max))
-    return float(np.clip(gain * u + v_integral, -v_max, v_max)), v_integral
+    v_integral = min(max(v_integral + integral_gain * u, -v_max), v_max)
+    return min(max(gain * u + v_integral, -v_max), v_max), v_integral
 
 
 def set_axis_speed(wall_vel, axis, inward_speed):

@@ -38,7 +38,13 @@ from tqdm.auto import tqdm
 from .. import __version__
 from ..core import Material, Simulation, SimulationError
 from ..core.material import DEFAULT_THICKNESS
-from ..core.measure import contact_network, fabric_anisotropy, mechanical_coordination, unbalanced_force_sum
+from ..core.measure import (
+    contact_network,
+    fabric_anisotropy,
+    mechanical_coordination,
+    unbalanced_force_sum,
+    wall_overlap_sums,
+)
 from ..core.state import ContactTable
 from ..core.walls import BOTTOM, LEFT, RIGHT, TOP, WALL_AXIS, WALL_SIDE
 from ..specimen import Specimen
@@ -462,6 +468,7 @@ class TriaxialCell:
         try:
             while True:
                 s1, s3 = self._elastic_wall_stresses_kpa()
+                self._elastic_now = (sim.step_count, s1, s3)  # for stop() at this same step
                 if sim.step_count > steps0 and stop():
                     break
                 if sim.step_count - steps0 >= f.max_stage_steps:
@@ -532,7 +539,9 @@ class TriaxialCell:
         servo.set_axis_speed(sim.wall_vel, 1, v1)
 
     def _at_equilibrium(self) -> bool:
-        s1, s3 = self._elastic_wall_stresses_kpa()
+        step, s1, s3 = getattr(self, "_elastic_now", (None, 0.0, 0.0))
+        if step != self.sim.step_count:
+            s1, s3 = self._elastic_wall_stresses_kpa()
         tol = self.fidelity.stress_tol
         if abs(s1 - self.target["sigma1"]) > tol * self.target["sigma1"]:
             return False
@@ -556,8 +565,8 @@ class TriaxialCell:
         at rest the dashpot forces vanish and this equals the wall stress.
         """
         sim = self.sim
-        overlap = sim.radius[:, None] - WALL_SIDE * (sim.pos[:, WALL_AXIS] - sim.wall_pos)
-        load = self.material.kn_pw * self.material.thickness * np.sum(np.maximum(overlap, 0.0), axis=0)
+        overlaps = wall_overlap_sums(sim.pos, sim.radius, sim.wall_pos, WALL_AXIS, WALL_SIDE)
+        load = self.material.kn_pw * self.material.thickness * overlaps
         s1, s3 = servo.wall_stresses(load, sim.wall_pos, self.material.thickness)
         return s1 / 1e3, s3 / 1e3
 
@@ -596,10 +605,10 @@ class TriaxialCell:
         c = self.sim.contacts
         k = int(c.n_pairs[0])
         fn = c.pair_fn[:k]
-        touching = fn > 0.0
-        if not touching.any():
+        n_touching = int(np.count_nonzero(fn))  # N >= 0: non-zero means touching
+        if n_touching == 0:
             return math.inf
-        return unbalanced_force_sum(self.sim.force) / self.sim.n / float(fn[touching].mean())
+        return unbalanced_force_sum(self.sim.force) / self.sim.n / (float(fn.sum()) / n_touching)
 
     def _record(self, end: bool = False) -> None:
         sim = self.sim

@@ -130,6 +130,22 @@ def mechanical_coordination(per_disc) -> float:
 
 
 @kernel
+def wall_overlap_sums(pos, radius, wall_pos, wall_axis, wall_side):
+    """Per wall, the sum over discs of the positive overlaps ``max(0, r - side (x - x_w))`` (m).
+
+    Times the platen stiffness ``k'_N t`` it is the load the wall contact springs alone carry
+    (the cell's servo reads it, ``TriaxialCell._elastic_wall_stresses_kpa``).
+    """
+    out = np.zeros(4)
+    for i in range(pos.shape[0]):
+        for w in range(4):
+            d = radius[i] - wall_side[w] * (pos[i, wall_axis[w]] - wall_pos[w])
+            if d > 0.0:
+                out[w] += d
+    return out
+
+
+@kernel
 def unbalanced_force_sum(force):
     """Sum over discs of ``|F_net|`` (N), for Yade's unbalanced force ratio."""
     s = 0.0
