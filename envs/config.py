@@ -16,10 +16,13 @@ from dataclasses import dataclass, field, replace
 from ..cell import Fidelity
 
 #: Default numerics of the env: ``Fidelity.quick()`` with a 5 % stress tolerance, a 2 % unbalanced
-#: force ratio and walls allowed to strain up to inertial number 5e-3. No local damping (the seed's
-#: contact dashpots only): Cundall damping changes how far a collapsing structure falls
-#: (docs/envs.md).
-FAST = Fidelity.quick(stress_tol=0.05, unbalanced_tol=0.02, inertial_number=5e-3, record_interval=20_000)
+#: force ratio, walls allowed to strain up to inertial number 5e-3 and density x 8 (quasi-static
+#: mass scaling: the inertial-number cap uses the scaled density; x 10 stays within the specimen
+#: noise in the speed-error table, docs/fidelity.md; per-seed collapse in docs/envs.md). No local
+#: damping (the seed's contact dashpots only): Cundall damping changes how far a collapsing
+#: structure falls (docs/envs.md).
+FAST = Fidelity.quick(stress_tol=0.05, unbalanced_tol=0.02, inertial_number=5e-3, mass_scale=8.0,
+                      record_interval=20_000)
 
 ACTION_MODES = ("sigma", "pq")
 RESET_OPTIONS = ("sigma1", "sigma3", "p", "suction", "n", "specimen_seed")
