@@ -81,15 +81,15 @@ def check_threads(n) -> int:
 
 @kernel(parallel=True)
 def pair_pass(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs,
-              kn, ks, etan, etas, mu, p_s, dt, fbuf, tbuf):
-    """Pair forces (seed Eq. 5, 7-8) of block ``t`` of the pair list into ``fbuf[t]``, ``tbuf[t]``,
+              kn, ks, etan, etas, mu, p_s, dt, fbuf, tbuf, span):
+    """Pair forces (seed Eq. 5, 7-8) of block ``t`` of the pair list added into ``fbuf[t]``,
+    ``tbuf[t]`` (zero on entry: :func:`disc_range` clears each entry it reads; only discs
+    ``span[t, 0] .. span[t, 1]`` are touched),
     one block per buffer, in parallel (:func:`~dem_lab.core.integrator.pair_forces` on each)."""
     n_blocks = fbuf.shape[0]
     for t in prange(n_blocks):
         lo = t * n_pairs // n_blocks
         hi = (t + 1) * n_pairs // n_blocks
-        fbuf[t, :, :] = 0.0
-        tbuf[t, :] = 0.0
         pair_forces(pos, vel, omega, radius, pair_i[lo:hi], pair_j[lo:hi], pair_fs[lo:hi], pair_fn[lo:hi],
                     pair_ft[lo:hi], hi - lo, kn, ks, etan, etas, mu, p_s, dt, fbuf[t], tbuf[t])
 
@@ -111,8 +111,8 @@ def wall_candidates(pos_ref, radius, wall_pos, wall_axis, wall_side, reach, touc
 
 @kernel
 def disc_range(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel, wall_axis, wall_side, cand,
-               fbuf, tbuf, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn, ks, etan, etas, mu, dt, alpha,
-               x_lo, x_hi, y_lo, y_hi, force, torque, lo, hi):
+               fbuf, tbuf, span, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn, ks, etan, etas, mu, dt,
+               alpha, x_lo, x_hi, y_lo, y_hi, force, torque, lo, hi):
     """Sum the pair-force buffers of discs ``lo .. hi`` in buffer order, add their wall contacts
     and integrate them (module docstring). ``fbuf``/``tbuf`` may be ``force``/``torque`` themselves.
 
@@ -133,13 +133,22 @@ def disc_range(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_ve
     n_touch = 0
     for p in range(lo, hi):
         r = radius[p]
-        fx = fbuf[0, p, 0]
-        fy = fbuf[0, p, 1]
-        m = tbuf[0, p]
-        for t in range(1, fbuf.shape[0]):
-            fx += fbuf[t, p, 0]
-            fy += fbuf[t, p, 1]
-            m += tbuf[t, p]
+        if fbuf.shape[0] == 1:
+            fx = fbuf[0, p, 0]
+            fy = fbuf[0, p, 1]
+            m = tbuf[0, p]
+        else:  # in buffer order; a buffer whose span misses p holds nothing for it (adding 0 is exact)
+            fx = 0.0
+            fy = 0.0
+            m = 0.0
+            for t in range(fbuf.shape[0]):
+                if span[t, 0] <= p < span[t, 1]:
+                    fx += fbuf[t, p, 0]
+                    fy += fbuf[t, p, 1]
+                    m += tbuf[t, p]
+                    fbuf[t, p, 0] = 0.0  # ready for the next step's pair pass
+                    fbuf[t, p, 1] = 0.0
+                    tbuf[t, p] = 0.0
         mask = cand[p]
         if mask:
             now = 0
@@ -206,8 +215,8 @@ def disc_range(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_ve
 
 @kernel(parallel=True)
 def disc_pass(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel, wall_axis, wall_side, cand,
-              fbuf, tbuf, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn, ks, etan, etas, mu, dt, alpha,
-              x_lo, x_hi, y_lo, y_hi, force, torque, blk_d2, blk_bad, blk_esc, blk_touch):
+              fbuf, tbuf, span, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn, ks, etan, etas, mu, dt,
+              alpha, x_lo, x_hi, y_lo, y_hi, force, torque, blk_d2, blk_bad, blk_esc, blk_touch):
     """:func:`disc_range` over ``len(blk_d2)`` blocks of discs in parallel; block ``b``'s results go
     to ``blk_d2[b]``, ``blk_bad[b]``, ``blk_esc[b]``, ``blk_touch[b]``."""
     n = pos.shape[0]
@@ -215,8 +224,32 @@ def disc_pass(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel
     for b in prange(n_blocks):
         blk_d2[b], blk_bad[b], blk_esc[b], blk_touch[b] = disc_range(
             pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel, wall_axis, wall_side, cand,
-            fbuf, tbuf, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn, ks, etan, etas, mu, dt, alpha,
-            x_lo, x_hi, y_lo, y_hi, force, torque, b * n // n_blocks, (b + 1) * n // n_blocks)
+            fbuf, tbuf, span, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn, ks, etan, etas, mu, dt,
+            alpha, x_lo, x_hi, y_lo, y_hi, force, torque, b * n // n_blocks, (b + 1) * n // n_blocks)
+
+
+@kernel
+def block_spans(pair_i, pair_j, n_pairs, n_discs, span):
+    """``span[t] = [first, last + 1]`` of the discs that block ``t`` of the ``(i, j)``-sorted pair
+    list touches (blocks as in :func:`pair_pass`); ``[0, n_discs]`` for a single block. With the
+    spatial numbering of the specimens, each block touches little more than its share."""
+    n_blocks = span.shape[0]
+    if n_blocks == 1:
+        span[0, 0] = 0
+        span[0, 1] = n_discs
+        return
+    for t in range(n_blocks):
+        lo = t * n_pairs // n_blocks
+        hi = (t + 1) * n_pairs // n_blocks
+        if hi <= lo:
+            span[t, 0] = 0
+            span[t, 1] = 0
+            continue
+        top = 0
+        for k in range(lo, hi):
+            top = max(top, pair_j[k])
+        span[t, 0] = pair_i[lo]
+        span[t, 1] = top + 1
 
 
 @kernel
@@ -272,8 +305,8 @@ def _run_steps_parallel(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos
         fbuf = force.reshape(1, n, 2)
         tbuf = torque.reshape(1, n)
     else:
-        fbuf = np.empty((n_blocks, n, 2))
-        tbuf = np.empty((n_blocks, n))
+        fbuf = np.zeros((n_blocks, n, 2))  # kept zero between steps by disc_range
+        tbuf = np.zeros((n_blocks, n))
     touch = np.zeros(n, dtype=np.int64)  # discs with a disc-wall history, so that it is cleared
     for p in range(n):
         for w in range(4):
@@ -286,6 +319,8 @@ def _run_steps_parallel(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos
     blk_bad = np.zeros(n_blocks, dtype=np.int64)
     blk_esc = np.zeros(n_blocks, dtype=np.int64)
     blk_touch = np.zeros(n_blocks, dtype=np.int64)
+    span = np.zeros((n_blocks, 2), dtype=np.int64)
+    block_spans(pair_i, pair_j, n_pairs, n, span)
     wall_new = np.empty(4)
     box = np.empty(4)  # [x_lo, x_hi, y_lo, y_hi] of the moved walls
     load_sum = np.zeros(4)
@@ -308,6 +343,7 @@ def _run_steps_parallel(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos
             info[3] += 1
             need_rebuild = False
             need_cand = True
+            block_spans(pair_i, pair_j, n_pairs, n, span)
         if need_cand:
             wall_candidates(pos_ref, radius, wall_pos, wall_axis, wall_side, 2.0 * skin, touch, cand)
             wall_ref[:] = wall_pos
@@ -330,14 +366,14 @@ def _run_steps_parallel(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos
                         kn, ks, etan, etas, mu, p_s, dt, force, torque)
             blk_d2[0], blk_bad[0], blk_esc[0], blk_touch[0] = disc_range(
                 pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel, wall_axis, wall_side, cand,
-                fbuf, tbuf, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn_w, ks_w, etan_w, etas_w,
+                fbuf, tbuf, span, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn_w, ks_w, etan_w, etas_w,
                 mu_w, dt, alpha, box[0], box[1], box[2], box[3], force, torque, 0, n)
         else:
             pair_pass(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs,
-                      kn, ks, etan, etas, mu, p_s, dt, fbuf, tbuf)
+                      kn, ks, etan, etas, mu, p_s, dt, fbuf, tbuf, span)
             disc_pass(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel, wall_axis, wall_side, cand,
-                      fbuf, tbuf, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn_w, ks_w, etan_w, etas_w,
-                      mu_w, dt, alpha, box[0], box[1], box[2], box[3], force, torque, blk_d2, blk_bad, blk_esc,
+                      fbuf, tbuf, span, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn_w, ks_w, etan_w,
+                      etas_w, mu_w, dt, alpha, box[0], box[1], box[2], box[3], force, torque, blk_d2, blk_bad, blk_esc,
                       blk_touch)
         wall_sums(wall_fn, wall_ft, touch, touch_list, blk_touch, wall_load, wall_shear, wall_contacts)
         for w in range(4):
