@@ -82,14 +82,15 @@ def check_threads(n) -> int:
 @kernel(parallel=True)
 def pair_pass(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs,
               kn, ks, etan, etas, mu, p_s, dt, fbuf, tbuf, span):
-    """Pair forces (seed Eq. 5, 7-8) of block ``t`` of the pair list added into ``fbuf[t]``,
-    ``tbuf[t]`` (zero on entry: :func:`disc_range` clears each entry it reads; only discs
-    ``span[t, 0] .. span[t, 1]`` are touched),
+    """Pair forces (seed Eq. 5, 7-8) of block ``t`` of the pair list into ``fbuf[t]``, ``tbuf[t]``
+    (only discs ``span[t, 0] .. span[t, 1]`` are touched, so only they are zeroed),
     one block per buffer, in parallel (:func:`~dem_lab.core.integrator.pair_forces` on each)."""
     n_blocks = fbuf.shape[0]
     for t in prange(n_blocks):
         lo = t * n_pairs // n_blocks
         hi = (t + 1) * n_pairs // n_blocks
+        fbuf[t, span[t, 0]:span[t, 1], :] = 0.0
+        tbuf[t, span[t, 0]:span[t, 1]] = 0.0
         pair_forces(pos, vel, omega, radius, pair_i[lo:hi], pair_j[lo:hi], pair_fs[lo:hi], pair_fn[lo:hi],
                     pair_ft[lo:hi], hi - lo, kn, ks, etan, etas, mu, p_s, dt, fbuf[t], tbuf[t])
 
@@ -146,9 +147,6 @@ def disc_range(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_ve
                     fx += fbuf[t, p, 0]
                     fy += fbuf[t, p, 1]
                     m += tbuf[t, p]
-                    fbuf[t, p, 0] = 0.0  # ready for the next step's pair pass
-                    fbuf[t, p, 1] = 0.0
-                    tbuf[t, p] = 0.0
         mask = cand[p]
         if mask:
             now = 0
@@ -305,8 +303,8 @@ def _run_steps_parallel(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos
         fbuf = force.reshape(1, n, 2)
         tbuf = torque.reshape(1, n)
     else:
-        fbuf = np.zeros((n_blocks, n, 2))  # kept zero between steps by disc_range
-        tbuf = np.zeros((n_blocks, n))
+        fbuf = np.empty((n_blocks, n, 2))
+        tbuf = np.empty((n_blocks, n))
     touch = np.zeros(n, dtype=np.int64)  # discs with a disc-wall history, so that it is cleared
     for p in range(n):
         for w in range(4):
