@@ -26,6 +26,8 @@ RAD = [2.5e-3, 4.5e-3]
     (POS, RAD, [0.0, 0.1, 0.2, 0.1], r"walls cross: y_bottom = 0.2 m >= y_top = 0.1 m"),
     (POS, RAD, [0.0, math.nan, 0.0, 0.1], r"wall_pos = .*nan.*4 finite values"),
     ([[0.03, 0.05], [0.2, 0.05]], RAD, WALLS, r"disc 1 at \[0.2, 0.05\] m lies outside the walls"),
+    ([[0.07, 0.05], [0.03, 0.05], [0.07, 0.05]], RAD + [2.5e-3], WALLS,
+     r"pos\[0\] = pos\[2\] = \[0.07, 0.05\] m: discs must not have the same centre"),
 ])
 def test_simulation_refuses_bad_state(pos, radius, walls, match):
     with pytest.raises(ValueError, match=match):

@@ -30,6 +30,12 @@ def check_discs(pos, radius) -> tuple[np.ndarray, np.ndarray]:
     bad = np.flatnonzero(~np.all(np.isfinite(pos), axis=1))
     if bad.size:
         raise ValueError(f"pos[{bad[0]}] = {pos[bad[0]].tolist()!r} m: positions must be finite")
+    if radius.size > 1:  # coincident centres have no contact normal (the force would be 0 / 0)
+        order = np.lexsort((pos[:, 1], pos[:, 0]))
+        same = np.flatnonzero(np.all(pos[order[1:]] == pos[order[:-1]], axis=1))
+        if same.size:
+            i, j = sorted((int(order[same[0]]), int(order[same[0] + 1])))
+            raise ValueError(f"pos[{i}] = pos[{j}] = {pos[i].tolist()!r} m: discs must not have the same centre")
     return pos, radius
 
 
