@@ -81,18 +81,24 @@ def check_threads(n) -> int:
 
 @kernel(parallel=True)
 def pair_pass(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs,
-              kn, ks, etan, etas, mu, p_s, dt, fbuf, tbuf, span):
-    """Pair forces (seed Eq. 5, 7-8) of block ``t`` of the pair list into ``fbuf[t]``, ``tbuf[t]``
-    (only discs ``span[t, 0] .. span[t, 1]`` are touched, so only they are zeroed),
-    one block per buffer, in parallel (:func:`~dem_lab.core.integrator.pair_forces` on each)."""
+              kn, ks, etan, etas, mu, p_s, dt, force, torque, fbuf, tbuf, span):
+    """Pair forces (seed Eq. 5, 7-8) of block ``t`` of the pair list, in parallel
+    (:func:`~dem_lab.core.integrator.pair_forces` on each): block 0 into ``force``/``torque``
+    themselves, block ``t > 0`` into ``fbuf[t]``, ``tbuf[t]``; only discs ``span[t, 0] ..
+    span[t, 1]`` are touched, so only they are zeroed."""
     n_blocks = fbuf.shape[0]
     for t in prange(n_blocks):
         lo = t * n_pairs // n_blocks
         hi = (t + 1) * n_pairs // n_blocks
-        fbuf[t, span[t, 0]:span[t, 1], :] = 0.0
-        tbuf[t, span[t, 0]:span[t, 1]] = 0.0
+        a, b = span[t, 0], span[t, 1]
+        if t == 0:
+            f, m = force, torque
+        else:
+            f, m = fbuf[t], tbuf[t]
+        f[a:b, :] = 0.0
+        m[a:b] = 0.0
         pair_forces(pos, vel, omega, radius, pair_i[lo:hi], pair_j[lo:hi], pair_fs[lo:hi], pair_fn[lo:hi],
-                    pair_ft[lo:hi], hi - lo, kn, ks, etan, etas, mu, p_s, dt, fbuf[t], tbuf[t])
+                    pair_ft[lo:hi], hi - lo, kn, ks, etan, etas, mu, p_s, dt, f, m)
 
 
 @kernel
@@ -138,11 +144,16 @@ def disc_range(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_ve
             fx = fbuf[0, p, 0]
             fy = fbuf[0, p, 1]
             m = tbuf[0, p]
-        else:  # in buffer order; a buffer whose span misses p holds nothing for it (adding 0 is exact)
+        else:  # in buffer order (block 0 is force/torque); a buffer whose span misses p holds
+            # nothing for it (adding 0 is exact)
             fx = 0.0
             fy = 0.0
             m = 0.0
-            for t in range(fbuf.shape[0]):
+            if span[0, 0] <= p < span[0, 1]:
+                fx = force[p, 0]
+                fy = force[p, 1]
+                m = torque[p]
+            for t in range(1, fbuf.shape[0]):
                 if span[t, 0] <= p < span[t, 1]:
                     fx += fbuf[t, p, 0]
                     fy += fbuf[t, p, 1]
@@ -368,7 +379,7 @@ def _run_steps_parallel(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos
                 mu_w, dt, alpha, box[0], box[1], box[2], box[3], force, torque, 0, n)
         else:
             pair_pass(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs,
-                      kn, ks, etan, etas, mu, p_s, dt, fbuf, tbuf, span)
+                      kn, ks, etan, etas, mu, p_s, dt, force, torque, fbuf, tbuf, span)
             disc_pass(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel, wall_axis, wall_side, cand,
                       fbuf, tbuf, span, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn_w, ks_w, etan_w,
                       etas_w, mu_w, dt, alpha, box[0], box[1], box[2], box[3], force, torque, blk_d2, blk_bad, blk_esc,
