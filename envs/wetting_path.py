@@ -78,7 +78,7 @@ class WettingPathEnv(gym.Env):
     A specimen of `n` discs (default 150, the seed's grading, `Specimen.paper(n, seed)` from the
     on-disk library) with the seed drawn by the env's RNG from `specimen_seeds`. The default pool
     `(0, 1, 5, 6, 7)` holds the 150-disc specimens that collapse on wetting at the default goal
-    stress (0.3-1 % volumetric strain; seeds 2-4 collapse less than 0.1 %, as small specimens
+    stress (0.3-1.2 % volumetric strain; seeds 2-4 collapse less than 0.1 %, as small specimens
     between rigid walls often do). Suction `initial_suction` (147 kPa, about `P_s` = 5 N) is applied to the
     as-generated assembly, which is then compressed to `initial_sigma1`, `initial_sigma3`
     (20, 20 kPa). Reset `options` override: `sigma1`, `sigma3` or `p` (kPa), `suction` (kPa),

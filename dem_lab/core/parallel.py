@@ -5,12 +5,13 @@
 see ``integrator`` and ``contact_law``). On ``T`` threads each step makes two parallel passes:
 
 1. **pairs**: the ``(i, j)``-sorted Verlet list is cut into ``T`` equal blocks; thread ``t``
-   zeroes its own force and torque buffers and runs the serial
-   :func:`~dem_lab.core.integrator.pair_forces` on its block into them. Each pair belongs to
+   zeroes the span of discs its block reaches (:func:`block_spans`) in its own force and torque
+   buffer (block 0: ``force``/``torque`` themselves) and runs the serial
+   :func:`~dem_lab.core.integrator.pair_forces` on its block into it. Each pair belongs to
    one block, so its tangential spring ``pair_fs[k]`` (owned by the pair) is updated exactly
    once per step, and no two threads write the same buffer;
-2. **discs**: disc ``p`` sums its ``T`` buffer entries in thread order, adds its own disc-wall
-   contacts (history owned by the disc) and is integrated; block results (largest
+2. **discs**: disc ``p`` sums the buffer entries of the blocks that reach it in thread order,
+   adds its own disc-wall contacts (history owned by the disc) and is integrated; block results (largest
    displacement, first non-finite or escaped disc) are a maximum and minimum indices.
 
 Disc-wall contacts are evaluated only for candidates: discs whose centre at the last Verlet
