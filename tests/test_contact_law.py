@@ -399,3 +399,17 @@ def test_collision_restitution_accurate_below_half_critical_step(make_two_discs,
         sim.run(int(10 * t_c / dt) + 20)
         assert sim.contacts.pair_fn[0] == 0.0
         assert abs((sim.vel[1, 0] - sim.vel[0, 0]) - e) < 0.03
+
+
+def test_contact_params_cache_follows_the_material():
+    """``Material.contact_params`` is computed once per material; a changed copy gets its own."""
+    from dataclasses import replace
+
+    m = Material()
+    first = m.contact_params()
+    assert m.contact_params() is first
+    stiffer = replace(m, kn_pp=2 * m.kn_pp, phi_pw_deg=10.0)
+    kn, *_, mu_w = stiffer.contact_params()
+    assert kn == 2 * first[0]
+    assert mu_w[2] == pytest.approx(math.tan(math.radians(10.0)))
+    assert first[0] == m.kn_pp * m.thickness

@@ -243,3 +243,48 @@ def test_specimens_are_numbered_in_spatial_order_which_brings_neighbours_close(c
     i, j = sim.contacts.pair_i[:k], sim.contacts.pair_j[:k]
     new = np.random.default_rng(0).permutation(sim.n)
     assert np.mean(np.abs(i - j)) < 0.2 * np.mean(np.abs(new[i] - new[j]))
+
+
+@pytest.mark.parametrize("n_blocks", [2, 3, 4])
+def test_block_spans_hold_exactly_the_discs_each_block_touches(compressed, n_blocks):
+    """``block_spans`` against the naive answer: the lowest and highest disc index in each block's
+    pairs (the blocks the pair pass cuts)."""
+    from dem_lab.core.parallel import block_spans
+
+    c = compressed().contacts
+    k = int(c.n_pairs[0])
+    span = np.zeros((n_blocks, 2), dtype=np.int64)
+    block_spans(c.pair_i, c.pair_j, k, 400, span)
+    for t in range(n_blocks):
+        lo, hi = t * k // n_blocks, (t + 1) * k // n_blocks
+        discs = np.concatenate([c.pair_i[lo:hi], c.pair_j[lo:hi]])
+        assert span[t].tolist() == [discs.min(), discs.max() + 1]
+
+
+def test_groups_by_work_splits_every_specimen_once_and_balances_the_work():
+    """LPT split of the batch: each index in exactly one group, and the heaviest group exceeds
+    the mean by less than the largest single item (Graham's bound for this greedy rule)."""
+    from dem_lab.core.batch import groups_by_work
+
+    rng = np.random.default_rng(4)
+    for n_items, n_groups in [(8, 2), (7, 3), (3, 4), (12, 2)]:
+        work = tuple(int(w) for w in rng.integers(100, 5000, n_items))
+        groups = groups_by_work(work, n_groups)
+        members = np.sort(np.concatenate(groups))
+        np.testing.assert_array_equal(members, np.arange(n_items))
+        loads = [sum(work[b] for b in g) for g in groups]
+        assert len(groups) == min(n_items, n_groups)
+        assert max(loads) - sum(work) / n_groups < max(work)
+
+
+def test_wall_overlap_sums_equal_the_numpy_expression(compressed):
+    """The servo's elastic wall load kernel against the array expression it replaced."""
+    from dem_lab.core.measure import wall_overlap_sums
+    from dem_lab.core.walls import WALL_AXIS, WALL_SIDE
+
+    sim = compressed()
+    overlap = sim.radius[:, None] - WALL_SIDE * (sim.pos[:, WALL_AXIS] - sim.wall_pos)
+    expected = np.sum(np.maximum(overlap, 0.0), axis=0)
+    assert np.all(expected > 0)  # the compressed specimen touches every wall
+    np.testing.assert_allclose(wall_overlap_sums(sim.pos, sim.radius, sim.wall_pos, WALL_AXIS, WALL_SIDE),
+                               expected, rtol=1e-12)
