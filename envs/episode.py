@@ -26,7 +26,7 @@ from ..cell import StageError, TriaxialCell
 from ..core import SimulationError
 from ..specimen import Specimen
 from . import render, spaces
-from .tasks import FAILURE_PENALTY, StepState
+from .tasks import StepState
 
 #: what a step may raise from the cell and still end as ``terminated`` with ``info["error"]``
 CELL_ERRORS = (StageError, SimulationError, ValueError, ArithmeticError)
@@ -154,7 +154,7 @@ class SpecimenEpisode:
         failure = "stress ratio (commanded)" if pend["interlock"] else self._failure(rec, error)
         reward, success = self.task.reward(before, self.state, failed=bool(failure))
         if not math.isfinite(reward):
-            reward, failure = -FAILURE_PENALTY, failure or "non-finite reward"
+            reward, failure = -self.task.failure_penalty, failure or "non-finite reward"
         terminated = bool(success or failure)
         obs, replaced = self.observe()
         info = {"action_clipped": pend["action_clipped"], "stress_limited": pend["stress_limited"],

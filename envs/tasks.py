@@ -3,7 +3,9 @@
 Every task pays, per env step,
 
     r = Phi(after) - Phi(before) - task_cost - STEP_COST + SUCCESS_BONUS [goal reached]
-        - FAILURE_PENALTY [specimen failed or the cell could not hold the state]
+        - failure_penalty [specimen failed or the cell could not hold the state]
+
+(``failure_penalty`` = ``FAILURE_PENALTY`` unless the task says otherwise)
 
 with ``Phi`` a task potential (potential-based shaping, Ng et al. 1999: it guides without
 changing which paths are best). Stresses in ``Phi`` are the commanded net stresses the cell
@@ -19,6 +21,17 @@ holds (kPa), whose measured values agree within the fidelity's stress tolerance.
   goal_sigma3)`` by any combination of loading and (partial) wetting, as when a fill is
   compacted to a specified density. ``Phi = -(d_stress + |e - goal_e| / 0.01)``; no task cost.
   Success: at the goal stress and ``|e - goal_e| <= e_tol``.
+* ``avoid_failure`` - a slope or backfill element must end at a high principal stress ratio
+  (default ``(270, 100)`` kPa, 2.7, near the peak of the saturated specimen) fully wetted.
+  Wetting at a high stress ratio can fail the soil (seed section 3.3, Fig. 9: wetting during
+  shear); in which order of loading and wetting does it get there intact? ``Phi`` as
+  ``min_collapse``, no task cost, success as ``min_collapse``, and a failure (stress ratio or
+  strain limit, or the cell unable to hold the state) costs ``AVOID_FAILURE_PENALTY = 5``: more
+  than any path's shaping, so an agent learns to avoid it first. Near the peak the usual failure
+  is the last: no equilibrium within ``max_dem_steps`` while the specimen keeps straining
+  (scripted paths at 150 discs, 2026-12-14: ``wet_first`` reached 270/100 kPa wetted on 2 of 3
+  specimens, ``load_first`` on 2 of 3 at 270 kPa but none at 240 or 290 kPa; which path works
+  depends on the specimen, which is the question).
 
 ``d_stress = (|sigma1 - g1| / g1 + |sigma3 - g3| / g3) / 2``; "at the goal stress" means both
 relative errors are within ``goal_tol``.
@@ -32,6 +45,7 @@ from dataclasses import dataclass
 STEP_COST = 0.01
 SUCCESS_BONUS = 1.0
 FAILURE_PENALTY = 1.0
+AVOID_FAILURE_PENALTY = 5.0
 E_SCALE = 0.01  # void ratio error worth one unit of potential
 # Void ratios a rigid bidisperse disc assembly can reach: the densest random packing of the
 # paper's grading is near e = 0.17 (no crushing: seed section 3, rigid particles), and the env never
@@ -55,6 +69,7 @@ class Task:
 
     name = ""
     default_goal = (100.0, 100.0)
+    failure_penalty = FAILURE_PENALTY
 
     def __init__(self, config):
         g1 = config.goal_sigma1 if config.goal_sigma1 is not None else self.default_goal[0]
@@ -93,7 +108,7 @@ class Task:
         ok = not failed and self.success(after)
         r = self.potential(after) - self.potential(before) - self.task_cost(after) - STEP_COST
         r += SUCCESS_BONUS if ok else 0.0
-        r -= FAILURE_PENALTY if failed else 0.0
+        r -= self.failure_penalty if failed else 0.0
         return float(r), bool(ok)
 
 
@@ -106,7 +121,7 @@ class MinCollapse(Task):
     def __init__(self, config):
         super().__init__(config)
         if config.goal_e is not None:
-            raise ValueError(f"goal_e = {config.goal_e!r}: the min_collapse task has no void ratio goal "
+            raise ValueError(f"goal_e = {config.goal_e!r}: the {self.name} task has no void ratio goal "
                              "(use task='target_void_ratio')")
         self.s_ref = max(config.initial_suction, config.max_dsuction)  # kPa
 
@@ -143,7 +158,18 @@ class TargetVoidRatio(Task):
         return self.at_goal_stress(st) and abs(st.e - self.goal_e) <= self.e_tol
 
 
-TASKS = {cls.name: cls for cls in (MinCollapse, TargetVoidRatio)}
+class AvoidFailure(MinCollapse):
+    """Reach a high goal stress ratio fully wetted without failing (module docstring)."""
+
+    name = "avoid_failure"
+    default_goal = (270.0, 100.0)
+    failure_penalty = AVOID_FAILURE_PENALTY
+
+    def task_cost(self, st):
+        return 0.0
+
+
+TASKS = {cls.name: cls for cls in (MinCollapse, TargetVoidRatio, AvoidFailure)}
 
 
 def make_task(config) -> Task:

@@ -60,7 +60,8 @@ class WettingPathEnv(gym.Env):
 
     ## Rewards
 
-    `r = Phi(after) - Phi(before) - task_cost - 0.01 + 1 [goal reached] - 1 [failure or cell error]`
+    `r = Phi(after) - Phi(before) - task_cost - 0.01 + 1 [goal reached] - P [failure or cell error]`
+    with `P = 1` (`avoid_failure`: 5)
     (potential-based shaping; `dem_lab.envs.tasks` has the details). Stress terms use the commanded
     stresses, `d_stress = (|sigma1 - g1| / g1 + |sigma3 - g3| / g3) / 2`.
 
@@ -72,6 +73,9 @@ class WettingPathEnv(gym.Env):
     * `task="target_void_ratio"`: reach `goal_e` (default 0.258, within `e_tol`) at the goal net
       stress (default 150, 100 kPa), e.g. by partial wetting. `Phi = -(d_stress + |e - goal_e| / 0.01)`,
       no task cost.
+    * `task="avoid_failure"`: end fully wetted at a high stress ratio (default 270, 100 kPa) without
+      failing (wetting at a high stress ratio can fail the soil, seed Fig. 9); `Phi` as
+      `min_collapse`, no task cost, failure or cell error costs 5.
 
     ## Starting State
 
@@ -108,7 +112,7 @@ class WettingPathEnv(gym.Env):
 
     | Parameter | Default | Description |
     |---|---|---|
-    | `task` | `"min_collapse"` | `"min_collapse"` or `"target_void_ratio"` |
+    | `task` | `"min_collapse"` | `"min_collapse"`, `"target_void_ratio"` or `"avoid_failure"` |
     | `action_mode` | `"sigma"` | `"sigma"` (d sigma1, d sigma3, d s) or `"pq"` (d p, d q, d s) |
     | `n` | 150 | discs per specimen |
     | `specimen_seeds` | (0, 1, 5, 6, 7) | library seeds drawn from at reset |

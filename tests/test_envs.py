@@ -185,6 +185,24 @@ def test_commanded_failure_ratio_is_refused_by_the_interlock():
     assert env.unwrapped.cell.sim.step_count == steps_before and reward < -0.5
 
 
+@pytest.mark.parametrize("task, penalty", [("min_collapse", 1.0), ("avoid_failure", 5.0)])
+def test_failure_costs_the_task_penalty(task, penalty):
+    """A refused command (interlock) changes no state, so its reward is exactly
+    ``-STEP_COST - failure_penalty``: 1 for the other tasks, 5 for ``avoid_failure``."""
+    env = make(task=task, failure_ratio=2.0, max_dsigma=25.0, goal_sigma1=150.0, goal_sigma3=100.0)
+    env.reset(seed=0)
+    _, reward, terminated, _, info = env.step(np.array([1.0, 0.0, 0.0], dtype=np.float32))  # 45 / 20 kPa
+    assert terminated is True and info["failure"] == "stress ratio (commanded)"
+    assert reward == pytest.approx(-0.01 - penalty)
+
+
+def test_avoid_failure_defaults_to_a_high_stress_ratio_and_has_no_void_ratio_goal():
+    task = make(task="avoid_failure").unwrapped.task
+    assert (task.goal_sigma1, task.goal_sigma3) == (270.0, 100.0)
+    with pytest.raises(ValueError, match="goal_e = 0.25: the avoid_failure task has no void ratio goal"):
+        make(task="avoid_failure", goal_e=0.25)
+
+
 def test_truncation_at_the_step_budget():
     env = make(max_episode_steps=2)
     env.reset(seed=0)
