@@ -124,9 +124,12 @@ def wall_forces(pos, vel, omega, radius, wall_pos, wall_vel, wall_axis, wall_sid
 
 
 @kernel
-def _rebuild(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs):
+def _rebuild(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs, pos_ref, info):
     """Rebuild the Verlet list in place, carrying each surviving pair's tangential history and
-    last forces; return the new count, or ``-needed`` if the capacity is too small."""
+    last forces; return the new count. The kernels' bookkeeping goes with it: ``pos_ref`` is
+    reset to ``pos`` and the rebuild counted in ``info[3]``; if the capacity is too small nothing
+    changes, ``info`` reports ``STATUS_OVERFLOW`` with the count needed, and ``-needed`` is
+    returned."""
     n = pos.shape[0]
     cap = pair_i.shape[0]
     new_i = np.empty(cap, dtype=np.int64)
@@ -134,6 +137,8 @@ def _rebuild(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pai
     count = build_pairs(pos, radius, skin, pos[:, 0].min(), pos[:, 1].min(), pos[:, 0].max(),
                         pos[:, 1].max(), new_i, new_j)
     if count > cap:
+        info[1] = STATUS_OVERFLOW
+        info[2] = count
         return -count
     idx = match_pairs(pair_i, pair_j, n_pairs, new_i, new_j, count, n)
     for values in (pair_fs, pair_fn, pair_ft):
@@ -144,7 +149,19 @@ def _rebuild(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pai
         values[:count] = carried
     pair_i[:count] = new_i[:count]
     pair_j[:count] = new_j[:count]
+    pos_ref[:, :] = pos
+    info[3] += 1
     return count
+
+
+@kernel
+def _stop(info, n_pairs_io, n_pairs, steps_done, status, detail):
+    """Record an early end of a step kernel: ``info = [steps_done, status, detail, ...]`` and the
+    pair count the list holds."""
+    info[0] = steps_done
+    info[1] = status
+    info[2] = detail
+    n_pairs_io[0] = n_pairs
 
 
 @kernel
@@ -173,15 +190,11 @@ def run_steps(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel
     load_sum = np.zeros(4)
     for step in range(n_steps):
         if need_rebuild:
-            count = _rebuild(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs)
+            count = _rebuild(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs, pos_ref, info)
             if count < 0:
-                info[1] = STATUS_OVERFLOW
-                info[2] = -count
                 n_pairs_io[0] = n_pairs
                 return
             n_pairs = count
-            pos_ref[:, :] = pos
-            info[3] += 1
             need_rebuild = False
         force[:, :] = 0.0
         torque[:] = 0.0
@@ -211,10 +224,7 @@ def run_steps(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel
             if not (math.isfinite(pos[i, 0]) and math.isfinite(pos[i, 1])
                     and math.isfinite(vel[i, 0]) and math.isfinite(vel[i, 1])
                     and math.isfinite(omega[i])):
-                info[0] = step + 1
-                info[1] = STATUS_NONFINITE
-                info[2] = i
-                n_pairs_io[0] = n_pairs
+                _stop(info, n_pairs_io, n_pairs, step + 1, STATUS_NONFINITE, i)
                 return
             ddx = pos[i, 0] - pos_ref[i, 0]
             ddy = pos[i, 1] - pos_ref[i, 1]
@@ -226,10 +236,7 @@ def run_steps(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel
         for i in range(n):
             for w in range(4):
                 if wall_side[w] * (pos[i, wall_axis[w]] - wall_pos[w]) < 0.0:
-                    info[0] = step + 1
-                    info[1] = STATUS_ESCAPED
-                    info[2] = i
-                    n_pairs_io[0] = n_pairs
+                    _stop(info, n_pairs_io, n_pairs, step + 1, STATUS_ESCAPED, i)
                     return
         if max_d2 > half_skin2:
             need_rebuild = True
@@ -237,14 +244,9 @@ def run_steps(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel
     n_pairs_io[0] = n_pairs
     if need_rebuild:
         # leave a valid list behind so measurements after the call see every contact
-        count = _rebuild(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs)
-        if count < 0:
-            info[1] = STATUS_OVERFLOW
-            info[2] = -count
-            return
-        n_pairs_io[0] = count
-        pos_ref[:, :] = pos
-        info[3] += 1
+        count = _rebuild(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs, pos_ref, info)
+        if count >= 0:
+            n_pairs_io[0] = count
 
 
 def single_contact_dt_limit(k: float, eta: float, m_eff: float) -> float:

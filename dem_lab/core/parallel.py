@@ -48,7 +48,7 @@ import numpy as np
 from numba import prange
 
 from .contact_law import normal_force, tangential_force
-from .integrator import STATUS_ESCAPED, STATUS_NONFINITE, STATUS_OK, STATUS_OVERFLOW, _rebuild, pair_forces
+from .integrator import STATUS_ESCAPED, STATUS_NONFINITE, STATUS_OK, _rebuild, _stop, pair_forces
 from .jit import kernel
 from .walls import wall_overlap
 
@@ -342,15 +342,11 @@ def _run_steps_parallel(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos
     info[3] = 0
     for step in range(n_steps):
         if need_rebuild:
-            count = _rebuild(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs)
+            count = _rebuild(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs, pos_ref, info)
             if count < 0:
-                info[1] = STATUS_OVERFLOW
-                info[2] = -count
                 n_pairs_io[0] = n_pairs
                 return
             n_pairs = count
-            pos_ref[:, :] = pos
-            info[3] += 1
             need_rebuild = False
             need_cand = True
             block_spans(pair_i, pair_j, n_pairs, n, span)
@@ -397,17 +393,11 @@ def _run_steps_parallel(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos
             esc = min(esc, blk_esc[b])
             max_d2 = max(max_d2, blk_d2[b])
         if bad < n:
-            info[0] = step + 1
-            info[1] = STATUS_NONFINITE
-            info[2] = bad
-            n_pairs_io[0] = n_pairs
+            _stop(info, n_pairs_io, n_pairs, step + 1, STATUS_NONFINITE, bad)
             return
         wall_pos[:] = wall_new
         if esc < n:
-            info[0] = step + 1
-            info[1] = STATUS_ESCAPED
-            info[2] = esc
-            n_pairs_io[0] = n_pairs
+            _stop(info, n_pairs_io, n_pairs, step + 1, STATUS_ESCAPED, esc)
             return
         if max_d2 > half_skin2:
             need_rebuild = True
@@ -418,11 +408,6 @@ def _run_steps_parallel(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos
     n_pairs_io[0] = n_pairs
     if need_rebuild:
         # leave a valid list behind so measurements after the call see every contact
-        count = _rebuild(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs)
-        if count < 0:
-            info[1] = STATUS_OVERFLOW
-            info[2] = -count
-            return
-        n_pairs_io[0] = count
-        pos_ref[:, :] = pos
-        info[3] += 1
+        count = _rebuild(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs, pos_ref, info)
+        if count >= 0:
+            n_pairs_io[0] = count
