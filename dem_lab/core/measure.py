@@ -22,6 +22,7 @@ import math
 import numpy as np
 
 from .jit import kernel
+from .walls import wall_overlap
 
 
 @kernel
@@ -131,7 +132,7 @@ def mechanical_coordination(per_disc) -> float:
 
 @kernel
 def wall_overlap_sums(pos, radius, wall_pos, wall_axis, wall_side):
-    """Per wall, the sum over discs of the positive overlaps ``max(0, r - side (x - x_w))`` (m).
+    """Per wall, the sum over discs of the positive overlaps (``walls.wall_overlap``, m).
 
     Times the platen stiffness ``k'_N t`` it is the load the wall contact springs alone carry
     (the cell's servo reads it, ``TriaxialCell._elastic_wall_stresses_kpa``).
@@ -139,7 +140,7 @@ def wall_overlap_sums(pos, radius, wall_pos, wall_axis, wall_side):
     out = np.zeros(4)
     for i in range(pos.shape[0]):
         for w in range(4):
-            d = radius[i] - wall_side[w] * (pos[i, wall_axis[w]] - wall_pos[w])
+            d = wall_overlap(pos[i, wall_axis[w]], radius[i], wall_pos[w], wall_side[w])
             if d > 0.0:
                 out[w] += d
     return out

@@ -113,7 +113,7 @@ def wall_candidates(pos_ref, radius, wall_pos, wall_axis, wall_side, reach, touc
         at = wall_pos[w]
         bit = 1 << w
         for p in range(pos_ref.shape[0]):
-            if side * (pos_ref[p, ax] - at) - radius[p] < reach:
+            if -wall_overlap(pos_ref[p, ax], radius[p], at, side) < reach:
                 cand[p] |= bit
 
 
