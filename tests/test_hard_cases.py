@@ -105,6 +105,20 @@ def kicked_copy(sim, dt, kick=1e-3, seed=0) -> Simulation:
     return copy
 
 
+def held_after_a_kick(cell, p_kpa, chunks, steps):
+    """``set_adhesion(5 N)``, ``compress(p_kpa)``, then a kicked copy held for ``chunks`` x ``steps``
+    steps; returns the copy, its starting kinetic energy (J) and the energy after each chunk."""
+    cell.set_adhesion(5.0)
+    cell.compress(p_kpa)
+    sim = kicked_copy(cell.sim, cell.sim.dt)
+    ke0 = sim.kinetic_energy()
+    history = []
+    for _ in range(chunks):
+        sim.run(steps)
+        history.append(sim.kinetic_energy())
+    return sim, ke0, history
+
+
 # ------------------------------------------------------------------ adhesion and its release
 def _adhesion_at_low_stress(spec, fidelity):
     f = fidelity
@@ -278,15 +292,7 @@ def test_long_hold_has_no_energy_blow_up(specimen):
     1e-3 of it, and every disc stays inside. Measured with the opposite rotational sign: contacts
     feed energy in and the compression before the hold never settles (unbalanced ratio 0.52 after
     3 000 000 steps); without rebuilds the walls never load the specimen."""
-    cell = make_cell(specimen)
-    cell.set_adhesion(5.0)
-    cell.compress(100.0)
-    sim = kicked_copy(cell.sim, cell.sim.dt)
-    ke0 = sim.kinetic_energy()
-    history = []
-    for _ in range(30):
-        sim.run(10000)
-        history.append(sim.kinetic_energy())
+    sim, ke0, history = held_after_a_kick(make_cell(specimen), 100.0, chunks=30, steps=10000)
     assert max(history) <= ke0
     assert history[-1] < 1e-3 * ke0
     assert_inside(sim)
@@ -419,14 +425,6 @@ def test_validate_long_hold_800(paper_800):
     """2 000 000 steps (0.4 s) at 196 kPa with P_s = 5 N from a 1 mm/s kick on 800 discs at the
     paper's dt: the kinetic energy stays below its start and ends below 1e-3 of it (same
     protection as the default test)."""
-    cell = make_cell(paper_800, Fidelity.paper())
-    cell.set_adhesion(5.0)
-    cell.compress(196.0)
-    sim = kicked_copy(cell.sim, cell.sim.dt)
-    ke0 = sim.kinetic_energy()
-    history = []
-    for _ in range(40):
-        sim.run(50000)
-        history.append(sim.kinetic_energy())
+    sim, ke0, history = held_after_a_kick(make_cell(paper_800, Fidelity.paper()), 196.0, chunks=40, steps=50000)
     assert max(history) <= ke0 and history[-1] < 1e-3 * ke0
     assert_inside(sim)
