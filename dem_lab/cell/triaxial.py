@@ -153,6 +153,7 @@ class TriaxialCell:
         self.target = {"sigma1": 0.0, "sigma3": 0.0}  # kPa, the stress state the cell holds
         self.stage_index = -1
         self.records = RecordBuffer(f.n_angle_bins)
+        self._elastic_now = (-1, 0.0, 0.0)  # (step, sigma1, sigma3 kPa) of the servo loop's last reading
 
     # ================================================================== user API: stages
     def set_suction(self, suction: float) -> float:
@@ -539,7 +540,7 @@ class TriaxialCell:
         servo.set_axis_speed(sim.wall_vel, 1, v1)
 
     def _at_equilibrium(self) -> bool:
-        step, s1, s3 = getattr(self, "_elastic_now", (None, 0.0, 0.0))
+        step, s1, s3 = self._elastic_now
         if step != self.sim.step_count:
             s1, s3 = self._elastic_wall_stresses_kpa()
         tol = self.fidelity.stress_tol
