@@ -35,10 +35,39 @@ STATUS_NONFINITE = 2  # detail = index of the first disc with a non-finite state
 STATUS_ESCAPED = 3    # detail = index of the first disc whose centre left the walls
 
 
+@kernel(inline="always")
+def pair_contact(pos, vel, omega, radius, i, j, spring_old, kn, ks, etan, etas, mu, p_s, dt):
+    """Contact of discs ``i`` and ``j`` (unsigned indices) from their state (seed Eq. 5, 7-8).
+
+    Returns ``(touching, fx, fy, T, spring, N)``: the force ``(fx, fy)`` on ``i`` (``-(fx, fy)``
+    on ``j``), the tangential force ``T`` (torque ``r T`` on each disc), the new tangential
+    history and the normal force without ``P_s``; all zero for an open pair. Every kernel
+    computes a pair through this one function, so a pair evaluated twice (by the two threads
+    owning its discs, ``parallel``) gives the same bits. See ``contact_law`` for the signs.
+    """
+    dx = pos[j, 0] - pos[i, 0]
+    dy = pos[j, 1] - pos[i, 1]
+    dist2 = dx * dx + dy * dy
+    reach = radius[i] + radius[j]
+    if dist2 >= reach * reach:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0
+    dist = math.sqrt(dist2)
+    nx = dx / dist
+    ny = dy / dist
+    dvx = vel[j, 0] - vel[i, 0]
+    dvy = vel[j, 1] - vel[i, 1]
+    v_n = dvx * nx + dvy * ny
+    v_t = -dvx * ny + dvy * nx - (omega[i] * radius[i] + omega[j] * radius[j])
+    n_force = normal_force(reach - dist, -v_n, kn, etan)
+    t_force, spring, _ = tangential_force(spring_old, v_t, ks, etas, mu * (n_force + p_s), dt)
+    net_n = n_force - p_s
+    return True, -net_n * nx - t_force * ny, -net_n * ny + t_force * nx, t_force, spring, n_force
+
+
 @kernel
 def pair_forces(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs,
                 kn, ks, etan, etas, mu, p_s, dt, force, torque):
-    """Accumulate particle-particle forces of the Verlet pairs (seed Eq. 5, 7-8).
+    """Accumulate particle-particle forces of the Verlet pairs (seed Eq. 5, 7-8; :func:`pair_contact`).
 
     Updates the tangential history ``pair_fs`` and stores the normal force ``N`` (``pair_fn``,
     without ``P_s``) and the tangential force ``T`` (``pair_ft``) of every pair; open pairs get
@@ -48,36 +77,18 @@ def pair_forces(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_
         # unsigned: a signed index costs a negative-index fix-up at each of the ~20 array reads
         i = np.uint64(pair_i[k])
         j = np.uint64(pair_j[k])
-        dx = pos[j, 0] - pos[i, 0]
-        dy = pos[j, 1] - pos[i, 1]
-        dist2 = dx * dx + dy * dy
-        reach = radius[i] + radius[j]
-        if dist2 >= reach * reach:
-            pair_fs[k] = 0.0
-            pair_fn[k] = 0.0
-            pair_ft[k] = 0.0
-            continue
-        dist = math.sqrt(dist2)
-        nx = dx / dist
-        ny = dy / dist
-        dvx = vel[j, 0] - vel[i, 0]
-        dvy = vel[j, 1] - vel[i, 1]
-        v_n = dvx * nx + dvy * ny
-        v_t = -dvx * ny + dvy * nx - (omega[i] * radius[i] + omega[j] * radius[j])
-        n_force = normal_force(reach - dist, -v_n, kn, etan)
-        t_force, spring, _ = tangential_force(pair_fs[k], v_t, ks, etas, mu * (n_force + p_s), dt)
+        touching, fx, fy, t_force, spring, n_force = pair_contact(pos, vel, omega, radius, i, j, pair_fs[k],
+                                                                 kn, ks, etan, etas, mu, p_s, dt)
         pair_fs[k] = spring
         pair_fn[k] = n_force
         pair_ft[k] = t_force
-        net_n = n_force - p_s
-        fx = -net_n * nx - t_force * ny
-        fy = -net_n * ny + t_force * nx
-        force[i, 0] += fx
-        force[i, 1] += fy
-        force[j, 0] -= fx
-        force[j, 1] -= fy
-        torque[i] += radius[i] * t_force
-        torque[j] += radius[j] * t_force
+        if touching:
+            force[i, 0] += fx
+            force[i, 1] += fy
+            force[j, 0] -= fx
+            force[j, 1] -= fy
+            torque[i] += radius[i] * t_force
+            torque[j] += radius[j] * t_force
 
 
 @kernel
