@@ -7,13 +7,10 @@ steps with the walls still moving (so Verlet rebuilds and wall contacts are exer
 Tolerances:
 
 * the serial kernel of ``Simulation`` (``parallel.run_steps_serial``) and the parallel kernel on
-  1 thread against the reference ``integrator.run_steps``: **bit-identical** (the force sums are
-  formed in the reference's order; only the wall tests of discs far from the walls are skipped);
-* N threads against 1 thread (and against the serial kernel): the pair forces of a disc are
-  summed per block of the pair list, so results differ by round-off, which the dynamics then
-  amplifies. Measured on this scene after 3 000 steps on 2 threads: ``max |dx| = 5e-13 r_min``,
-  ``max |dv| = 7e-11 max |v|``; asserted: ``max |dx| <= 1e-10 r_min`` and
-  ``max |dv| <= 1e-8 max |v|``, with the same steps, rebuilds and contact count;
+  any number of threads, and of disc ranges (2, 3, 4, also more ranges than threads), against
+  the reference ``integrator.run_steps``: **bit-identical** (each disc's forces are summed in the
+  reference's order, and a pair across two ranges is evaluated by both owners from the same
+  snapshot; only the wall tests of discs far from the walls are skipped);
 * a fixed thread count run to run: **bit-identical**;
 * batched kernel against stepping the specimens one by one: **bit-identical** (each specimen is
   stepped by the serial kernel on its own arrays).
@@ -84,16 +81,6 @@ def _run(sim, chunks=(1000, 1500, 500)):
     return sim
 
 
-def _assert_close(ref, sim):
-    r_min = float(ref.radius.min())
-    assert np.abs(sim.pos - ref.pos).max() <= 1e-10 * r_min
-    assert np.abs(sim.vel - ref.vel).max() <= 1e-8 * np.abs(ref.vel).max()
-    assert np.abs(sim.omega - ref.omega).max() <= 1e-8 * np.abs(ref.omega).max()
-    assert (sim.step_count, sim.rebuilds, int(sim.contacts.n_pairs[0]), len(sim.active_pairs())) == (
-        ref.step_count, ref.rebuilds, int(ref.contacts.n_pairs[0]), len(ref.active_pairs()))
-    np.testing.assert_array_equal(sim.wall_contacts, ref.wall_contacts)
-
-
 def _run_reference(sim, chunks=(1000, 1500, 500)):
     """``_run`` with the reference kernel ``integrator.run_steps`` in place of ``Simulation.run``'s."""
     from dem_lab.core.integrator import run_steps
@@ -114,10 +101,27 @@ def test_serial_and_one_thread_kernels_equal_the_reference(compressed):
 
 
 @needs_two
-def test_threads_equal_one_thread_within_roundoff(compressed):
+def test_threads_equal_one_thread_bit_for_bit(compressed):
     one = _run(compressed(threads=1))
     for n in range(2, POOL + 1):
-        _assert_close(one, _run(compressed(threads=n)))
+        _assert_same(one, _run(compressed(threads=n)))
+
+
+@pytest.mark.parametrize("n_ranges", [2, 3, 4, 7])
+def test_any_number_of_disc_ranges_equals_the_reference_bit_for_bit(compressed, n_ranges):
+    """The kernel cut into ``n_ranges`` disc ranges (on however many threads the pool has: the
+    ranges share no writes, so their order does not matter) against ``integrator.run_steps``;
+    the scene has pairs across every range border."""
+    from dem_lab.core.parallel import _run_steps_parallel
+
+    ref = _run_reference(compressed())
+    sim = compressed()
+    for n in (1000, 1500, 500):
+        done = 0
+        while done < n:
+            _run_steps_parallel(*sim.kernel_args(n - done), n_ranges)
+            done += sim.account(*(int(v) for v in sim._info))
+    _assert_same(ref, sim)
 
 
 @needs_two
@@ -130,7 +134,7 @@ def test_parallel_grows_contact_table_like_serial(compressed):
     serial.run(500)
     par.run(500)
     assert par.contacts.capacity == serial.contacts.capacity > 40
-    _assert_close(serial, par)
+    _assert_same(serial, par)
 
 
 def _poison(sim):
@@ -245,20 +249,32 @@ def test_specimens_are_numbered_in_spatial_order_which_brings_neighbours_close(c
     assert np.mean(np.abs(i - j)) < 0.2 * np.mean(np.abs(new[i] - new[j]))
 
 
-@pytest.mark.parametrize("n_blocks", [2, 3, 4])
-def test_block_spans_hold_exactly_the_discs_each_block_touches(compressed, n_blocks):
-    """``block_spans`` against the naive answer: the lowest and highest disc index in each block's
-    pairs (the blocks the pair pass cuts)."""
-    from dem_lab.core.parallel import block_spans
+@pytest.mark.parametrize("n_ranges", [1, 2, 3, 5])
+def test_partition_equals_the_naive_cut_and_lists(compressed, n_ranges):
+    """``partition`` against naive numpy: ranges tile the discs in order, each holds the pairs whose
+    first disc it owns, the incoming lists hold exactly the pairs from an earlier range (in list
+    order), the halo exactly their discs, and the work (pairs + ``DISC_COST`` per disc) of the
+    ranges is balanced to within one disc's pairs."""
+    from dem_lab.core.parallel import DISC_COST, partition
 
     c = compressed().contacts
-    k = int(c.n_pairs[0])
-    span = np.zeros((n_blocks, 2), dtype=np.int64)
-    block_spans(c.pair_i, c.pair_j, k, 400, span)
-    for t in range(n_blocks):
-        lo, hi = t * k // n_blocks, (t + 1) * k // n_blocks
-        discs = np.concatenate([c.pair_i[lo:hi], c.pair_j[lo:hi]])
-        assert span[t].tolist() == [discs.min(), discs.max() + 1]
+    k, n = int(c.n_pairs[0]), 400
+    pi, pj = c.pair_i[:k], c.pair_j[:k]
+    disc_lo, pair_lo, inc_start = (np.zeros(n_ranges + 1, dtype=np.int64) for _ in range(3))
+    inc_idx, halo = np.zeros(c.capacity, dtype=np.int64), np.zeros(n, dtype=np.int64)
+    n_halo = partition(c.pair_i, c.pair_j, k, n, disc_lo, pair_lo, inc_start, inc_idx, halo)
+    assert disc_lo[0] == 0 and disc_lo[-1] == n and np.all(np.diff(disc_lo) >= 0)
+    owner = np.searchsorted(disc_lo, np.arange(n), side="right") - 1
+    np.testing.assert_array_equal(pair_lo, np.searchsorted(pi, disc_lo))
+    crossing = np.flatnonzero(owner[pi] != owner[pj])
+    for t in range(n_ranges):
+        want = crossing[owner[pj[crossing]] == t]
+        np.testing.assert_array_equal(inc_idx[inc_start[t]:inc_start[t + 1]], want)
+    assert sorted(halo[:n_halo]) == sorted(set(pi[crossing]) | set(pj[crossing]))
+    work = np.bincount(owner[pi], minlength=n_ranges) + DISC_COST * np.bincount(owner, minlength=n_ranges)
+    assert work.max() - work.min() <= 2 * (np.bincount(pi, minlength=n).max() + DISC_COST)
+    if n_ranges > 1:
+        assert 0 < len(crossing) < 0.25 * k  # spatial numbering: few pairs cross a border (random: most)
 
 
 def test_groups_by_work_splits_every_specimen_once_and_balances_the_work():

@@ -1,40 +1,46 @@
-"""Multi-threaded leap-frog kernel (``prange``) with race-free force accumulation.
+"""Multi-threaded leap-frog kernel (``prange``): one parallel pass per step, no shared writes.
 
 :func:`run_steps_parallel` has the signature of the serial reference
 :func:`~dem_lab.core.integrator.run_steps` and the same physics (seed section 3.1, Eq. 5, 7-8;
-see ``integrator`` and ``contact_law``). On ``T`` threads each step makes two parallel passes:
+see ``integrator`` and ``contact_law``). On ``T`` threads the discs are cut into ``T`` ranges of
+consecutive indices (:func:`partition`, at every Verlet rebuild; with the spatial numbering of
+the specimens a range is a band of the specimen) and thread ``t`` owns range ``t``: it alone
+writes the force, torque, wall contacts and new state of its discs, and the history of the
+pairs whose first disc ``i`` it owns. Each step is one parallel pass; thread ``t``
 
-1. **pairs**: the ``(i, j)``-sorted Verlet list is cut into ``T`` equal blocks; thread ``t``
-   zeroes the span of discs its block reaches (:func:`block_spans`) in its own force and torque
-   buffer (block 0: ``force``/``torque`` themselves) and runs the serial
-   :func:`~dem_lab.core.integrator.pair_forces` on its block into it. Each pair belongs to
-   one block, so its tangential spring ``pair_fs[k]`` (owned by the pair) is updated exactly
-   once per step, and no two threads write the same buffer;
-2. **discs**: disc ``p`` sums the buffer entries of the blocks that reach it in thread order,
-   adds its own disc-wall contacts (history owned by the disc) and is integrated; block results (largest
-   displacement, first non-finite or escaped disc) are a maximum and minimum indices.
+1. zeroes the force and torque of its discs;
+2. evaluates its *incoming* pairs (first disc in an earlier range, second disc its own) and adds
+   their reaction to its discs only: a pair across two ranges is evaluated by both owners
+   (through the one :func:`~dem_lab.core.integrator.pair_contact`, so with the same bits), which
+   costs the few pairs along the range borders instead of a second pass over the discs;
+3. evaluates its own pairs (the ``(i, j)``-sorted list's pairs with ``i`` in its range), storing
+   their history, normal and tangential force, and adds each to ``i`` and, when it owns it, ``j``;
+4. adds the wall contacts of its discs (history owned by the disc) and integrates them.
+
+Threads read the old state and history from one set of arrays and write the new ones to another
+(double buffering, swapped each step; a copy made per call of ``pos``, ``vel``, ``omega`` and
+``pair_fs``, and copied back when the call ends on the copy): what a thread reads is never
+written in the same pass. The wall sums (``wall_load`` ...) are added serially in disc order.
+
+Results: every disc's forces are summed in the serial kernel's order (its incoming pairs come
+before its own pairs in the sorted list), so results on any thread count are bit-identical to
+the serial kernel and to ``run_steps``; and to each other run to run. The Verlet rebuild is the
+serial one (``integrator._rebuild``).
 
 Disc-wall contacts are evaluated only for candidates: discs whose centre at the last Verlet
 build (``pos_ref``) lay within ``2 skin`` of the wall, refreshed at every rebuild and whenever a
 wall has moved more than ``skin / 2`` since; as discs move at most ``skin / 2`` between builds,
-no other disc can touch a wall, so this equals evaluating every disc-wall pair. The wall sums
-(``wall_load`` ...) are added serially in disc order over the discs touching a wall.
+no other disc can touch a wall, so this equals evaluating every disc-wall pair.
 
-Results: on one thread the force sums are formed in the serial kernel's order, so the result
-is bit-identical to ``run_steps``; on ``T > 1`` threads a disc's pair forces are summed per block
-and the ``T`` partial sums added, which differs from the serial order by round-off only. A
-given thread count gives bit-identical results run to run (static blocks, fixed order). The
-Verlet rebuild is the serial one (``integrator._rebuild``).
-
-:func:`run_steps_serial` is the same kernel on one block and no thread pool: the kernel of
-``Simulation(threads=None)`` and of the batched kernel. It does the serial reference's work
-in the reference's order, minus the wall tests of discs far from every wall, with the escape
-test folded into the update loop: bit-identical to ``run_steps`` and faster.
+:func:`run_steps_serial` is the same kernel on one range, in place and with no thread pool: the
+kernel of ``Simulation(threads=None)`` and of the batched kernel. It does the serial
+reference's work in the reference's order, minus the wall tests of discs far from every wall,
+with the escape test folded into the update loop: bit-identical to ``run_steps`` and faster.
 
 Thread counts are set with :func:`threads`, a context manager over ``numba.set_num_threads``.
-The kernel synchronises its threads twice per step, so it needs free cores: with other busy
+The kernel synchronises its threads once per step, so it needs free cores: with other busy
 processes on the machine (and Linux's per-session CPU shares, ``sched_autogroup``) the extra
-threads get no extra CPU and every barrier waits for a descheduled thread; it then runs far
+threads get no extra CPU and every step waits for a descheduled thread; it then runs far
 slower than on one thread (docs/benchmarks.md). Use it on otherwise idle cores.
 """
 
@@ -48,7 +54,7 @@ import numpy as np
 from numba import prange
 
 from .contact_law import normal_force, tangential_force
-from .integrator import STATUS_ESCAPED, STATUS_NONFINITE, STATUS_OK, _rebuild, _stop, pair_forces
+from .integrator import STATUS_ESCAPED, STATUS_NONFINITE, STATUS_OK, _rebuild, _stop, pair_contact, pair_forces
 from .jit import kernel
 from .walls import wall_overlap
 
@@ -80,26 +86,55 @@ def check_threads(n) -> int:
     return int(n)
 
 
-@kernel(parallel=True)
-def pair_pass(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs,
-              kn, ks, etan, etas, mu, p_s, dt, force, torque, fbuf, tbuf, span):
-    """Pair forces (seed Eq. 5, 7-8) of block ``t`` of the pair list, in parallel
-    (:func:`~dem_lab.core.integrator.pair_forces` on each): block 0 into ``force``/``torque``
-    themselves, block ``t > 0`` into ``fbuf[t]``, ``tbuf[t]``; only discs ``span[t, 0] ..
-    span[t, 1]`` are touched, so only they are zeroed."""
-    n_blocks = fbuf.shape[0]
-    for t in prange(n_blocks):
-        lo = t * n_pairs // n_blocks
-        hi = (t + 1) * n_pairs // n_blocks
-        a, b = span[t, 0], span[t, 1]
-        if t == 0:
-            f, m = force, torque
-        else:
-            f, m = fbuf[t], tbuf[t]
-        f[a:b, :] = 0.0
-        m[a:b] = 0.0
-        pair_forces(pos, vel, omega, radius, pair_i[lo:hi], pair_j[lo:hi], pair_fs[lo:hi], pair_fn[lo:hi],
-                    pair_ft[lo:hi], hi - lo, kn, ks, etan, etas, mu, p_s, dt, f, m)
+# cost of integrating a disc in units of one pair evaluation, for balancing the ranges
+DISC_COST = 1.0
+
+
+@kernel
+def partition(pair_i, pair_j, n_pairs, n_discs, disc_lo, pair_lo, inc_start, inc_idx, halo):
+    """Cut discs ``0 .. n_discs`` into ``T = len(disc_lo) - 1`` ranges ``disc_lo[t] .. disc_lo[t + 1]``
+    of near-equal work (pairs with their first disc in the range plus ``DISC_COST`` per disc);
+    ``pair_lo[t] .. pair_lo[t + 1]`` are the pairs of the ``(i, j)``-sorted list whose ``i`` lies in
+    range ``t``, and ``inc_idx[inc_start[t] .. inc_start[t + 1]]`` the pairs with ``j`` in range ``t``
+    and ``i`` in an earlier one, in list order (so ``inc_idx[:inc_start[-1]]`` lists every pair
+    across ranges). Returns the number of discs of those pairs, listed in ``halo``."""
+    n_blocks = disc_lo.shape[0] - 1
+    firsts = pair_i[:n_pairs]
+    total = n_pairs + DISC_COST * n_discs
+    disc_lo[0] = 0
+    for t in range(1, n_blocks):  # the first p whose work before it reaches t / T of the total
+        lo, hi = disc_lo[t - 1], n_discs
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if np.searchsorted(firsts, mid) + DISC_COST * mid < total * t / n_blocks:
+                lo = mid + 1
+            else:
+                hi = mid
+        disc_lo[t] = lo
+    disc_lo[n_blocks] = n_discs
+    pair_lo[:] = np.searchsorted(firsts, disc_lo)
+    m = 0  # the pairs across ranges, in list order (few: one pass, then sorted by range)
+    for t in range(n_blocks):
+        end = disc_lo[t + 1]
+        for k in range(pair_lo[t], pair_lo[t + 1]):
+            if pair_j[k] >= end:
+                inc_idx[m] = k
+                m += 1
+    cross = inc_idx[:m].copy()
+    dest = np.searchsorted(disc_lo, pair_j[cross], side="right") - 1
+    inc_start[:] = 0
+    for q in range(m):
+        inc_start[dest[q] + 1] += 1
+    for t in range(n_blocks):
+        inc_start[t + 1] += inc_start[t]
+    fill = inc_start[:-1].copy()
+    for q in range(m):  # stable: list order within each range
+        inc_idx[fill[dest[q]]] = cross[q]
+        fill[dest[q]] += 1
+    discs = np.unique(np.concatenate((pair_i[cross], pair_j[cross])))
+    n_halo = discs.shape[0]
+    halo[:n_halo] = discs
+    return n_halo
 
 
 @kernel
@@ -118,11 +153,11 @@ def wall_candidates(pos_ref, radius, wall_pos, wall_axis, wall_side, reach, touc
 
 
 @kernel
-def disc_range(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel, wall_axis, wall_side, cand,
-               fbuf, tbuf, span, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn, ks, etan, etas, mu, dt,
-               alpha, x_lo, x_hi, y_lo, y_hi, force, torque, lo, hi):
-    """Sum the pair-force buffers of discs ``lo .. hi`` in buffer order, add their wall contacts
-    and integrate them (module docstring). ``fbuf``/``tbuf`` may be ``force``/``torque`` themselves.
+def disc_range(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel,
+               wall_axis, wall_side, cand, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn, ks, etan, etas,
+               mu, dt, alpha, x_lo, x_hi, y_lo, y_hi, force, torque, lo, hi):
+    """Add the wall contacts of discs ``lo .. hi`` to their pair forces ``force``/``torque`` and
+    integrate them.
 
     Wall contacts of the candidate walls ``cand[p]`` as :func:`~dem_lab.core.integrator.wall_forces`
     (seed section 3.1: platen spring-dashpot with Coulomb slip, ``mu`` per wall, no ``P_s``; bit
@@ -139,26 +174,12 @@ def disc_range(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_ve
     bad = n
     esc = n
     n_touch = 0
-    for p in range(lo, hi):
+    for pp in range(lo, hi):
+        p = np.uint64(pp)  # unsigned: see range_pair_forces
         r = radius[p]
-        if fbuf.shape[0] == 1:
-            fx = fbuf[0, p, 0]
-            fy = fbuf[0, p, 1]
-            m = tbuf[0, p]
-        else:  # in buffer order (block 0 is force/torque); a buffer whose span misses p holds
-            # nothing for it (adding 0 is exact)
-            fx = 0.0
-            fy = 0.0
-            m = 0.0
-            if span[0, 0] <= p < span[0, 1]:
-                fx = force[p, 0]
-                fy = force[p, 1]
-                m = torque[p]
-            for t in range(1, fbuf.shape[0]):
-                if span[t, 0] <= p < span[t, 1]:
-                    fx += fbuf[t, p, 0]
-                    fy += fbuf[t, p, 1]
-                    m += tbuf[t, p]
+        fx = force[p, 0]
+        fy = force[p, 1]
+        m = torque[p]
         mask = cand[p]
         if mask:
             now = 0
@@ -190,90 +211,138 @@ def disc_range(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_ve
                 now |= 1 << w
             touch[p] = now
             if now:
-                touch_list[lo + n_touch] = p
+                touch_list[lo + n_touch] = pp
                 n_touch += 1
-        force[p, 0] = fx
-        force[p, 1] = fy
-        torque[p] = m
-        if alpha > 0.0 and vel[p, 0] != 0.0:
-            fx -= alpha * abs(fx) * math.copysign(1.0, vel[p, 0])
-        if alpha > 0.0 and vel[p, 1] != 0.0:
-            fy -= alpha * abs(fy) * math.copysign(1.0, vel[p, 1])
-        if alpha > 0.0 and omega[p] != 0.0:
-            m -= alpha * abs(m) * math.copysign(1.0, omega[p])
-        vel[p, 0] += fx * inv_mass[p] * dt
-        vel[p, 1] += fy * inv_mass[p] * dt
-        omega[p] += m * inv_inertia[p] * dt
-        x = pos[p, 0] + vel[p, 0] * dt
-        y = pos[p, 1] + vel[p, 1] * dt
+            force[p, 0] = fx
+            force[p, 1] = fy
+            torque[p] = m
+        vx = vel[p, 0]
+        vy = vel[p, 1]
+        w_p = omega[p]
+        if alpha > 0.0 and vx != 0.0:
+            fx -= alpha * abs(fx) * math.copysign(1.0, vx)
+        if alpha > 0.0 and vy != 0.0:
+            fy -= alpha * abs(fy) * math.copysign(1.0, vy)
+        if alpha > 0.0 and w_p != 0.0:
+            m -= alpha * abs(m) * math.copysign(1.0, w_p)
+        vx += fx * inv_mass[p] * dt
+        vy += fy * inv_mass[p] * dt
+        w_p += m * inv_inertia[p] * dt
+        x = pos[p, 0] + vx * dt
+        y = pos[p, 1] + vy * dt
+        vel[p, 0] = vx
+        vel[p, 1] = vy
+        omega[p] = w_p
         pos[p, 0] = x
         pos[p, 1] = y
         # one test for five values: a NaN or infinity in any makes the sum non-finite (so does a
         # sum of finite values that overflows: that state has blown up too); the flags of
         # core.jit keep the compiler from folding it
-        if bad == n and not math.isfinite(x + y + vel[p, 0] + vel[p, 1] + omega[p]):
-            bad = p
+        if bad == n and not math.isfinite(x + y + vx + vy + w_p):
+            bad = pp
         ddx = x - pos_ref[p, 0]
         ddy = y - pos_ref[p, 1]
         d2 = ddx * ddx + ddy * ddy
         if d2 > d2_max:
             d2_max = d2
         if esc == n and (x < x_lo or x > x_hi or y < y_lo or y > y_hi):
-            esc = p
+            esc = pp
     return d2_max, bad, esc, n_touch
 
 
+@kernel
+def range_pair_forces(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, radius, pair_i, pair_j,
+                      pair_fn, pair_ft, lo, hi, top, inc_idx, inc_lo, inc_hi, kn, ks, etan, etas, mu, p_s, dt,
+                      force, torque):
+    """Pair forces (seed Eq. 5, 7-8) on the discs of a range ending at disc ``top``: the reactions
+    of its incoming pairs ``inc_idx[inc_lo .. inc_hi]`` on their second disc, then its own pairs
+    ``lo .. hi`` on both discs (the second only below ``top``), updating their history
+    ``pair_fs`` and storing their ``N``, ``T`` in ``pair_fn``, ``pair_ft``. Pairs across ranges
+    are evaluated from the snapshot ``old_*`` (module docstring)."""
+    # unsigned indices throughout (see integrator.pair_forces): a loop that does not start at a
+    # literal 0 leaves its signed index unproven non-negative
+    for q in range(inc_lo, inc_hi):
+        k = np.uint64(inc_idx[np.uint64(q)])
+        i = np.uint64(pair_i[k])
+        j = np.uint64(pair_j[k])
+        touching, fx, fy, t_force, _, _ = pair_contact(old_pos, old_vel, old_omega, radius, i, j, old_fs[k],
+                                                       kn, ks, etan, etas, mu, p_s, dt)
+        if touching:
+            force[j, 0] -= fx
+            force[j, 1] -= fy
+            torque[j] += radius[j] * t_force
+    utop = np.uint64(top)
+    for kk in range(lo, hi):
+        k = np.uint64(kk)
+        i = np.uint64(pair_i[k])
+        j = np.uint64(pair_j[k])
+        inside = j < utop
+        # one inlined call on the chosen arrays (two calls, one per branch, ran 4x slower)
+        at_pos = pos if inside else old_pos
+        at_vel = vel if inside else old_vel
+        at_omega = omega if inside else old_omega
+        spring_old = pair_fs[k] if inside else old_fs[k]
+        touching, fx, fy, t_force, spring, n_force = pair_contact(at_pos, at_vel, at_omega, radius, i, j, spring_old,
+                                                                 kn, ks, etan, etas, mu, p_s, dt)
+        pair_fs[k] = spring
+        pair_fn[k] = n_force
+        pair_ft[k] = t_force
+        if touching:
+            force[i, 0] += fx
+            force[i, 1] += fy
+            torque[i] += radius[i] * t_force
+            if inside:
+                force[j, 0] -= fx
+                force[j, 1] -= fy
+                torque[j] += radius[j] * t_force
+
+
+@kernel
+def snapshot(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, halo, n_halo, cross, n_cross):
+    """Copy the state of the discs ``halo[:n_halo]`` and the history of the pairs ``cross[:n_cross]``
+    (those across ranges) into ``old_*``, which the threads read while they update the live arrays."""
+    for q in range(n_halo):
+        p = halo[q]
+        old_pos[p, 0] = pos[p, 0]
+        old_pos[p, 1] = pos[p, 1]
+        old_vel[p, 0] = vel[p, 0]
+        old_vel[p, 1] = vel[p, 1]
+        old_omega[p] = omega[p]
+    for q in range(n_cross):
+        old_fs[cross[q]] = pair_fs[cross[q]]
+
+
 @kernel(parallel=True)
-def disc_pass(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel, wall_axis, wall_side, cand,
-              fbuf, tbuf, span, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn, ks, etan, etas, mu, dt,
-              alpha, x_lo, x_hi, y_lo, y_hi, force, torque, blk_d2, blk_bad, blk_esc, blk_touch):
-    """:func:`disc_range` over ``len(blk_d2)`` blocks of discs in parallel; block ``b``'s results go
-    to ``blk_d2[b]``, ``blk_bad[b]``, ``blk_esc[b]``, ``blk_touch[b]``."""
-    n = pos.shape[0]
-    n_blocks = blk_d2.shape[0]
-    for b in prange(n_blocks):
-        blk_d2[b], blk_bad[b], blk_esc[b], blk_touch[b] = disc_range(
+def step_ranges(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, radius, inv_mass, inv_inertia,
+                wall_pos, wall_vel, wall_axis, wall_side, cand, pair_i, pair_j, pair_fn, pair_ft, disc_lo, pair_lo,
+                inc_start, inc_idx, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn, ks, etan, etas, mu,
+                p_s, kn_w, ks_w, etan_w, etas_w, mu_w, dt, alpha, x_lo, x_hi, y_lo, y_hi, force, torque,
+                blk_d2, blk_bad, blk_esc, blk_touch):
+    """One step of every disc range in parallel, range ``t`` on its own thread (module
+    docstring); range ``t``'s results of :func:`disc_range` into ``blk_*[t]``."""
+    for t in prange(disc_lo.shape[0] - 1):
+        a = disc_lo[t]
+        b = disc_lo[t + 1]
+        force[a:b, :] = 0.0
+        torque[a:b] = 0.0
+        range_pair_forces(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, radius, pair_i, pair_j,
+                          pair_fn, pair_ft, pair_lo[t], pair_lo[t + 1], b, inc_idx, inc_start[t], inc_start[t + 1],
+                          kn, ks, etan, etas, mu, p_s, dt, force, torque)
+        blk_d2[t], blk_bad[t], blk_esc[t], blk_touch[t] = disc_range(
             pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel, wall_axis, wall_side, cand,
-            fbuf, tbuf, span, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn, ks, etan, etas, mu, dt,
-            alpha, x_lo, x_hi, y_lo, y_hi, force, torque, b * n // n_blocks, (b + 1) * n // n_blocks)
+            wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn_w, ks_w, etan_w, etas_w, mu_w, dt, alpha,
+            x_lo, x_hi, y_lo, y_hi, force, torque, a, b)
 
 
 @kernel
-def block_spans(pair_i, pair_j, n_pairs, n_discs, span):
-    """``span[t] = [first, last + 1]`` of the discs that block ``t`` of the ``(i, j)``-sorted pair
-    list touches (blocks as in :func:`pair_pass`); ``[0, n_discs]`` for a single block. With the
-    spatial numbering of the specimens, each block touches little more than its share."""
-    n_blocks = span.shape[0]
-    if n_blocks == 1:
-        span[0, 0] = 0
-        span[0, 1] = n_discs
-        return
-    for t in range(n_blocks):
-        lo = t * n_pairs // n_blocks
-        hi = (t + 1) * n_pairs // n_blocks
-        if hi <= lo:
-            span[t, 0] = 0
-            span[t, 1] = 0
-            continue
-        top = 0
-        for k in range(lo, hi):
-            top = max(top, pair_j[k])
-        span[t, 0] = pair_i[lo]
-        span[t, 1] = top + 1
-
-
-@kernel
-def wall_sums(wall_fn, wall_ft, touch, touch_list, blk_touch, wall_load, wall_shear, wall_contacts):
+def wall_sums(wall_fn, wall_ft, touch, touch_list, disc_lo, blk_touch, wall_load, wall_shear, wall_contacts):
     """``wall_load[w]``, ``wall_shear[w]``, ``wall_contacts[w]`` over the touching disc-wall pairs
-    listed by :func:`disc_range`, in disc order (the serial kernel's summation order)."""
-    n = touch.shape[0]
-    n_blocks = blk_touch.shape[0]
+    listed by :func:`disc_range` for each range, in disc order (the serial kernel's summation order)."""
     wall_load[:] = 0.0
     wall_shear[:] = 0.0
     wall_contacts[:] = 0
-    for b in range(n_blocks):
-        lo = b * n // n_blocks
-        for q in range(lo, lo + blk_touch[b]):
+    for t in range(blk_touch.shape[0]):
+        for q in range(disc_lo[t], disc_lo[t] + blk_touch[t]):
             p = touch_list[q]
             for w in range(4):
                 if touch[p] & (1 << w):
@@ -292,9 +361,9 @@ def run_steps_parallel(*args):
     """Advance ``n_steps`` leap-frog steps on the current Numba threads (module docstring).
 
     Arguments, outputs and ``info = [steps_done, status, detail, rebuilds]`` as
-    :func:`~dem_lab.core.integrator.run_steps`. On a non-finite state the other discs of that
-    step are still advanced (the serial kernel stops at the failing disc); the reported step and
-    disc are the same.
+    :func:`~dem_lab.core.integrator.run_steps`, results bit-identical to it. On a non-finite
+    state the other discs of that step are still advanced (the serial kernel stops at the failing
+    disc); the reported step and disc are the same.
     """
     _run_steps_parallel(*args, numba.get_num_threads())
 
@@ -306,17 +375,10 @@ def _run_steps_parallel(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos
                         kn, ks, etan, etas, mu, kn_w, ks_w, etan_w, etas_w, mu_w, p_s,
                         dt, alpha, skin, n_steps, force_rebuild,
                         force, torque, wall_load, wall_shear, wall_contacts, wall_load_mean, info, n_blocks):
-    """:func:`run_steps_parallel` with the pair list and the discs cut into ``n_blocks`` blocks
-    (one per thread)."""
+    """:func:`run_steps_parallel` with the discs cut into ``n_blocks`` ranges (one per thread)."""
     n = pos.shape[0]
     n_pairs = n_pairs_io[0]
     half_skin2 = 0.25 * skin * skin
-    if n_blocks == 1:  # the serial order: pair forces straight into force/torque
-        fbuf = force.reshape(1, n, 2)
-        tbuf = torque.reshape(1, n)
-    else:
-        fbuf = np.empty((n_blocks, n, 2))
-        tbuf = np.empty((n_blocks, n))
     touch = np.zeros(n, dtype=np.int64)  # discs with a disc-wall history, so that it is cleared
     for p in range(n):
         for w in range(4):
@@ -329,8 +391,19 @@ def _run_steps_parallel(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos
     blk_bad = np.zeros(n_blocks, dtype=np.int64)
     blk_esc = np.zeros(n_blocks, dtype=np.int64)
     blk_touch = np.zeros(n_blocks, dtype=np.int64)
-    span = np.zeros((n_blocks, 2), dtype=np.int64)
-    block_spans(pair_i, pair_j, n_pairs, n, span)
+    disc_lo = np.zeros(n_blocks + 1, dtype=np.int64)
+    disc_lo[1] = n
+    pair_lo = np.zeros(n_blocks + 1, dtype=np.int64)
+    inc_start = np.zeros(n_blocks + 1, dtype=np.int64)
+    inc_idx = np.empty(pair_i.shape[0] if n_blocks > 1 else 0, dtype=np.int64)
+    halo = np.empty(n if n_blocks > 1 else 0, dtype=np.int64)
+    n_halo = 0
+    if n_blocks > 1:  # the snapshot of the state across ranges (only its halo entries are used)
+        n_halo = partition(pair_i, pair_j, n_pairs, n, disc_lo, pair_lo, inc_start, inc_idx, halo)
+        old_pos, old_vel, old_omega, old_fs = np.empty_like(pos), np.empty_like(vel), np.empty_like(omega), \
+            np.empty_like(pair_fs)
+    else:
+        old_pos, old_vel, old_omega, old_fs = pos, vel, omega, pair_fs
     wall_new = np.empty(4)
     box = np.empty(4)  # [x_lo, x_hi, y_lo, y_hi] of the moved walls
     load_sum = np.zeros(4)
@@ -349,7 +422,8 @@ def _run_steps_parallel(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos
             n_pairs = count
             need_rebuild = False
             need_cand = True
-            block_spans(pair_i, pair_j, n_pairs, n, span)
+            if n_blocks > 1:
+                n_halo = partition(pair_i, pair_j, n_pairs, n, disc_lo, pair_lo, inc_start, inc_idx, halo)
         if need_cand:
             wall_candidates(pos_ref, radius, wall_pos, wall_axis, wall_side, 2.0 * skin, touch, cand)
             wall_ref[:] = wall_pos
@@ -372,16 +446,17 @@ def _run_steps_parallel(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos
                         kn, ks, etan, etas, mu, p_s, dt, force, torque)
             blk_d2[0], blk_bad[0], blk_esc[0], blk_touch[0] = disc_range(
                 pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel, wall_axis, wall_side, cand,
-                fbuf, tbuf, span, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn_w, ks_w, etan_w, etas_w,
-                mu_w, dt, alpha, box[0], box[1], box[2], box[3], force, torque, 0, n)
+                wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn_w, ks_w, etan_w, etas_w, mu_w, dt, alpha,
+                box[0], box[1], box[2], box[3], force, torque, 0, n)
         else:
-            pair_pass(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs,
-                      kn, ks, etan, etas, mu, p_s, dt, force, torque, fbuf, tbuf, span)
-            disc_pass(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel, wall_axis, wall_side, cand,
-                      fbuf, tbuf, span, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn_w, ks_w, etan_w,
-                      etas_w, mu_w, dt, alpha, box[0], box[1], box[2], box[3], force, torque, blk_d2, blk_bad, blk_esc,
-                      blk_touch)
-        wall_sums(wall_fn, wall_ft, touch, touch_list, blk_touch, wall_load, wall_shear, wall_contacts)
+            snapshot(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, halo, n_halo, inc_idx,
+                     inc_start[n_blocks])
+            step_ranges(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, radius, inv_mass, inv_inertia,
+                        wall_pos, wall_vel, wall_axis, wall_side, cand, pair_i, pair_j, pair_fn, pair_ft, disc_lo,
+                        pair_lo, inc_start, inc_idx, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref,
+                        kn, ks, etan, etas, mu, p_s, kn_w, ks_w, etan_w, etas_w, mu_w, dt, alpha,
+                        box[0], box[1], box[2], box[3], force, torque, blk_d2, blk_bad, blk_esc, blk_touch)
+        wall_sums(wall_fn, wall_ft, touch, touch_list, disc_lo, blk_touch, wall_load, wall_shear, wall_contacts)
         for w in range(4):
             load_sum[w] += wall_load[w]
             wall_load_mean[w] = load_sum[w] / (step + 1)

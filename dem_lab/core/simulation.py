@@ -67,8 +67,8 @@ class Simulation:
     vel, omega : initial velocities (m/s) and spins (rad/s); default zero.
     threads : ``None`` (default) steps on the calling thread with ``parallel.run_steps_serial``
         (bit-identical to the reference kernel ``integrator.run_steps``); an integer uses
-        ``parallel.run_steps_parallel`` on that many Numba threads (1: bit-identical to the
-        serial kernel; more: equal to round-off).
+        ``parallel.run_steps_parallel`` on that many Numba threads (bit-identical to the
+        serial kernel on any thread count).
     """
 
     def __init__(self, pos, radius, wall_pos, material: Material | None = None, dt: float = 2e-7,
