@@ -252,8 +252,8 @@ def test_specimens_are_numbered_in_spatial_order_which_brings_neighbours_close(c
 @pytest.mark.parametrize("n_ranges", [1, 2, 3, 5])
 def test_partition_equals_the_naive_cut_and_lists(compressed, n_ranges):
     """``partition`` against naive numpy: ranges tile the discs in order, each holds the pairs whose
-    first disc it owns, the incoming lists hold exactly the pairs from an earlier range (in list
-    order), the halo exactly their discs, and the work (pairs + ``DISC_COST`` per disc) of the
+    first disc it owns, the cut is its first pair reaching beyond it, the incoming lists hold
+    exactly the pairs from an earlier range (in list order), the halo exactly their discs, and the work (pairs + ``DISC_COST`` per disc) of the
     ranges is balanced to within one disc's pairs."""
     from dem_lab.core.parallel import DISC_COST, partition
 
@@ -261,8 +261,9 @@ def test_partition_equals_the_naive_cut_and_lists(compressed, n_ranges):
     k, n = int(c.n_pairs[0]), 400
     pi, pj = c.pair_i[:k], c.pair_j[:k]
     disc_lo, pair_lo, inc_start = (np.zeros(n_ranges + 1, dtype=np.int64) for _ in range(3))
+    pair_cut = np.zeros(n_ranges, dtype=np.int64)
     inc_idx, halo = np.zeros(c.capacity, dtype=np.int64), np.zeros(n, dtype=np.int64)
-    n_halo = partition(c.pair_i, c.pair_j, k, n, disc_lo, pair_lo, inc_start, inc_idx, halo)
+    n_halo = partition(c.pair_i, c.pair_j, k, n, disc_lo, pair_lo, pair_cut, inc_start, inc_idx, halo)
     assert disc_lo[0] == 0 and disc_lo[-1] == n and np.all(np.diff(disc_lo) >= 0)
     owner = np.searchsorted(disc_lo, np.arange(n), side="right") - 1
     np.testing.assert_array_equal(pair_lo, np.searchsorted(pi, disc_lo))
@@ -270,6 +271,8 @@ def test_partition_equals_the_naive_cut_and_lists(compressed, n_ranges):
     for t in range(n_ranges):
         want = crossing[owner[pj[crossing]] == t]
         np.testing.assert_array_equal(inc_idx[inc_start[t]:inc_start[t + 1]], want)
+        leaving = crossing[owner[pi[crossing]] == t]
+        assert pair_cut[t] == (leaving.min() if len(leaving) else pair_lo[t + 1])
     assert sorted(halo[:n_halo]) == sorted(set(pi[crossing]) | set(pj[crossing]))
     work = np.bincount(owner[pi], minlength=n_ranges) + DISC_COST * np.bincount(owner, minlength=n_ranges)
     assert work.max() - work.min() <= 2 * (np.bincount(pi, minlength=n).max() + DISC_COST)

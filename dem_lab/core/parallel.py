@@ -91,11 +91,12 @@ DISC_COST = 1.0
 
 
 @kernel
-def partition(pair_i, pair_j, n_pairs, n_discs, disc_lo, pair_lo, inc_start, inc_idx, halo):
+def partition(pair_i, pair_j, n_pairs, n_discs, disc_lo, pair_lo, pair_cut, inc_start, inc_idx, halo):
     """Cut discs ``0 .. n_discs`` into ``T = len(disc_lo) - 1`` ranges ``disc_lo[t] .. disc_lo[t + 1]``
     of near-equal work (pairs with their first disc in the range plus ``DISC_COST`` per disc);
     ``pair_lo[t] .. pair_lo[t + 1]`` are the pairs of the ``(i, j)``-sorted list whose ``i`` lies in
-    range ``t``, and ``inc_idx[inc_start[t] .. inc_start[t + 1]]`` the pairs with ``j`` in range ``t``
+    range ``t``, ``pair_cut[t]`` the first of them whose ``j`` lies beyond the range (``pair_lo[t + 1]``
+    when none), and ``inc_idx[inc_start[t] .. inc_start[t + 1]]`` the pairs with ``j`` in range ``t``
     and ``i`` in an earlier one, in list order (so ``inc_idx[:inc_start[-1]]`` lists every pair
     across ranges). Returns the number of discs of those pairs, listed in ``halo``."""
     n_blocks = disc_lo.shape[0] - 1
@@ -116,8 +117,10 @@ def partition(pair_i, pair_j, n_pairs, n_discs, disc_lo, pair_lo, inc_start, inc
     m = 0  # the pairs across ranges, in list order (few: one pass, then sorted by range)
     for t in range(n_blocks):
         end = disc_lo[t + 1]
+        pair_cut[t] = pair_lo[t + 1]
         for k in range(pair_lo[t], pair_lo[t + 1]):
             if pair_j[k] >= end:
+                pair_cut[t] = min(pair_cut[t], k)
                 inc_idx[m] = k
                 m += 1
     cross = inc_idx[:m].copy()
@@ -252,13 +255,14 @@ def disc_range(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_ve
 
 @kernel
 def range_pair_forces(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, radius, pair_i, pair_j,
-                      pair_fn, pair_ft, lo, hi, top, inc_idx, inc_lo, inc_hi, kn, ks, etan, etas, mu, p_s, dt,
+                      pair_fn, pair_ft, lo, cut, hi, top, inc_idx, inc_lo, inc_hi, kn, ks, etan, etas, mu, p_s, dt,
                       force, torque):
     """Pair forces (seed Eq. 5, 7-8) on the discs of a range ending at disc ``top``: the reactions
     of its incoming pairs ``inc_idx[inc_lo .. inc_hi]`` on their second disc, then its own pairs
     ``lo .. hi`` on both discs (the second only below ``top``), updating their history
     ``pair_fs`` and storing their ``N``, ``T`` in ``pair_fn``, ``pair_ft``. Pairs across ranges
-    are evaluated from the snapshot ``old_*`` (module docstring)."""
+    are evaluated from the snapshot ``old_*`` (module docstring); the pairs ``lo .. cut`` all lie
+    inside the range and go through the serial ``pair_forces``."""
     # unsigned indices throughout (see integrator.pair_forces): a loop that does not start at a
     # literal 0 leaves its signed index unproven non-negative
     for q in range(inc_lo, inc_hi):
@@ -271,8 +275,10 @@ def range_pair_forces(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old
             force[j, 0] -= fx
             force[j, 1] -= fy
             torque[j] += radius[j] * t_force
+    pair_forces(pos, vel, omega, radius, pair_i[lo:cut], pair_j[lo:cut], pair_fs[lo:cut], pair_fn[lo:cut],
+                pair_ft[lo:cut], cut - lo, kn, ks, etan, etas, mu, p_s, dt, force, torque)
     utop = np.uint64(top)
-    for kk in range(lo, hi):
+    for kk in range(cut, hi):  # the range's last pairs: some reach beyond it
         k = np.uint64(kk)
         i = np.uint64(pair_i[k])
         j = np.uint64(pair_j[k])
@@ -315,8 +321,8 @@ def snapshot(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, halo
 @kernel(parallel=True)
 def step_ranges(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, radius, inv_mass, inv_inertia,
                 wall_pos, wall_vel, wall_axis, wall_side, cand, pair_i, pair_j, pair_fn, pair_ft, disc_lo, pair_lo,
-                inc_start, inc_idx, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn, ks, etan, etas, mu,
-                p_s, kn_w, ks_w, etan_w, etas_w, mu_w, dt, alpha, x_lo, x_hi, y_lo, y_hi, force, torque,
+                pair_cut, inc_start, inc_idx, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn, ks, etan, etas,
+                mu, p_s, kn_w, ks_w, etan_w, etas_w, mu_w, dt, alpha, x_lo, x_hi, y_lo, y_hi, force, torque,
                 blk_d2, blk_bad, blk_esc, blk_touch):
     """One step of every disc range in parallel, range ``t`` on its own thread (module
     docstring); range ``t``'s results of :func:`disc_range` into ``blk_*[t]``."""
@@ -326,7 +332,8 @@ def step_ranges(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, r
         force[a:b, :] = 0.0
         torque[a:b] = 0.0
         range_pair_forces(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, radius, pair_i, pair_j,
-                          pair_fn, pair_ft, pair_lo[t], pair_lo[t + 1], b, inc_idx, inc_start[t], inc_start[t + 1],
+                          pair_fn, pair_ft, pair_lo[t], pair_cut[t], pair_lo[t + 1], b, inc_idx, inc_start[t],
+                          inc_start[t + 1],
                           kn, ks, etan, etas, mu, p_s, dt, force, torque)
         blk_d2[t], blk_bad[t], blk_esc[t], blk_touch[t] = disc_range(
             pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel, wall_axis, wall_side, cand,
@@ -394,12 +401,13 @@ def _run_steps_parallel(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos
     disc_lo = np.zeros(n_blocks + 1, dtype=np.int64)
     disc_lo[1] = n
     pair_lo = np.zeros(n_blocks + 1, dtype=np.int64)
+    pair_cut = np.zeros(n_blocks, dtype=np.int64)
     inc_start = np.zeros(n_blocks + 1, dtype=np.int64)
     inc_idx = np.empty(pair_i.shape[0] if n_blocks > 1 else 0, dtype=np.int64)
     halo = np.empty(n if n_blocks > 1 else 0, dtype=np.int64)
     n_halo = 0
     if n_blocks > 1:  # the snapshot of the state across ranges (only its halo entries are used)
-        n_halo = partition(pair_i, pair_j, n_pairs, n, disc_lo, pair_lo, inc_start, inc_idx, halo)
+        n_halo = partition(pair_i, pair_j, n_pairs, n, disc_lo, pair_lo, pair_cut, inc_start, inc_idx, halo)
         old_pos, old_vel, old_omega, old_fs = np.empty_like(pos), np.empty_like(vel), np.empty_like(omega), \
             np.empty_like(pair_fs)
     else:
@@ -423,7 +431,7 @@ def _run_steps_parallel(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos
             need_rebuild = False
             need_cand = True
             if n_blocks > 1:
-                n_halo = partition(pair_i, pair_j, n_pairs, n, disc_lo, pair_lo, inc_start, inc_idx, halo)
+                n_halo = partition(pair_i, pair_j, n_pairs, n, disc_lo, pair_lo, pair_cut, inc_start, inc_idx, halo)
         if need_cand:
             wall_candidates(pos_ref, radius, wall_pos, wall_axis, wall_side, 2.0 * skin, touch, cand)
             wall_ref[:] = wall_pos
@@ -453,7 +461,7 @@ def _run_steps_parallel(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos
                      inc_start[n_blocks])
             step_ranges(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, radius, inv_mass, inv_inertia,
                         wall_pos, wall_vel, wall_axis, wall_side, cand, pair_i, pair_j, pair_fn, pair_ft, disc_lo,
-                        pair_lo, inc_start, inc_idx, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref,
+                        pair_lo, pair_cut, inc_start, inc_idx, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref,
                         kn, ks, etan, etas, mu, p_s, kn_w, ks_w, etan_w, etas_w, mu_w, dt, alpha,
                         box[0], box[1], box[2], box[3], force, torque, blk_d2, blk_bad, blk_esc, blk_touch)
         wall_sums(wall_fn, wall_ft, touch, touch_list, disc_lo, blk_touch, wall_load, wall_shear, wall_contacts)
