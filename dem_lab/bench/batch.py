@@ -4,9 +4,13 @@
 specimen, 5443 discs, Table I, ``P_s = 5 N``, compressed to a held 50 kPa, walls fixed). Copies
 of it are stepped by the serial kernel (``Simulation(threads=None)``, ``parallel.run_steps_serial``)
 and by the parallel kernel (``parallel.run_steps_parallel``) on 1 and on ``--threads`` threads,
-in ``run(--chunk)`` calls taken in turn (in a new random order each time) so that load from
-other processes hits every variant alike; ``--steps`` steps per variant per round, ``--repeat``
-rounds, medians and the median per-round ratios reported. With ``--before DIR`` (a copy of
+in ``run(--chunk)`` calls (the cell's servo requests), ``--steps`` steps per variant per round,
+``--repeat`` rounds, medians and the median per-round ratios reported. The variants take turns
+(in a new random order each round) so that load from other processes hits every variant alike;
+a turn is ``--turn`` steps, by default a whole round, as one simulation runs in a user's test.
+``--turn 20`` interleaves call by call: each variant then waits some 12 ms for the others, its
+OpenMP threads fall asleep (libgomp spins for about 4 ms here, ``GOMP_SPINCOUNT``) and each call
+pays for waking them (docs/benchmarks.md). With ``--before DIR`` (a copy of
 ``dem_lab/core`` from an earlier commit, e.g. ``git archive <commit> dem_lab/core | tar -x -C
 /tmp/before``, then ``--before /tmp/before/dem_lab/core``) that copy's ``Simulation`` takes its
 turn too: the serial kernel before and after, side by side. The kernels also run on a copy
@@ -126,8 +130,9 @@ class _Load:
             self.result["other_processes_cores"] = max(0.0, busy - ours) / (time.perf_counter() - self.wall)
 
 
-def bench_threads(steps=2000, repeat=5, threads=2, before=None, chunk=20, verbose=False) -> dict:
+def bench_threads(steps=2000, repeat=5, threads=2, before=None, chunk=20, verbose=False, turn=None) -> dict:
     """Particle-steps per second of the serial and parallel kernels on the reference scene."""
+    turn = steps if turn is None else max(turn, chunk)
     ref = kernel_bench.reference_state(verbose=verbose)
     shuf = renumbered(ref, np.random.default_rng(0).permutation(ref.n))
     variants = {"serial": clone(ref), "parallel_1": clone(ref, threads=1), f"parallel_{threads}":
@@ -143,16 +148,18 @@ def bench_threads(steps=2000, repeat=5, threads=2, before=None, chunk=20, verbos
     with _Load() as load:
         for _ in range(repeat):
             spent = dict.fromkeys(names, 0.0)
-            for _ in range(steps // chunk):
+            for _ in range(steps // turn):
                 for k in rng.permutation(names):
                     t0 = time.perf_counter()
-                    variants[k].run(chunk)
+                    for _ in range(turn // chunk):
+                        variants[k].run(chunk)
                     spent[k] += time.perf_counter() - t0
             for k in names:
                 times[k].append(spent[k])
-    steps = steps // chunk * chunk
+    steps = steps // turn * (turn // chunk) * chunk
     n = ref.n
-    out = {"particles": n, "steps": steps, "chunk_steps": chunk, "repeat": repeat, "seconds": times, **load.result,
+    out = {"particles": n, "steps": steps, "chunk_steps": chunk, "turn_steps": turn, "repeat": repeat,
+           "seconds": times, **load.result,
            "particle_steps_per_s": {k: n * steps / statistics.median(v) for k, v in times.items()},
            f"speedup_{threads}_over_1": _median_ratio(times["parallel_1"], times[f"parallel_{threads}"]),
            f"speedup_{threads}_over_serial": _median_ratio(times["serial"], times[f"parallel_{threads}"]),
@@ -225,14 +232,14 @@ def bench_batch(count=8, n=800, chunk=20, steps=2000, repeat=5, threads=2) -> di
 
 
 def run(steps=2000, repeat=5, threads=2, before=None, count=8, n=800, chunk=20, batch_steps=2000,
-        parts=("threads", "batch"), verbose=False) -> dict:
+        parts=("threads", "batch"), verbose=False, turn=None) -> dict:
     import numba
 
     out = {"benchmark": "batch", "cpu": kernel_bench.cpu_model(), "cpus": os.cpu_count(),
            "numba_threading_layer": None, "python": platform.python_version(), "numba": numba.__version__,
            "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")}
     if "threads" in parts:
-        out["threads"] = bench_threads(steps, repeat, threads, before, chunk, verbose)
+        out["threads"] = bench_threads(steps, repeat, threads, before, chunk, verbose, turn)
     if "batch" in parts:
         out["batch"] = bench_batch(count, n, chunk, batch_steps, repeat, threads)
     try:
@@ -256,7 +263,10 @@ def add_arguments(p) -> None:
     p.add_argument("--specimens", type=int, default=8, help="batched specimens (default 8)")
     p.add_argument("--batch-n", type=int, default=800, help="discs per batched specimen (default 800)")
     p.add_argument("--chunk", type=int, default=20, help="steps per run() call or batch request (default 20, the "
-                   "cell's servo interval); the variants take turns chunk by chunk")
+                   "cell's servo interval); the batch part's variants take turns chunk by chunk")
+    p.add_argument("--turn", type=int, default=None, help="threads part: steps each variant runs (in --chunk calls) "
+                   "before the next takes its turn (default --steps: one turn per round; --turn 20 interleaves "
+                   "call by call, which leaves the OpenMP threads idle long enough to fall asleep)")
     p.add_argument("--batch-steps", type=int, default=2000, help="steps per specimen per round in the batch part")
     p.add_argument("--only", choices=("threads", "batch"), default=None, help="run one part only")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -265,7 +275,7 @@ def add_arguments(p) -> None:
 def main(args) -> int:
     parts = (args.only,) if args.only else ("threads", "batch")
     out = run(args.steps, args.repeat, args.threads, args.before, args.specimens, args.batch_n, args.chunk,
-              args.batch_steps, parts, verbose=not args.json)
+              args.batch_steps, parts, verbose=not args.json, turn=args.turn)
     if args.json:
         print(json.dumps(out))
         return 0
