@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 import pytest
 import xarray as xr
@@ -153,7 +154,9 @@ def test_wetting_in_suction_mode_releases_suction_to_zero(specimen):
 
 
 # ------------------------------------------------------------------------- files
-def test_results_round_trip_and_restore_continues_bit_identically(specimen, tmp_path):
+def test_results_round_trip_and_restore_continues_bit_identically_also_on_threads(specimen, tmp_path):
+    """The restored cell continues on 2 threads (``threads`` is a performance setting, not saved)
+    and still equals the original, which steps on the serial kernel, bit for bit."""
     cell = make_cell(specimen)
     cell.set_adhesion(5.0)
     cell.compress(p=30)
@@ -165,7 +168,9 @@ def test_results_round_trip_and_restore_continues_bit_identically(specimen, tmp_
     for key, value in cell.results.attrs.items():
         assert stored.attrs[key] == value or (isinstance(value, float) and math.isnan(value))
 
-    restored = TriaxialCell.restore(tmp_path / "run.nc", progress=False)
+    threads = min(2, numba.config.NUMBA_NUM_THREADS)
+    restored = TriaxialCell.restore(tmp_path / "run.nc", progress=False, threads=threads)
+    assert (cell.sim.threads, restored.sim.threads) == (None, threads)
     for c in (cell, restored):
         c.hold(stress_ratio=1.3, path="constant_p")
         c.wet(increments=2)

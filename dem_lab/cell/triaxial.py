@@ -124,11 +124,15 @@ class TriaxialCell:
     track_void_ratio : recompute ``P_s`` from suction at the current ``e`` continuously.
     autosave : path written after every stage and before a stage error is raised.
     progress : show progress bars (default: when stderr is a terminal).
+    threads : Numba threads of the step kernel (``Simulation.threads``); ``None`` (default) steps on
+        the calling thread. Results are bit-identical on any count; extra threads pay only on
+        free cores (docs/benchmarks.md: 1.5x on 2 cores for the paper specimen).
     """
 
     def __init__(self, specimen: Specimen, material: Material | None = None, fidelity: Fidelity | None = None,
                  suction_model: SuctionModel | None = None, track_void_ratio: bool = False,
-                 autosave=None, progress: bool | None = None, _sim: Simulation | None = None):
+                 autosave=None, progress: bool | None = None, threads: int | None = None,
+                 _sim: Simulation | None = None):
         self.specimen = specimen
         self.material = material or Material(thickness=DEFAULT_THICKNESS)
         self.fidelity = fidelity or Fidelity.paper()
@@ -142,6 +146,7 @@ class TriaxialCell:
                               local_damping=f.local_damping, mass_scale=f.mass_scale)
             _sim.dt = f.dt if f.dt is not None else f.dt_fraction * _sim.dt_critical
             _check_network_dt(_sim)
+        _sim.threads = threads
         self.sim = _sim
         w = np.asarray(specimen.wall_pos, dtype=float)
         self.width0 = float(w[RIGHT] - w[LEFT])
@@ -351,8 +356,9 @@ class TriaxialCell:
         _write_atomic(ds, Path(path))
 
     @classmethod
-    def restore(cls, path, autosave=None, progress: bool | None = None) -> TriaxialCell:
-        """Rebuild a cell saved by :meth:`save`; it continues exactly as the original would."""
+    def restore(cls, path, autosave=None, progress: bool | None = None, threads: int | None = None) -> TriaxialCell:
+        """Rebuild a cell saved by :meth:`save`; it continues exactly as the original would (on any
+        ``threads``: a performance setting, not saved)."""
         with xr.open_dataset(path, engine="netcdf4") as ds:
             ds = ds.load()
         if "state_json" not in ds.attrs:
@@ -383,7 +389,7 @@ class TriaxialCell:
         sim.step_count, sim.time, sim.rebuilds = st["step_count"], st["time"], st["rebuilds"]
         model = SuctionModel(float(attrs["suction_a"]), float(attrs["suction_b"]))
         cell = cls(spec, material, fidelity, model, bool(attrs["suction_track_void_ratio"]),
-                   autosave=autosave, progress=progress, _sim=sim)
+                   autosave=autosave, progress=progress, threads=threads, _sim=sim)
         cell.suction = st["suction"]
         cell.target = st["target"]
         cell.stage_index = st["stage_index"]
