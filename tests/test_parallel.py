@@ -253,8 +253,8 @@ def test_specimens_are_numbered_in_spatial_order_which_brings_neighbours_close(c
 def test_partition_equals_the_naive_cut_and_lists(compressed, n_ranges):
     """``partition`` against naive numpy: ranges tile the discs in order, each holds the pairs whose
     first disc it owns, the cut is its first pair reaching beyond it, the incoming lists hold
-    exactly the pairs from an earlier range (in list order), the halo exactly their discs, and the work (pairs + ``DISC_COST`` per disc) of the
-    ranges is balanced to within one disc's pairs."""
+    exactly the pairs from an earlier range (in list order), the halo exactly their discs, and
+    the work (pairs + ``DISC_COST`` per disc) of the ranges is balanced to within one disc's pairs."""
     from dem_lab.core.parallel import DISC_COST, partition
 
     c = compressed().contacts
