@@ -278,7 +278,9 @@ def range_pair_forces(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old
     pair_forces(pos, vel, omega, radius, pair_i[lo:cut], pair_j[lo:cut], pair_fs[lo:cut], pair_fn[lo:cut],
                 pair_ft[lo:cut], cut - lo, kn, ks, etan, etas, mu, p_s, dt, force, torque)
     utop = np.uint64(top)
-    for kk in range(cut, hi):  # the range's last pairs: some reach beyond it
+    # the range's last pairs, some reaching beyond it: pair_forces' loop body plus the choice of
+    # arrays, kept apart from pair_forces so that the serial loop carries no such branch (5-8 %)
+    for kk in range(cut, hi):
         k = np.uint64(kk)
         i = np.uint64(pair_i[k])
         j = np.uint64(pair_j[k])
