@@ -100,6 +100,12 @@ def partition(pair_i, pair_j, n_pairs, n_discs, disc_lo, pair_lo, pair_cut, inc_
     and ``i`` in an earlier one, in list order (so ``inc_idx[:inc_start[-1]]`` lists every pair
     across ranges). Returns the number of discs of those pairs, listed in ``halo``."""
     n_blocks = disc_lo.shape[0] - 1
+    if n_blocks == 1:  # the serial kernel: one range, nothing across
+        disc_lo[0], disc_lo[1] = 0, n_discs
+        pair_lo[0], pair_lo[1] = 0, n_pairs
+        pair_cut[0] = n_pairs
+        inc_start[:] = 0
+        return 0
     firsts = pair_i[:n_pairs]
     total = n_pairs + DISC_COST * n_discs
     disc_lo[0] = 0
@@ -320,27 +326,41 @@ def snapshot(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, halo
         old_fs[cross[q]] = pair_fs[cross[q]]
 
 
+@kernel
+def step_range(t, pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, radius, inv_mass, inv_inertia,
+               wall_pos, wall_vel, wall_axis, wall_side, cand, pair_i, pair_j, pair_fn, pair_ft, disc_lo, pair_lo,
+               pair_cut, inc_start, inc_idx, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn, ks, etan, etas,
+               mu, p_s, kn_w, ks_w, etan_w, etas_w, mu_w, dt, alpha, x_lo, x_hi, y_lo, y_hi, force, torque,
+               blk_d2, blk_bad, blk_esc, blk_touch):
+    """One step of disc range ``t`` (module docstring): zero its forces, add its pair forces
+    (:func:`range_pair_forces`), then its wall contacts and integrate it (:func:`disc_range`,
+    results into ``blk_*[t]``). On one range this is the serial kernel's step."""
+    a = disc_lo[t]
+    b = disc_lo[t + 1]
+    force[a:b, :] = 0.0
+    torque[a:b] = 0.0
+    range_pair_forces(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, radius, pair_i, pair_j,
+                      pair_fn, pair_ft, pair_lo[t], pair_cut[t], pair_lo[t + 1], b, inc_idx, inc_start[t],
+                      inc_start[t + 1], kn, ks, etan, etas, mu, p_s, dt, force, torque)
+    blk_d2[t], blk_bad[t], blk_esc[t], blk_touch[t] = disc_range(
+        pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel, wall_axis, wall_side, cand,
+        wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn_w, ks_w, etan_w, etas_w, mu_w, dt, alpha,
+        x_lo, x_hi, y_lo, y_hi, force, torque, a, b)
+
+
 @kernel(parallel=True)
 def step_ranges(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, radius, inv_mass, inv_inertia,
                 wall_pos, wall_vel, wall_axis, wall_side, cand, pair_i, pair_j, pair_fn, pair_ft, disc_lo, pair_lo,
                 pair_cut, inc_start, inc_idx, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn, ks, etan, etas,
                 mu, p_s, kn_w, ks_w, etan_w, etas_w, mu_w, dt, alpha, x_lo, x_hi, y_lo, y_hi, force, torque,
                 blk_d2, blk_bad, blk_esc, blk_touch):
-    """One step of every disc range in parallel, range ``t`` on its own thread (module
-    docstring); range ``t``'s results of :func:`disc_range` into ``blk_*[t]``."""
+    """:func:`step_range` of every disc range in parallel, range ``t`` on its own thread."""
     for t in prange(disc_lo.shape[0] - 1):
-        a = disc_lo[t]
-        b = disc_lo[t + 1]
-        force[a:b, :] = 0.0
-        torque[a:b] = 0.0
-        range_pair_forces(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, radius, pair_i, pair_j,
-                          pair_fn, pair_ft, pair_lo[t], pair_cut[t], pair_lo[t + 1], b, inc_idx, inc_start[t],
-                          inc_start[t + 1],
-                          kn, ks, etan, etas, mu, p_s, dt, force, torque)
-        blk_d2[t], blk_bad[t], blk_esc[t], blk_touch[t] = disc_range(
-            pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel, wall_axis, wall_side, cand,
-            wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn_w, ks_w, etan_w, etas_w, mu_w, dt, alpha,
-            x_lo, x_hi, y_lo, y_hi, force, torque, a, b)
+        step_range(t, pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, radius, inv_mass, inv_inertia,
+                   wall_pos, wall_vel, wall_axis, wall_side, cand, pair_i, pair_j, pair_fn, pair_ft, disc_lo, pair_lo,
+                   pair_cut, inc_start, inc_idx, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn, ks, etan,
+                   etas, mu, p_s, kn_w, ks_w, etan_w, etas_w, mu_w, dt, alpha, x_lo, x_hi, y_lo, y_hi, force, torque,
+                   blk_d2, blk_bad, blk_esc, blk_touch)
 
 
 @kernel
@@ -401,18 +421,16 @@ def _run_steps_parallel(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos
     blk_esc = np.zeros(n_blocks, dtype=np.int64)
     blk_touch = np.zeros(n_blocks, dtype=np.int64)
     disc_lo = np.zeros(n_blocks + 1, dtype=np.int64)
-    disc_lo[1] = n
     pair_lo = np.zeros(n_blocks + 1, dtype=np.int64)
     pair_cut = np.zeros(n_blocks, dtype=np.int64)
     inc_start = np.zeros(n_blocks + 1, dtype=np.int64)
     inc_idx = np.empty(pair_i.shape[0] if n_blocks > 1 else 0, dtype=np.int64)
     halo = np.empty(n if n_blocks > 1 else 0, dtype=np.int64)
-    n_halo = 0
+    n_halo = partition(pair_i, pair_j, n_pairs, n, disc_lo, pair_lo, pair_cut, inc_start, inc_idx, halo)
     if n_blocks > 1:  # the snapshot of the state across ranges (only its halo entries are used)
-        n_halo = partition(pair_i, pair_j, n_pairs, n, disc_lo, pair_lo, pair_cut, inc_start, inc_idx, halo)
         old_pos, old_vel, old_omega, old_fs = np.empty_like(pos), np.empty_like(vel), np.empty_like(omega), \
             np.empty_like(pair_fs)
-    else:
+    else:  # nothing is read across ranges
         old_pos, old_vel, old_omega, old_fs = pos, vel, omega, pair_fs
     wall_new = np.empty(4)
     box = np.empty(4)  # [x_lo, x_hi, y_lo, y_hi] of the moved walls
@@ -432,8 +450,7 @@ def _run_steps_parallel(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos
             n_pairs = count
             need_rebuild = False
             need_cand = True
-            if n_blocks > 1:
-                n_halo = partition(pair_i, pair_j, n_pairs, n, disc_lo, pair_lo, pair_cut, inc_start, inc_idx, halo)
+            n_halo = partition(pair_i, pair_j, n_pairs, n, disc_lo, pair_lo, pair_cut, inc_start, inc_idx, halo)
         if need_cand:
             wall_candidates(pos_ref, radius, wall_pos, wall_axis, wall_side, 2.0 * skin, touch, cand)
             wall_ref[:] = wall_pos
@@ -449,23 +466,17 @@ def _run_steps_parallel(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos
                 box[b] = max(box[b], wall_new[w])
             else:
                 box[b + 1] = min(box[b + 1], wall_new[w])
+        snapshot(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, halo, n_halo, inc_idx,
+                 inc_start[n_blocks])
+        args = (pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, radius, inv_mass, inv_inertia,
+                wall_pos, wall_vel, wall_axis, wall_side, cand, pair_i, pair_j, pair_fn, pair_ft, disc_lo, pair_lo,
+                pair_cut, inc_start, inc_idx, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref,
+                kn, ks, etan, etas, mu, p_s, kn_w, ks_w, etan_w, etas_w, mu_w, dt, alpha,
+                box[0], box[1], box[2], box[3], force, torque, blk_d2, blk_bad, blk_esc, blk_touch)
         if n_blocks == 1:  # no thread pool round trip on one thread
-            force[:, :] = 0.0
-            torque[:] = 0.0
-            pair_forces(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs,
-                        kn, ks, etan, etas, mu, p_s, dt, force, torque)
-            blk_d2[0], blk_bad[0], blk_esc[0], blk_touch[0] = disc_range(
-                pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel, wall_axis, wall_side, cand,
-                wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn_w, ks_w, etan_w, etas_w, mu_w, dt, alpha,
-                box[0], box[1], box[2], box[3], force, torque, 0, n)
+            step_range(0, *args)
         else:
-            snapshot(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, halo, n_halo, inc_idx,
-                     inc_start[n_blocks])
-            step_ranges(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, radius, inv_mass, inv_inertia,
-                        wall_pos, wall_vel, wall_axis, wall_side, cand, pair_i, pair_j, pair_fn, pair_ft, disc_lo,
-                        pair_lo, pair_cut, inc_start, inc_idx, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref,
-                        kn, ks, etan, etas, mu, p_s, kn_w, ks_w, etan_w, etas_w, mu_w, dt, alpha,
-                        box[0], box[1], box[2], box[3], force, torque, blk_d2, blk_bad, blk_esc, blk_touch)
+            step_ranges(*args)
         wall_sums(wall_fn, wall_ft, touch, touch_list, disc_lo, blk_touch, wall_load, wall_shear, wall_contacts)
         for w in range(4):
             load_sum[w] += wall_load[w]
