@@ -89,3 +89,11 @@ def test_nonfinite_initial_velocity_refused(kw):
     """A NaN/inf initial velocity or spin is refused up front rather than failing after the first step."""
     with pytest.raises(ValueError, match=r"(vel|omega).*finite"):
         Simulation(POS, RAD, WALLS, **kw)
+
+
+def test_threads_bench_refuses_a_turn_longer_than_a_round():
+    """Before preparing any scene: a turn of more steps than a round would time nothing."""
+    from dem_lab.bench.batch import bench_threads
+
+    with pytest.raises(ValueError, match=r"--turn 3000: a turn cannot be longer than a round \(--steps 2000\)"):
+        bench_threads(steps=2000, turn=3000)

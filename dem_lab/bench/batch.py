@@ -133,6 +133,8 @@ class _Load:
 def bench_threads(steps=2000, repeat=5, threads=2, before=None, chunk=20, verbose=False, turn=None) -> dict:
     """Particle-steps per second of the serial and parallel kernels on the reference scene."""
     turn = steps if turn is None else max(turn, chunk)
+    if turn > steps:
+        raise ValueError(f"--turn {turn}: a turn cannot be longer than a round (--steps {steps})")
     ref = kernel_bench.reference_state(verbose=verbose)
     shuf = renumbered(ref, np.random.default_rng(0).permutation(ref.n))
     variants = {"serial": clone(ref), "parallel_1": clone(ref, threads=1), f"parallel_{threads}":
