@@ -15,7 +15,12 @@ pays for waking them (docs/benchmarks.md). With ``--before DIR`` (a copy of
 /tmp/before``, then ``--before /tmp/before/dem_lab/core``) that copy's ``Simulation`` takes its
 turn too: the serial kernel before and after, side by side. The kernels also run on a copy
 with the discs renumbered at random (``shuffled_*``; specimens of protocol ``random-jacobi-v1``
-were numbered so): what the spatial numbering of ``Specimen.generate`` buys.
+were numbered so): what the spatial numbering of ``Specimen.generate`` buys. A compute-bound
+loop and a memory-bound loop of the kernel's shape (``ceiling``, a step as long as a serial step)
+take their turns on 1 and on ``--threads`` threads too: what the machine gave a perfectly parallel
+loop in the same
+minutes (``compute_loop_T_over_1``; ``memory_loop_T_over_1`` for a loop sweeping as many bytes
+as the kernel's state).
 
 **Batch.** ``--specimens`` specimens ``Specimen.paper(n=--batch-n, seed=k)``, Table I,
 ``P_s = 5 N``, relaxed for 2 000 steps and compressed by the walls for 5 000 steps (top/bottom at
@@ -43,6 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from . import kernel as kernel_bench
+from .ceiling import ComputeLoop, MemoryLoop
 
 INWARD = np.array([1.0, -1.0, 1.0, -1.0])
 
@@ -144,6 +150,7 @@ def bench_threads(steps=2000, repeat=5, threads=2, before=None, chunk=20, verbos
         variants["serial_before"] = clone(ref, core=_load_core(before))
     for sim in variants.values():
         sim.run(1)  # compile or load from the cache
+    variants.update(_ceilings(variants["serial"], chunk, threads))
     times = {k: [] for k in variants}
     names = list(variants)
     rng = np.random.default_rng(0)  # a fresh order per call: no variant always follows another
@@ -162,8 +169,11 @@ def bench_threads(steps=2000, repeat=5, threads=2, before=None, chunk=20, verbos
     n = ref.n
     out = {"particles": n, "steps": steps, "chunk_steps": chunk, "turn_steps": turn, "repeat": repeat,
            "seconds": times, **load.result,
-           "particle_steps_per_s": {k: n * steps / statistics.median(v) for k, v in times.items()},
+           "particle_steps_per_s": {k: n * steps / statistics.median(v) for k, v in times.items()
+                                    if not k.endswith(("_loop_1", f"_loop_{threads}"))},
            f"speedup_{threads}_over_1": _median_ratio(times["parallel_1"], times[f"parallel_{threads}"]),
+           **{f"{loop}_loop_{threads}_over_1": _median_ratio(times[f"{loop}_loop_1"], times[f"{loop}_loop_{threads}"])
+              for loop in ("compute", "memory")},
            f"speedup_{threads}_over_serial": _median_ratio(times["serial"], times[f"parallel_{threads}"]),
            "parallel_1_over_serial": _median_ratio(times["serial"], times["parallel_1"]),
            "serial_over_shuffled_serial": _median_ratio(times["shuffled_serial"], times["serial"]),
@@ -171,6 +181,25 @@ def bench_threads(steps=2000, repeat=5, threads=2, before=None, chunk=20, verbos
                                                                    times[f"shuffled_parallel_{threads}"])}
     if before is not None:
         out["serial_after_over_before"] = _median_ratio(times["serial_before"], times["serial"])
+    return out
+
+
+def _ceilings(sim, chunk: int, n_threads: int) -> dict:
+    """The reference loops of ``ceiling`` on 1 and ``n_threads`` threads, their step as long as a
+    serial step of ``sim`` now; the memory loop over as many bytes as ``sim``'s state arrays."""
+    from dem_lab.core.batch import CONTACT_FIELDS, SIM_FIELDS
+
+    t0 = time.perf_counter()
+    sim.run(chunk)
+    step = (time.perf_counter() - t0) / chunk
+    nbytes = sum(getattr(sim, f).nbytes for f in SIM_FIELDS) + sum(getattr(sim.contacts, f).nbytes
+                                                                 for f in CONTACT_FIELDS)
+    out = {}
+    for t in (1, n_threads):
+        out[f"compute_loop_{t}"] = ComputeLoop.matched(t, step)
+        out[f"memory_loop_{t}"] = MemoryLoop.matched(t, step, nbytes)
+    for loop in out.values():
+        loop.run(1)
     return out
 
 
@@ -289,7 +318,9 @@ def main(args) -> int:
                   if "serial_after_over_before" in r else "")
         print(f"threads: {r['particles']} discs, M particle-steps/s: {rates}; {t} threads / 1 thread "
               f"{r[f'speedup_{t}_over_1']:.2f}x, / serial {r[f'speedup_{t}_over_serial']:.2f}x, "
-              f"1 thread / serial {r['parallel_1_over_serial']:.2f}x; spatial / random numbering: serial "
+              f"1 thread / serial {r['parallel_1_over_serial']:.2f}x (perfectly parallel loops of its shape, "
+              f"{t} threads / 1: compute-bound {r[f'compute_loop_{t}_over_1']:.2f}x, over its memory "
+              f"{r[f'memory_loop_{t}_over_1']:.2f}x); spatial / random numbering: serial "
               f"{r['serial_over_shuffled_serial']:.2f}x, random numbering {t} threads / serial "
               f"{r[f'shuffled_speedup_{t}_over_serial']:.2f}x"
               f"{before}{_load_text(r)}")
