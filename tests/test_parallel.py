@@ -30,7 +30,8 @@ from dem_lab.core.state import ContactTable
 STEPS = 3000
 POOL = numba.config.NUMBA_NUM_THREADS
 needs_two = pytest.mark.skipif(POOL < 2, reason="needs NUMBA_NUM_THREADS >= 2")
-STATE = ("pos", "vel", "omega", "force", "torque", "wall_pos", "wall_load", "wall_shear", "wall_contacts")
+STATE = ("pos", "vel", "omega", "force", "torque", "wall_pos", "wall_load", "wall_shear", "wall_contacts",
+         "wall_load_mean")
 TABLE = ("pair_i", "pair_j", "pair_fs", "pair_fn", "pair_ft")
 
 

@@ -17,10 +17,10 @@ pairs whose first disc ``i`` it owns. Each step is one parallel pass; thread ``t
    their history, normal and tangential force, and adds each to ``i`` and, when it owns it, ``j``;
 4. adds the wall contacts of its discs (history owned by the disc) and integrates them.
 
-Threads read the old state and history from one set of arrays and write the new ones to another
-(double buffering, swapped each step; a copy made per call of ``pos``, ``vel``, ``omega`` and
-``pair_fs``, and copied back when the call ends on the copy): what a thread reads is never
-written in the same pass. The wall sums (``wall_load`` ...) are added serially in disc order.
+A thread reads the discs and pair histories of other ranges only for the pairs across a
+border, and then from a snapshot of them (``old_*``: the ~100 discs of those pairs and their
+histories, copied before each pass): what a thread reads is never written in the same pass.
+The wall sums (``wall_load`` ...) are added serially in disc order after the pass.
 
 Results: every disc's forces are summed in the serial kernel's order (its incoming pairs come
 before its own pairs in the sorted list), so results on any thread count are bit-identical to
