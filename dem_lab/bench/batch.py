@@ -15,12 +15,11 @@ pays for waking them (docs/benchmarks.md). With ``--before DIR`` (a copy of
 /tmp/before``, then ``--before /tmp/before/dem_lab/core``) that copy's ``Simulation`` takes its
 turn too: the serial kernel before and after, side by side. The kernels also run on a copy
 with the discs renumbered at random (``shuffled_*``; specimens of protocol ``random-jacobi-v1``
-were numbered so): what the spatial numbering of ``Specimen.generate`` buys. A compute-bound
-loop and a memory-bound loop of the kernel's shape (``ceiling``, a step as long as a serial step)
-take their turns on 1 and on ``--threads`` threads too: what the machine gave a perfectly parallel
-loop in the same
-minutes (``compute_loop_T_over_1``; ``memory_loop_T_over_1`` for a loop sweeping as many bytes
-as the kernel's state).
+were numbered so): what the spatial numbering of ``Specimen.generate`` buys. Two perfectly
+parallel loops of the kernel's shape (``reference_loops``: one compute-bound, one sweeping as
+many bytes as the kernel's state; a step as long as a serial step) take their turns on 1 and on
+``--threads`` threads too: what the machine gave such loops in the same minutes
+(``compute_loop_T_over_1``, ``memory_loop_T_over_1``).
 
 **Batch.** ``--specimens`` specimens ``Specimen.paper(n=--batch-n, seed=k)``, Table I,
 ``P_s = 5 N``, relaxed for 2 000 steps and compressed by the walls for 5 000 steps (top/bottom at
@@ -48,7 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from . import kernel as kernel_bench
-from .ceiling import ComputeLoop, MemoryLoop
+from .reference_loops import ComputeLoop, MemoryLoop
 
 INWARD = np.array([1.0, -1.0, 1.0, -1.0])
 
@@ -150,7 +149,7 @@ def bench_threads(steps=2000, repeat=5, threads=2, before=None, chunk=20, verbos
         variants["serial_before"] = clone(ref, core=_load_core(before))
     for sim in variants.values():
         sim.run(1)  # compile or load from the cache
-    variants.update(_ceilings(variants["serial"], chunk, threads))
+    variants.update(_reference_loops(variants["serial"], chunk, threads))
     times = {k: [] for k in variants}
     names = list(variants)
     rng = np.random.default_rng(0)  # a fresh order per call: no variant always follows another
@@ -184,8 +183,8 @@ def bench_threads(steps=2000, repeat=5, threads=2, before=None, chunk=20, verbos
     return out
 
 
-def _ceilings(sim, chunk: int, n_threads: int) -> dict:
-    """The reference loops of ``ceiling`` on 1 and ``n_threads`` threads, their step as long as a
+def _reference_loops(sim, chunk: int, n_threads: int) -> dict:
+    """The loops of ``reference_loops`` on 1 and ``n_threads`` threads, their step as long as a
     serial step of ``sim`` now; the memory loop over as many bytes as ``sim``'s state arrays."""
     from dem_lab.core.batch import CONTACT_FIELDS, SIM_FIELDS
 
@@ -318,9 +317,9 @@ def main(args) -> int:
                   if "serial_after_over_before" in r else "")
         print(f"threads: {r['particles']} discs, M particle-steps/s: {rates}; {t} threads / 1 thread "
               f"{r[f'speedup_{t}_over_1']:.2f}x, / serial {r[f'speedup_{t}_over_serial']:.2f}x, "
-              f"1 thread / serial {r['parallel_1_over_serial']:.2f}x (perfectly parallel loops of its shape, "
-              f"{t} threads / 1: compute-bound {r[f'compute_loop_{t}_over_1']:.2f}x, over its memory "
-              f"{r[f'memory_loop_{t}_over_1']:.2f}x); spatial / random numbering: serial "
+              f"1 thread / serial {r['parallel_1_over_serial']:.2f}x (perfectly parallel reference loops of its "
+              f"shape, {t} threads / 1: compute-bound {r[f'compute_loop_{t}_over_1']:.2f}x, sweeping as many bytes "
+              f"as its state {r[f'memory_loop_{t}_over_1']:.2f}x); spatial / random numbering: serial "
               f"{r['serial_over_shuffled_serial']:.2f}x, random numbering {t} threads / serial "
               f"{r[f'shuffled_speedup_{t}_over_serial']:.2f}x"
               f"{before}{_load_text(r)}")

@@ -1,23 +1,26 @@
-"""What the machine gives a perfectly parallel loop: references for the thread benchmark.
+"""What the machine gives two perfectly parallel loops: references for the thread benchmark.
 
 On shared and virtual machines the speed of each core wanders: on the 2-core VM of
 docs/benchmarks.md a compute-bound ``prange`` gave 1.60-1.99x on 2 threads from one minute to
-the next. A kernel's 2-thread figure is bounded by what the machine gives in the same minutes, so
-the thread benchmark runs two such loops as variants taking turns with the kernels.
+the next. The thread benchmark therefore runs two reference loops as variants taking turns with
+the kernels, so a kernel's 2-thread figure can be read against what the machine gave in the
+same minutes.
 
 Both have the shape of the parallel step kernel: one ``prange`` region per step, called from a
 compiled loop over the steps, the step's work split evenly over the threads, a step on one
 thread as long as the serial kernel's step. They differ in what a step does:
 
 * :class:`ComputeLoop`: each thread runs a chain of dependent multiply-adds (``x = a x + b``,
-  no ``fastmath``, so the chain is neither reassociated nor vectorised) and touches no memory:
-  core speed and region launches only;
+  no ``fastmath``, so the chain is neither reassociated nor vectorised) and touches no memory.
+  Its ratio is the speed of the second core against the first plus the region launches: below
+  2 by what the machine withholds that minute.
 * :class:`MemoryLoop`: each thread sweeps its share of two arrays as large as the kernel's
-  state (``a = s a + b``): the same, plus the caches and memory bandwidth the kernel's data
-  meets.
+  state arrays (``a = s a + b``). Its ratio adds the caches: split over two cores, each half of
+  the state may fit a core's cache where the whole did not fit one, and the ratio can exceed 2
+  (2.07-2.19x on the paper specimen's 2.0 MB there).
 
-Their ``T``-thread / 1-thread ratios are what a kernel with no serial part and no load
-imbalance would reach on the machine in those minutes.
+Neither bounds the kernel (it has both kinds of work, plus serial parts); together they show
+whether a low figure came from the machine or from the kernel.
 """
 
 from __future__ import annotations

@@ -1,9 +1,9 @@
-"""The reference loops of the thread benchmark (``dem_lab.bench.ceiling``) do the work they name:
-a wrong or optimised-away loop would make the benchmark's machine ceiling meaningless."""
+"""The reference loops of the thread benchmark (``dem_lab.bench.reference_loops``) do the work they name:
+a wrong or optimised-away loop would make the benchmark's machine reference meaningless."""
 
 import numpy as np
 
-from dem_lab.bench.ceiling import OFFSET, SLOPE, ComputeLoop, MemoryLoop, chain_region, sweep_region
+from dem_lab.bench.reference_loops import OFFSET, SLOPE, ComputeLoop, MemoryLoop, chain_region, sweep_region
 
 
 def test_chain_region_runs_every_link_of_every_chain():
