@@ -32,7 +32,8 @@ build (``pos_ref``) lay within ``2 skin`` of the wall, refreshed at every rebuil
 wall has moved more than ``skin / 2`` since; as discs move at most ``skin / 2`` between builds,
 no other disc can touch a wall, so this equals evaluating every disc-wall pair.
 
-:func:`run_steps_serial` is the same kernel on one range, in place and with no thread pool: the
+:func:`run_steps_serial` is the same kernel on one range (its pair and disc loops called directly,
+no snapshot), in place and with no thread pool: the
 kernel of ``Simulation(threads=None)`` and of the batched kernel. It does the serial
 reference's work in the reference's order, minus the wall tests of discs far from every wall,
 with the escape test folded into the update loop: bit-identical to ``run_steps`` and faster.
@@ -334,7 +335,8 @@ def step_range(t, pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs,
                blk_d2, blk_bad, blk_esc, blk_touch):
     """One step of disc range ``t`` (module docstring): zero its forces, add its pair forces
     (:func:`range_pair_forces`), then its wall contacts and integrate it (:func:`disc_range`,
-    results into ``blk_*[t]``). On one range this is the serial kernel's step."""
+    results into ``blk_*[t]``). The serial kernel does the same on its one range, without the
+    range bookkeeping (``_run_steps_parallel``)."""
     a = disc_lo[t]
     b = disc_lo[t + 1]
     force[a:b, :] = 0.0
@@ -468,17 +470,25 @@ def _run_steps_parallel(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos
                 box[b] = max(box[b], wall_new[w])
             else:
                 box[b + 1] = min(box[b + 1], wall_new[w])
-        snapshot(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, halo, n_halo, inc_idx,
-                 inc_start[n_blocks])
-        args = (pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, radius, inv_mass, inv_inertia,
-                wall_pos, wall_vel, wall_axis, wall_side, cand, pair_i, pair_j, pair_fn, pair_ft, disc_lo, pair_lo,
-                pair_cut, inc_start, inc_idx, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref,
-                kn, ks, etan, etas, mu, p_s, kn_w, ks_w, etan_w, etas_w, mu_w, dt, alpha,
-                box[0], box[1], box[2], box[3], force, torque, blk_d2, blk_bad, blk_esc, blk_touch)
-        if n_blocks == 1:  # no thread pool round trip on one thread
-            step_range(0, *args)
+        if n_blocks == 1:
+            # step_range(0, ...) without the range bookkeeping (slices, empty border loops): that
+            # costs a fixed ~0.4 us a step, 7 % of a step of the envs' 150-disc specimens
+            force[:, :] = 0.0
+            torque[:] = 0.0
+            pair_forces(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs,
+                        kn, ks, etan, etas, mu, p_s, dt, force, torque)
+            blk_d2[0], blk_bad[0], blk_esc[0], blk_touch[0] = disc_range(
+                pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel, wall_axis, wall_side, cand,
+                wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn_w, ks_w, etan_w, etas_w, mu_w, dt, alpha,
+                box[0], box[1], box[2], box[3], force, torque, 0, n)
         else:
-            step_ranges(*args)
+            snapshot(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, halo, n_halo, inc_idx,
+                     inc_start[n_blocks])
+            step_ranges(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, radius, inv_mass, inv_inertia,
+                        wall_pos, wall_vel, wall_axis, wall_side, cand, pair_i, pair_j, pair_fn, pair_ft, disc_lo,
+                        pair_lo, pair_cut, inc_start, inc_idx, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref,
+                        kn, ks, etan, etas, mu, p_s, kn_w, ks_w, etan_w, etas_w, mu_w, dt, alpha,
+                        box[0], box[1], box[2], box[3], force, torque, blk_d2, blk_bad, blk_esc, blk_touch)
         wall_sums(wall_fn, wall_ft, touch, touch_list, disc_lo, blk_touch, wall_load, wall_shear, wall_contacts)
         for w in range(4):
             load_sum[w] += wall_load[w]
