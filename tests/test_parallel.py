@@ -281,6 +281,21 @@ def test_partition_equals_the_naive_cut_and_lists(compressed, n_ranges):
         assert 0 < len(crossing) < 0.25 * k  # spatial numbering: few pairs cross a border (random: most)
 
 
+def test_thread_count_uses_a_thread_only_for_enough_work():
+    """The batch takes one thread per ``MIN_WORK_PER_THREAD`` particle-steps of a request, capped by
+    the specimens and the pool: the vector env's 8 x 150-disc x 20-step requests stay on one thread
+    (where the batch ran at 0.75x of one after another on 2 threads), 8 x 800 x 20 take two."""
+    from dem_lab.core.batch import MIN_WORK_PER_THREAD, thread_count
+
+    with threads(min(2, POOL)):
+        assert thread_count(8 * 150 * 20, 8) == 1
+        assert thread_count(MIN_WORK_PER_THREAD - 1, 8) == 1
+        assert thread_count(8 * 800 * 20, 8) == min(2, POOL)
+        assert thread_count(10**9, 1) == 1
+    with threads(1):
+        assert thread_count(10**9, 8) == 1
+
+
 def test_groups_by_work_splits_every_specimen_once_and_balances_the_work():
     """LPT split of the batch: each index in exactly one group, and the heaviest group exceeds
     the mean by less than the largest single item (Graham's bound for this greedy rule)."""

@@ -8,23 +8,23 @@ the result list; the others carry on.
 
 from __future__ import annotations
 
-import numba
-
 from ..core import SimulationError
-from ..core.batch import batchable, step_batch
+from ..core.batch import batchable, step_batch, thread_count
 
 
 def advance_all(sims, steps) -> list:
     """Advance each simulation ``sims[k]`` by ``steps[k]`` steps; return the exception or None each.
 
-    When several simulations request the same number of steps and Numba has more than one
-    thread (``dem_lab.core.threads(n)`` sets it), they go through the batched kernel
-    (``core.batch.step_batch``: the specimens split over the threads, results and errors
-    bit-identical to the loop below); otherwise one after another.
+    When several simulations request the same number of steps and the request is worth more
+    than one of Numba's threads (``core.batch.thread_count``: enough particle-steps per thread to
+    pay for waking one; ``dem_lab.core.threads(n)`` sets the thread count), they go through the
+    batched kernel (``core.batch.step_batch``: the specimens split over the threads, results and
+    errors bit-identical to the loop below); otherwise one after another, which is faster on one
+    thread than the batched kernel.
     """
     steps = [int(n) for n in steps]
-    if (len(sims) > 1 and len(set(steps)) == 1 and steps[0] > 0 and numba.get_num_threads() > 1
-            and batchable(sims)):
+    if (len(sims) > 1 and len(set(steps)) == 1 and steps[0] > 0
+            and thread_count(steps[0] * sum(s.n for s in sims), len(sims)) > 1 and batchable(sims)):
         return step_batch(sims, steps)
     errors = []
     for sim, n in zip(sims, steps, strict=True):

@@ -7,8 +7,9 @@ per state field, a ``numba.typed.List`` holding each specimen's own array (no co
 writes the simulations' arrays in place). Specimens share nothing, so there are no races and
 every specimen's result is bit-identical to ``Simulation.run`` on its own.
 
-:func:`step_batch` is the Python face. On ``T = numba.get_num_threads()`` threads (set with
-:func:`~dem_lab.core.parallel.threads`) the specimens are split into ``T`` groups of near-equal
+:func:`step_batch` is the Python face. On ``T`` threads (at most ``numba.get_num_threads()``, set
+with :func:`~dem_lab.core.parallel.threads`, and one per ``MIN_WORK_PER_THREAD`` particle-steps of
+the request, :func:`thread_count`) the specimens are split into ``T`` groups of near-equal
 work (``n x steps``, :func:`groups_by_work`); the calling thread and ``T - 1`` pooled OS threads
 each step one group in one :func:`run_steps_batch` call, concurrently: the kernel releases the
 GIL (``nogil``). One call per thread, not per specimen: a call's dispatch (about 20 us for the
@@ -68,6 +69,19 @@ def run_steps_batch(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wa
                             c[10], c[11], c[12], n_steps[b], force_rebuild[b],
                             force[b], torque[b], wall_load[b], wall_shear[b], wall_contacts[b], wall_load_mean[b],
                             info[b], 1)
+
+
+# A request smaller than this many particle-steps per thread runs faster on one thread: waking a
+# pooled thread and waiting for it costs 0.1-0.3 ms on the 2-core VM of docs/benchmarks.md, where
+# 8 x 150 discs x 20 steps (24 000 particle-steps) ran at 0.75x of one after another on 2 threads,
+# 2 x 800 x 20 (32 000) at 0.99x, 8 x 300 x 20 (48 000) at 1.08x and 4 x 800 x 20 at 1.15x.
+MIN_WORK_PER_THREAD = 25_000
+
+
+def thread_count(work: int, n_sims: int) -> int:
+    """Threads worth using for a request of ``work`` particle-steps over ``n_sims`` simulations: one
+    per ``MIN_WORK_PER_THREAD``, at least 1, at most ``n_sims`` and Numba's thread count."""
+    return max(1, min(numba.get_num_threads(), n_sims, work // MIN_WORK_PER_THREAD))
 
 
 @functools.lru_cache(maxsize=64)
@@ -183,7 +197,7 @@ def step_batch(sims, steps) -> list:
         info = np.zeros((len(group), 4), dtype=np.int64)
         args = (*_cache.get(group), WALL_AXIS, WALL_SIDE, params, mu_w, n_steps, rebuild)
         work = tuple(int(n) * s.n for n, s in zip(n_steps, group, strict=True))
-        orders = groups_by_work(work, min(numba.get_num_threads(), len(group)))
+        orders = groups_by_work(work, thread_count(sum(work), len(group)))
         pending = [_pool.get(len(orders) - 1).submit(run_steps_batch, *args, order, info) for order in orders[1:]]
         run_steps_batch(*args, orders[0], info)
         for f in pending:
