@@ -28,8 +28,9 @@ many bytes as the kernel's state; a step as long as a serial step) take their tu
 serial kernel) and batched (``core.batch.step_batch`` on ``--threads`` threads) on identical
 copies, taking turns request by request. The two sets are checked to be bit-identical at the end.
 
-The other processes' CPU use during each part is reported (from ``/proc/stat``): the machine
-this was written on has 2 cores shared with other work, and a parallel kernel needs free cores.
+The other processes' CPU use during each part is reported (from ``/proc/stat``), and so is the
+steal (time the host of a virtual machine gave its cores to others): the machine this was
+written on is a 2-core VM shared with other work, and a parallel kernel needs free cores.
 """
 
 from __future__ import annotations
@@ -108,17 +109,19 @@ def _median_ratio(a, b):
 
 
 def _cpu_ticks():
-    """(idle, total) CPU ticks of the machine from /proc/stat, or None."""
+    """(idle, total, steal) CPU ticks of the machine from /proc/stat, or None. Steal is the time a
+    virtual machine's host ran something else while this machine wanted its cores."""
     try:
         v = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
     except (OSError, ValueError):
         return None
-    return v[3] + v[4], sum(v)
+    return v[3] + v[4], sum(v), v[7] if len(v) > 7 else 0
 
 
 class _Load:
-    """Machine load while a part runs: load average and the share of CPU time used by other
-    processes (busy time of the machine minus this process's CPU time)."""
+    """Machine load while a part runs: load average, the share of CPU time used by other
+    processes (busy time of the machine minus this process's CPU time and the steal) and, on a
+    virtual machine, the cores' worth of time its host took away (steal)."""
 
     def __enter__(self):
         self.ticks, self.cpu, self.wall = _cpu_ticks(), time.process_time(), time.perf_counter()
@@ -128,11 +131,13 @@ class _Load:
         self.result = {"loadavg_1min_end": os.getloadavg()[0]}
         end = _cpu_ticks()
         if self.ticks and end:
-            idle, total = end[0] - self.ticks[0], end[1] - self.ticks[1]
+            idle, total, steal = (e - s for e, s in zip(end, self.ticks, strict=True))
             cpus = os.cpu_count() or 1
-            busy = (total - idle) / max(total, 1) * cpus * (time.perf_counter() - self.wall)
+            wall = time.perf_counter() - self.wall
+            busy = (total - idle - steal) / max(total, 1) * cpus * wall
             ours = time.process_time() - self.cpu
-            self.result["other_processes_cores"] = max(0.0, busy - ours) / (time.perf_counter() - self.wall)
+            self.result["other_processes_cores"] = max(0.0, busy - ours) / wall
+            self.result["host_steal_cores"] = steal / max(total, 1) * cpus
 
 
 def bench_threads(steps=2000, repeat=5, threads=2, before=None, chunk=20, verbose=False, turn=None) -> dict:
@@ -281,8 +286,8 @@ def run(steps=2000, repeat=5, threads=2, before=None, count=8, n=800, chunk=20, 
 
 def _load_text(r) -> str:
     other = r.get("other_processes_cores")
-    return (f" [other processes used {other:.2f} cores, load average {r['loadavg_1min_end']:.1f}]"
-            if other is not None else "")
+    return (f" [other processes used {other:.2f} cores, the host took {r['host_steal_cores']:.2f} (steal), "
+            f"load average {r['loadavg_1min_end']:.1f}]" if other is not None else "")
 
 
 def add_arguments(p) -> None:
