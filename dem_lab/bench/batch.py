@@ -199,11 +199,9 @@ def _reference_loops(sim, chunk: int, n_threads: int) -> dict:
     nbytes = sum(getattr(sim, f).nbytes for f in SIM_FIELDS) + sum(getattr(sim.contacts, f).nbytes
                                                                  for f in CONTACT_FIELDS)
     out = {}
-    for t in (1, n_threads):
+    for t in (1, n_threads):  # matched() has compiled (or loaded) the loops
         out[f"compute_loop_{t}"] = ComputeLoop.matched(t, step)
         out[f"memory_loop_{t}"] = MemoryLoop.matched(t, step, nbytes)
-    for loop in out.values():
-        loop.run(1)
     return out
 
 

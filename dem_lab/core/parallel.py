@@ -472,7 +472,7 @@ def _run_steps_parallel(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos
                 box[b + 1] = min(box[b + 1], wall_new[w])
         if n_blocks == 1:
             # step_range(0, ...) without the range bookkeeping (slices, empty border loops): that
-            # costs a fixed ~0.4 us a step, 7 % of a step of the envs' 150-disc specimens
+            # costs a fixed ~0.6 us a step, 12 % of a step of the envs' 150-disc specimens
             force[:, :] = 0.0
             torque[:] = 0.0
             pair_forces(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs,
