@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import json
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from dem_lab.cell import Fidelity, SuctionModel
@@ -21,7 +21,7 @@ from dem_lab.core import Material
 from dem_lab.specimen import PAPER_E0, PAPER_N
 
 from . import schema
-from .schema import Problems, ProgrammeError
+from .schema import EQUILIBRIUM, Problems, ProgrammeError
 from .sweep import expand, fmt
 
 #: Built-in specimen size of each scale when no table gives ``n`` (discs).
@@ -81,6 +81,7 @@ class Programme:
             "fidelity": {k: getattr(self.fidelity, k) for k in self.fidelity.__dataclass_fields__},
             "suction_model": {"a": self.suction_model.a, "b": self.suction_model.b},
             "track_void_ratio": self.track_void_ratio,
+            "stage_duration": test.attrs["stage_duration"],
             "stages": [(s.kind, s.kwargs, s.label) for s in test.stages],
             "attrs": dict(test.attrs), "sweep": dict(test.sweep),
             "test_json": json.dumps(test.table, sort_keys=False),
@@ -133,7 +134,7 @@ def parse_programme(text: str, file: str = "<programme>", scale: str = "quick") 
                                                 f"the [scale.{name}.{sub}] table")
                         for sub, keys in schema.SCALE_TABLES.items()}
     settings = {s: _settings(s, base, scales.get(s, {}), problems) for s in schema.SCALES}
-    tests = _tests(doc, settings[scale]["specimen"]["seed"], problems)
+    tests = _tests(doc, settings[scale]["specimen"]["seed"], head, problems)
     if problems:
         raise ProgrammeError(file, list(dict.fromkeys(problems)))
     name = head.get("name") or Path(file).stem
@@ -168,7 +169,7 @@ def _settings(scale: str, base: dict, over: dict, problems: Problems) -> dict:
             "track_void_ratio": bool(sm.get("track_void_ratio", False))}
 
 
-def _tests(doc: dict, default_seed: int, problems: Problems) -> list[TestSpec]:
+def _tests(doc: dict, default_seed: int, head: dict, problems: Problems) -> list[TestSpec]:
     raw = doc.get("test")
     if raw is None:
         problems.missing("test", "a programme needs at least one [[test]]")
@@ -182,17 +183,30 @@ def _tests(doc: dict, default_seed: int, problems: Problems) -> list[TestSpec]:
             problems.add(f"test[{i}]", t, "must be a [[test]] table")
             continue
         for where, test, point in expand(t, f"test[{i}]", problems):
-            spec = _test(test, where, point, default_seed, problems)
+            spec = _test(test, where, point, default_seed, head, problems)
             if spec is None:
                 continue
-            if spec.test_id in seen:
-                problems.add(f"{where}.id", spec.test_id, f"duplicate test id (also {seen[spec.test_id]})")
-            seen[spec.test_id] = where
-            out.append(spec)
+            for rep in _replicates(spec, test.get("replicates", head.get("replicates", 1))):
+                if rep.test_id in seen:
+                    problems.add(f"{where}.id", rep.test_id, f"duplicate test id (also {seen[rep.test_id]})")
+                seen[rep.test_id] = where
+                out.append(rep)
     return out
 
 
-def _test(test: dict, where: str, point: dict, default_seed: int, problems: Problems) -> TestSpec | None:
+def _replicates(spec: TestSpec, k: int) -> list[TestSpec]:
+    """``k`` replicates of a test: ids ``ID_r0 .. ID_r{k-1}`` on specimen seeds ``seed .. seed + k - 1``
+    (one test, id unchanged, when ``k = 1``). Replicate ``r`` of every test of a programme uses the
+    same specimen, so comparisons between tests are paired within a replicate."""
+    base = {"replicate_of": spec.test_id, "replicates": k}
+    if k == 1:
+        return [replace(spec, attrs={**spec.attrs, **base, "replicate": 0})]
+    return [replace(spec, test_id=f"{spec.test_id}_r{r}", seed=spec.seed + r,
+                    attrs={**spec.attrs, **base, "replicate": r}) for r in range(k)]
+
+
+def _test(test: dict, where: str, point: dict, default_seed: int, head: dict,
+          problems: Problems) -> TestSpec | None:
     n = len(problems)
     top = schema.check_table(test, schema.TEST_KEYS, where, problems, "a test", skip=schema.TEST_SPECIAL)
     tid = top.get("id")
@@ -214,15 +228,19 @@ def _test(test: dict, where: str, point: dict, default_seed: int, problems: Prob
     attrs["figures"] = top["figures"]
     if "description" in top:
         attrs["description"] = top["description"]
+    # the test's stage control: the cell's default, which stage-level keys override
+    attrs["stage_duration"] = top.get("stage_duration_s", head.get("stage_duration_s", EQUILIBRIUM))
     return TestSpec(test_id=tid, seed=top.get("seed", default_seed), stages=tuple(_cell_stages(stages)),
                     attrs=attrs, sweep=point, table=test)
 
 
 def _cell_stages(stages: list[dict]) -> list[Stage]:
-    """Programme stages -> cell stages (a compress list or ``via_kPa`` gives one stage per stress)."""
+    """Programme stages -> cell stages (a compress list or ``via_kPa`` gives one stage per stress);
+    a stage's own ``stage_duration_s`` becomes the ``duration`` of each cell stage it gives."""
     out, p_now = [], 0.0
     for st in stages:
         kind = st["stage"]
+        first = len(out)
         if kind == "set_adhesion":
             out.append(Stage(kind, {"p_s": st["P_s_N"]}, f"set_adhesion P_s = {fmt(st['P_s_N'])} N"))
         elif kind == "set_suction":
@@ -254,6 +272,9 @@ def _cell_stages(stages: list[dict]) -> list[Stage]:
             kw.update({c: st[k] for k, c in (("p_kPa", "p"), ("sigma3_kPa", "sigma3"),
                                              ("strain_rate_per_s", "strain_rate")) if k in st})
             out.append(Stage(kind, kw, f"shear {st['path']} +{fmt(st['axial_strain'])}"))
+        if "stage_duration_s" in st:
+            for stage in out[first:]:
+                stage.kwargs["duration"] = st["stage_duration_s"]
     return out
 
 

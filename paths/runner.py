@@ -108,7 +108,8 @@ def _open_cell(task: dict, ckpt: Path):
     spec = Specimen.paper(n=sp["n"], seed=sp["seed"], e0=sp["e0"])
     sm = task["suction_model"]
     cell = TriaxialCell(spec, Material(**task["material"]), Fidelity(**task["fidelity"]),
-                        SuctionModel(sm["a"], sm["b"]), task["track_void_ratio"], autosave=ckpt, progress=False)
+                        SuctionModel(sm["a"], sm["b"]), task["track_void_ratio"], autosave=ckpt, progress=False,
+                        stage_duration=task.get("stage_duration"))
     ckpt.parent.mkdir(parents=True, exist_ok=True)
     return cell, 0
 
@@ -124,6 +125,11 @@ def result_attrs(ds, task: dict) -> dict:
            "test_json": task["test_json"], "sweep_json": json.dumps(task["sweep"])}
     if a.get("description"):
         out["description"] = a["description"]
+    for key in ("replicate", "replicates", "replicate_of"):
+        if key in a:
+            out[key] = a[key]
+    out["stage_control"] = "equilibrium" if a.get("stage_duration", "equilibrium") == "equilibrium" \
+        else f"duration {a['stage_duration']:g} s"
     initial = a.get("initial_P_s")
     if initial is None:
         bonded = np.flatnonzero(np.isin(stage, NO_AUTOSAVE))

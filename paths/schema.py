@@ -20,6 +20,7 @@ PATHS = ("constant_p", "constant_sigma3")
 TEST_PATHS = ("isotropic",) + PATHS
 SCALES = ("quick", "paper")
 PRESETS = ("quick", "paper")
+EQUILIBRIUM = "equilibrium"   # stage_duration_s value: end stages at equilibrium (dem_lab.cell.EQUILIBRIUM)
 ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 
 
@@ -54,7 +55,7 @@ def _show(value) -> str:
 class Key:
     """One allowed key: its type, unit (the key's suffix), whether required, its range."""
 
-    type: str                 # number, int, str, bool, numbers, number|numbers
+    type: str                 # number, int, str, bool, numbers, number|numbers, duration (s or "equilibrium")
     unit: str = ""            # unit of the value, e.g. "kPa"; "" for strings and counts
     suffix: str = ""          # unit suffix of the key name, e.g. "kPa" in p_kPa
     required: bool = False
@@ -93,6 +94,12 @@ def _range_text(check: str, unit: str) -> str:
 def check_value(key: Key, value, where: str, problems: Problems):
     """Type and range of one value; returns it (floats as float) or None after adding a problem."""
     t = key.type
+    if t == "duration":
+        if value == EQUILIBRIUM:
+            return value
+        if not _is_number(value) or not _in_range(float(value), ">0"):
+            return problems.add(where, value, f"must be a time > 0 in s of physical time, or \"{EQUILIBRIUM}\"")
+        return float(value)
     if t == "str":
         if not isinstance(value, str):
             return problems.add(where, value, "must be a string")
@@ -169,7 +176,13 @@ def _num(unit, suffix="", required=False, check="", field=""):
     return Key("number", unit, suffix, required, check, field=field)
 
 
-PROGRAMME_KEYS = {"name": Key("str"), "description": Key("str")}
+# stage control (docs/programmes.md): a stress-controlled stage ends at equilibrium, or after holding its
+# target for stage_duration_s (physical time); replicates = k runs a test on k specimens (seeds seed .. seed+k-1)
+DURATION = Key("duration", "s", "s")
+REPLICATES = Key("int", check=">=1")
+DURATION_STAGES = ("compress", "load", "hold", "wet")
+PROGRAMME_KEYS = {"name": Key("str"), "description": Key("str"), "stage_duration_s": DURATION,
+                  "replicates": REPLICATES}
 SPECIMEN_KEYS = {
     "n": Key("int", "discs", check=">=2"),
     "seed": Key("int", check=">=0"),
@@ -223,6 +236,8 @@ TEST_KEYS = {
     "initial_P_s_N": _num("N", "N", check=">=0"),
     "wet_p_kPa": _num("kPa", "kPa", check=">0"),
     "wet_stress_ratio": _num("1", check=">=1"),
+    "stage_duration_s": DURATION,
+    "replicates": REPLICATES,
 }
 TEST_SPECIAL = ("sweep", "stages")
 
@@ -240,6 +255,9 @@ STAGE_KEYS = {
               "p_kPa": _num("kPa", "kPa", False, ">0"), "sigma3_kPa": _num("kPa", "kPa", False, ">0"),
               "strain_rate_per_s": _num("1/s", "per_s", False, ">0")},
 }
+
+for _kind in DURATION_STAGES:
+    STAGE_KEYS[_kind]["stage_duration_s"] = DURATION
 
 
 def check_stage(stage, where: str, problems: Problems) -> dict | None:

@@ -219,6 +219,8 @@ def dataset(spec: dict, thickness: float = 0.011) -> xr.Dataset:
         "stage": _var(stage, rec, "", "stage kind"),
         "stage_index": _var(stage_index.astype(np.int32), rec, "1", "stage number"),
         "end_of_stage": _var(end, rec, "1", "record closes a stage"),
+        "end_reason": _var(np.where(stage == "shear", "strain", "equilibrium").astype(object), rec, "",
+                           "what ended the stage"),
         "sigma1": _var(s1, rec, "kPa", "axial net stress (walls)"),
         "sigma3": _var(s3, rec, "kPa", "lateral net stress (walls)"),
         "sigma1_contact": _var(s1 * 1.01, rec, "kPa", "axial net stress (Love-Weber)"),

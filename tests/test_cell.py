@@ -244,3 +244,92 @@ def test_unreachable_target_raises_and_keeps_records(specimen, tmp_path):
     assert n >= 2 and cell.results.stage.values[-1] == "compress"
     with xr.open_dataset(tmp_path / "auto.nc", engine="netcdf4") as ds:
         assert ds.sizes["record"] == n
+
+
+# ------------------------------------------------------------------------- time-controlled stages
+def _stage_rows(ds, kind):
+    idx = ds.stage_index.values[ds.stage.values.astype(str) == kind]
+    return [ds.isel(record=np.flatnonzero(ds.stage_index.values == i)) for i in np.unique(idx)]
+
+
+def test_duration_stage_ends_at_its_duration_after_reaching_the_target(specimen):
+    duration = 4e-4  # s of physical time
+    cell = make_cell(specimen, servo_interval=20)
+    cell.set_adhesion(2.0)
+    cell.compress(p=20, duration=duration)
+    ds = cell.results
+    rec = ds.isel(record=-1)
+    assert str(rec.end_reason.values) == "duration"
+    sim = cell.sim
+    hold = duration * math.sqrt(sim.mass_scale)   # physical time -> simulated time under density scaling
+    interval = cell.fidelity.servo_interval * sim.dt
+    # the same stage to equilibrium follows the same trajectory up to the hold's end: the time at
+    # which its servo first reads the stresses within tolerance is when the hold began
+    eq = make_cell(specimen, servo_interval=20)
+    eq.set_adhesion(2.0)
+    steps = eq.compress.steps(eq, p=20)
+    n = next(steps)
+    reached = None
+    while reached is None:
+        eq.sim.run(n)
+        n = steps.send(None)
+        if eq._stresses_at_target():
+            reached = eq.sim.time
+    end = float(rec.time)
+    assert reached + hold - 0.5 * sim.dt <= end <= reached + hold + interval + 0.5 * sim.dt
+    assert end - reached > 0.9 * hold
+
+
+def test_every_record_says_what_ended_its_stage(specimen):
+    cell = make_cell(specimen, wet_increments=2)
+    cell.set_adhesion(2.0)
+    cell.compress(p=10)
+    cell.compress(p=20, duration=2e-4)
+    cell.wet(duration=2e-4)
+    cell.shear("constant_p", axial_strain=0.002)
+    ds = cell.results
+    by_stage = {str(ds.stage.values[k]): set() for k in range(ds.sizes["record"])}
+    for k in range(ds.sizes["record"]):
+        by_stage[str(ds.stage.values[k])].add((int(ds.stage_index.values[k]), str(ds.end_reason.values[k])))
+    assert by_stage["set_adhesion"] == {(0, "set")}
+    assert by_stage["compress"] == {(1, "equilibrium"), (2, "duration")}
+    assert by_stage["wet"] == {(3, "duration")}
+    assert by_stage["shear"] == {(4, "strain")}
+
+
+def test_cell_stage_duration_is_the_default_and_equilibrium_overrides_it(specimen, tmp_path):
+    cell = TriaxialCell(specimen, fidelity=Fidelity.quick(stress_tol=TOL), progress=False, stage_duration=2e-4)
+    cell.compress(p=10)
+    cell.compress(p=12, duration="equilibrium")
+    reasons = [str(r) for r in end_records(cell.results).end_reason.values]
+    assert reasons == ["duration", "equilibrium"]
+    cell.save(tmp_path / "c.nc")
+    again = TriaxialCell.restore(tmp_path / "c.nc")
+    assert again.stage_duration == 2e-4
+    again.compress(p=15)
+    assert str(again.results.end_reason.values[-1]) == "duration"
+
+
+def test_equilibrium_control_is_unchanged_by_the_duration_option(specimen):
+    a = make_cell(specimen)
+    b = TriaxialCell(specimen, fidelity=Fidelity.quick(stress_tol=TOL), progress=False, stage_duration=None)
+    for cell in (a, b):
+        cell.set_adhesion(2.0)
+        cell.compress(p=20)
+        cell.compress(p=30, duration="equilibrium")
+    assert np.array_equal(a.sim.pos, b.sim.pos)
+    assert a.sim.step_count == b.sim.step_count
+
+
+@pytest.mark.parametrize("value", [0, -1e-3, math.nan, math.inf, True, "1 ms"])
+def test_bad_duration_is_refused_with_the_value_named(specimen, value):
+    cell = make_cell(specimen)
+    with pytest.raises(ValueError, match="duration"):
+        cell.compress(p=10, duration=value)
+
+
+def test_duration_beyond_the_step_cap_is_refused_before_running(specimen):
+    cell = make_cell(specimen, max_stage_steps=1000)
+    with pytest.raises(ValueError, match="max_stage_steps"):
+        cell.compress(p=10, duration=1.0)
+    assert cell.sim.step_count == 0

@@ -233,3 +233,34 @@ def test_failed_test_is_recorded_and_cli_errors(programme, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "bad.toml: test[1].stages[1].p_kPa = -20: must be finite and > 0 kPa" in err
     assert not (tmp_path / "b").exists()
+
+
+def test_replicates_write_one_file_each_with_their_seed_and_control(programme, tmp_path):
+    text = """
+[programme]
+name = "reps"
+replicates = 2
+stage_duration_s = 0.0005
+[specimen]
+n = 80
+seed = 4
+[[test]]
+id = "iso"
+figures = "6a"
+stages = [{ stage = "set_adhesion", P_s_N = 5 }, { stage = "compress", p_kPa = [1, 10] }]
+"""
+    f = tmp_path / "reps.toml"
+    f.write_text(text)
+    out = tmp_path / "run"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("DEM_LAB_SPECIMENS", str(programme.parent / "specimens"))
+        run_programme(load_programme(f), out, workers=1, progress=False)
+    seeds = []
+    for r in (0, 1):
+        with xr.open_dataset(out / f"iso_r{r}.nc") as ds:
+            assert (ds.attrs["replicate"], ds.attrs["replicates"], ds.attrs["replicate_of"]) == (r, 2, "iso")
+            assert ds.attrs["stage_control"] == "duration 0.0005 s" and ds.attrs["stage_duration"] == 0.0005
+            ends = ds["end_reason"].values[ds["end_of_stage"].values == 1].astype(str)
+            assert list(ends) == ["set", "duration", "duration"]
+            seeds.append(ds.attrs["seed"])
+    assert seeds == [4, 5]

@@ -49,7 +49,8 @@ def test_good_programme_expands_compress_steps():
     assert [s.label for s in t.stages] == ["set_adhesion P_s = 5 N", "compress p = 1 kPa", "compress p = 10 kPa",
                                            "compress p = 50 kPa", "compress p = 98 kPa"]
     assert t.attrs == {"path": "isotropic", "initial_P_s": 5.0, "wet_p": None, "wet_stress_ratio": None,
-                       "figures": "6a"}
+                       "figures": "6a", "stage_duration": "equilibrium", "replicate": 0, "replicates": 1,
+                       "replicate_of": "iso"}
     assert prog.specimen == {"n": 80, "seed": 3, "e0": 0.262} and t.seed == 3
     assert prog.fidelity.record_interval == 2000    # Fidelity.quick()
     paper = parse_programme(GOOD, "good.toml", "paper")
@@ -167,3 +168,42 @@ def test_quick_programme_covers_every_figure_and_suction_mode():
     assert figs >= {"6a", "6b", "7", "8", "9", "10", "11", "12", "13"}
     assert any(s.kind == "set_suction" for t in prog.tests for s in t.stages)
     assert any(t.sweep for t in prog.tests)
+
+
+def test_stage_duration_at_programme_test_and_stage_level():
+    text = GOOD.replace('name = "t"', 'name = "t"\nstage_duration_s = 0.01').replace(
+        '{ stage = "compress", p_kPa = 98, via_kPa = [1, 10, 50, 200] },',
+        '{ stage = "compress", p_kPa = [1, 10], stage_duration_s = 0.002 },\n'
+        '    { stage = "compress", p_kPa = 20, stage_duration_s = "equilibrium" },\n'
+        '    { stage = "compress", p_kPa = 30 },\n    { stage = "wet", stage_duration_s = 0.003 },')
+    (t,) = parse_programme(text, "t.toml").tests
+    assert t.attrs["stage_duration"] == 0.01      # the cell's default for this test
+    assert [s.kwargs.get("duration") for s in t.stages] == [None, 0.002, 0.002, "equilibrium", None, 0.003]
+    at_test = text.replace('figures = "6a"', 'figures = "6a"\nstage_duration_s = "equilibrium"')
+    (t,) = parse_programme(at_test, "t.toml").tests
+    assert t.attrs["stage_duration"] == "equilibrium"
+
+
+@pytest.mark.parametrize("value, words", [("0", "> 0"), ("-1.0", "> 0"), ('"forever"', "equilibrium"),
+                                          ("true", "> 0")])
+def test_bad_stage_duration_is_named(tmp_path, value, words):
+    msg = bad(with_stage(f'{{ stage = "compress", p_kPa = 10, stage_duration_s = {value} }}'), tmp_path)
+    assert "test[0].stages[2].stage_duration_s" in msg and words in msg
+    msg = bad(GOOD.replace('name = "t"', f'name = "t"\nstage_duration_s = {value}'), tmp_path)
+    assert "programme.stage_duration_s" in msg
+    msg = bad(with_stage('{ stage = "shear", path = "constant_p", axial_strain = 0.1, stage_duration_s = 1.0 }'),
+              tmp_path)
+    assert "stage_duration_s" in msg and "unknown key" in msg
+
+
+def test_replicates_run_on_consecutive_seeds_with_derived_ids(tmp_path):
+    text = GOOD.replace('name = "t"', 'name = "t"\nreplicates = 3')
+    tests = parse_programme(text, "t.toml").tests
+    assert [(t.test_id, t.seed, t.attrs["replicate"], t.attrs["replicate_of"]) for t in tests] == \
+        [("iso_r0", 3, 0, "iso"), ("iso_r1", 4, 1, "iso"), ("iso_r2", 5, 2, "iso")]
+    assert all(t.attrs["replicates"] == 3 for t in tests)
+    one = text.replace('figures = "6a"', 'figures = "6a"\nreplicates = 1')
+    assert [t.test_id for t in parse_programme(one, "t.toml").tests] == ["iso"]
+    assert "must be finite and >= 1" in bad(text.replace("replicates = 3", "replicates = 0"), tmp_path)
+    clash = text + GOOD[GOOD.index("[[test]]"):].replace('id = "iso"', 'id = "iso_r1"\nreplicates = 1')
+    assert "duplicate test id" in bad(clash, tmp_path)

@@ -63,7 +63,9 @@ def test_fixture_has_every_variable_of_results_md(paper):
     ds = xr.open_dataset(next(paper[0].glob("*.nc")), engine="netcdf4")
     assert names <= set(ds.variables), names - set(ds.variables)
     for k in names:
-        assert {"units", "long_name"} <= set(ds[k].attrs), k
+        # strings carry a long_name; numbers a unit too
+        need = {"long_name"} if ds[k].dtype.kind in "OUS" else {"units", "long_name"}
+        assert need <= set(ds[k].attrs), k
     ds.close()
 
 

@@ -33,7 +33,10 @@ RECORD_VARS = {
     "kinetic_energy": ("J", "kinetic energy of the slab"),
     "rho_mean": ("1", "mean stability index |f_s| / (f_n tan phi) (seed Eq. 6)"),
     "max_overlap": ("1", "largest particle-particle overlap / smaller radius"),
+    "end_reason": ("", "what ended the record's stage: set, equilibrium, duration, strain, step_limit, failed "
+                       "(empty while the stage runs)"),
 }
+STRING_VARS = ("stage", "end_reason")
 ANGLE_VARS = {
     "contact_normals": ("1", "contacts per orientation bin M(theta)"),
     "rho_by_angle": ("1", "mean stability index rho per orientation bin (seed Eq. 6)"),
@@ -54,6 +57,14 @@ class RecordBuffer:
     def append(self, row: dict) -> None:
         self.rows.append(row)
 
+    def close_stage(self, stage_index: int, reason: str) -> None:
+        """Give every record of stage ``stage_index`` that has no end reason yet ``reason``."""
+        for row in reversed(self.rows):
+            if row["stage_index"] != stage_index:
+                break
+            if not row["end_reason"]:
+                row["end_reason"] = reason
+
     def snapshot(self, label: str, pos, wall_pos, ci, cj, cfn) -> None:
         """Keep a picture of the specimen tied to the latest record."""
         self.snapshots.append({
@@ -67,10 +78,11 @@ class RecordBuffer:
         data = {}
         for name, (units, long_name) in RECORD_VARS.items():
             values = [r[name] for r in self.rows]
-            arr = np.array(values, dtype=str if name == "stage" else None)
-            if name == "stage":
+            arr = np.array(values, dtype=str if name in STRING_VARS else None)
+            if name in STRING_VARS:
                 arr = arr.astype(object)
-            data[name] = ("record", arr, {"units": units, "long_name": long_name})
+            var_attrs = {"units": units, "long_name": long_name} if units else {"long_name": long_name}
+            data[name] = ("record", arr, var_attrs)
         for name, (units, long_name) in ANGLE_VARS.items():
             arr = np.array([r[name] for r in self.rows]).reshape(len(self.rows), bins)
             data[name] = (("record", "angle"), arr, {"units": units, "long_name": long_name})
@@ -113,8 +125,11 @@ class RecordBuffer:
         for k in range(ds.sizes.get("record", 0)):
             row = {}
             for name in RECORD_VARS:
+                if name not in ds:   # files written before the variable existed
+                    row[name] = ""
+                    continue
                 v = ds[name].values[k]
-                row[name] = str(v) if name == "stage" else v.item()
+                row[name] = str(v) if name in STRING_VARS else v.item()
             for name in ANGLE_VARS:
                 row[name] = ds[name].values[k].copy()
             buf.rows.append(row)

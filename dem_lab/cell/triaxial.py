@@ -16,6 +16,15 @@ Net stresses are in kPa at this API, SI inside. Every stage appends records to
 ``Fidelity.max_stage_steps`` raises :class:`StageError` naming the stage, the target and how far
 it got, after recording the state it reached (and writing ``autosave`` if given).
 
+Stage control (docs/physics.md, "Stage control"): a stress-controlled stage (``compress``,
+``load``, ``hold``, each ``wet`` increment) ends at equilibrium by default, or, with
+``duration`` (s of physical time, per stage or as the cell's ``stage_duration``), once it has
+held its target stresses for that long after first reaching them. Under density scaling the
+simulated hold is ``duration * sqrt(mass_scale)``: the rearrangement time ``d sqrt(rho / p)``
+grows with the square root of the density. Every record says what ended its stage
+(``end_reason``: ``set``, ``equilibrium``, ``duration``, ``strain``, ``step_limit``,
+``failed``).
+
 ``P_s`` and suction (``suction_P_s_mode`` in attrs): ``P_s`` is computed from the suction and the
 current void ratio when the suction is set or changed (each wetting increment) and then stays
 fixed while the specimen deforms ("fixed"). With ``track_void_ratio=True`` it is recomputed from
@@ -63,6 +72,8 @@ THICKNESS_CONVENTION = (
 
 
 STAGES = ("set_suction", "set_adhesion", "compress", "load", "hold", "wet", "shear")
+EQUILIBRIUM = "equilibrium"   # ``duration=EQUILIBRIUM``: end the stage at equilibrium whatever the cell default
+END_REASONS = ("set", "equilibrium", "duration", "strain", "step_limit", "failed")
 
 
 class StageError(RuntimeError):
@@ -106,6 +117,16 @@ def _check_network_dt(sim: Simulation) -> None:
             f"{sim.dt_critical:.4g} s at local_damping = {sim.local_damping:g})")
 
 
+def check_duration(name: str, value):
+    """A stage duration: ``None`` / ``"equilibrium"`` (to equilibrium) or finite seconds > 0."""
+    if value is None or value == EQUILIBRIUM:
+        return value
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
+        raise ValueError(f"{name} = {value!r}: a stage duration is a finite time > 0 in s of physical time, "
+                         f"or {EQUILIBRIUM!r}")
+    return float(value)
+
+
 def _check_stress(name: str, value: float) -> float:
     if value is None or not math.isfinite(value) or value <= 0.0:
         raise ValueError(f"{name} = {value!r} kPa: a net stress must be finite and > 0")
@@ -124,6 +145,9 @@ class TriaxialCell:
     track_void_ratio : recompute ``P_s`` from suction at the current ``e`` continuously.
     autosave : path written after every stage and before a stage error is raised.
     progress : show progress bars (default: when stderr is a terminal).
+    stage_duration : default control of the stress-controlled stages: ``None`` (to equilibrium)
+        or a time in s of physical time held after the target stresses are first reached
+        (module docstring); each stage's ``duration`` overrides it.
     threads : Numba threads of the step kernel (``Simulation.threads``); ``None`` (default) steps on
         the calling thread. Results are bit-identical on any count; extra threads pay only on
         free cores (docs/benchmarks.md: 1.5x on 2 cores for the paper specimen).
@@ -132,7 +156,7 @@ class TriaxialCell:
     def __init__(self, specimen: Specimen, material: Material | None = None, fidelity: Fidelity | None = None,
                  suction_model: SuctionModel | None = None, track_void_ratio: bool = False,
                  autosave=None, progress: bool | None = None, threads: int | None = None,
-                 _sim: Simulation | None = None):
+                 stage_duration: float | None = None, _sim: Simulation | None = None):
         self.specimen = specimen
         self.material = material or Material(thickness=DEFAULT_THICKNESS)
         self.fidelity = fidelity or Fidelity.paper()
@@ -140,6 +164,9 @@ class TriaxialCell:
         self.track_void_ratio = bool(track_void_ratio)
         self.autosave = Path(autosave) if autosave else None
         self.progress = sys.stderr.isatty() if progress is None else bool(progress)
+        if stage_duration == EQUILIBRIUM:
+            stage_duration = None
+        self.stage_duration = check_duration("stage_duration", stage_duration)
         f = self.fidelity
         if _sim is None:
             _sim = Simulation(specimen.pos, specimen.radius, specimen.wall_pos, self.material, dt=1e-12,
@@ -171,7 +198,7 @@ class TriaxialCell:
             raise ValueError(f"suction = {suction!r} kPa: must be finite and >= 0")
         self._apply_suction(float(suction))
         self._begin("set_suction")
-        self._record(end=True)
+        self._record(end=True, reason="set")
         self._autosave()
         return self.sim.p_s
 
@@ -182,35 +209,40 @@ class TriaxialCell:
         self.sim.p_s = float(p_s)
         self.suction = math.nan
         self._begin("set_adhesion")
-        self._record(end=True)
+        self._record(end=True, reason="set")
         self._autosave()
 
     @_stepping
-    def compress(self, p: float) -> None:
-        """Isotropic compression (or unloading) to net stress ``p`` (kPa), held to equilibrium."""
+    def compress(self, p: float, duration: float | str | None = None) -> None:
+        """Isotropic compression (or unloading) to net stress ``p`` (kPa), held to equilibrium or
+        for ``duration`` s (default the cell's ``stage_duration``)."""
         p = _check_stress("p", p)
+        hold = self._hold_time(duration)
         self.target = {"sigma1": p, "sigma3": p}
         self._begin("compress")
-        yield from self._servo_to_equilibrium(f"compress to p = {p:g} kPa")
-        self._end()
+        reason = yield from self._servo_to_target(f"compress to p = {p:g} kPa", hold)
+        self._end(reason)
 
     @_stepping
-    def load(self, sigma1: float, sigma3: float) -> None:
-        """Servo to the net stresses ``sigma1`` (axial) and ``sigma3`` (lateral), in kPa, and hold.
+    def load(self, sigma1: float, sigma3: float, duration: float | str | None = None) -> None:
+        """Servo to the net stresses ``sigma1`` (axial) and ``sigma3`` (lateral), in kPa, and hold
+        (to equilibrium or for ``duration`` s, as :meth:`compress`).
 
         The general stress-controlled stage (``compress`` and ``hold`` are special cases); the
         Gymnasium env applies its stress increments through it.
         """
         s1, s3 = _check_stress("sigma1", sigma1), _check_stress("sigma3", sigma3)
+        hold = self._hold_time(duration)
         self.target = {"sigma1": s1, "sigma3": s3}
         self._begin("load")
-        yield from self._servo_to_equilibrium(f"load to sigma1 = {s1:.4g} kPa, sigma3 = {s3:.4g} kPa")
-        self._end()
+        reason = yield from self._servo_to_target(f"load to sigma1 = {s1:.4g} kPa, sigma3 = {s3:.4g} kPa", hold)
+        self._end(reason)
 
     @_stepping
     def hold(self, stress_ratio: float, path: str = "constant_p", p: float | None = None,
-             sigma3: float | None = None) -> None:
-        """Load along ``path`` to ``sigma1 / sigma3 = stress_ratio`` and hold that stress state.
+             sigma3: float | None = None, duration: float | str | None = None) -> None:
+        """Load along ``path`` to ``sigma1 / sigma3 = stress_ratio`` and hold that stress state
+        (to equilibrium or for ``duration`` s, as :meth:`compress`).
 
         ``constant_p`` keeps ``p`` (default the current target ``p``): ``sigma1 = 2pR/(1+R)``,
         ``sigma3 = 2p/(1+R)``; ``constant_sigma3`` keeps ``sigma3`` (default the current target)
@@ -220,19 +252,22 @@ class TriaxialCell:
             raise ValueError(f"stress_ratio = {stress_ratio!r}: must be finite and >= 1 on a compression path")
         self._need_stress_state("hold")
         s1, s3 = self._path_targets(path, stress_ratio, p, sigma3)
+        hold = self._hold_time(duration)
         self.target = {"sigma1": s1, "sigma3": s3}
         self._begin("hold")
-        yield from self._servo_to_equilibrium(f"hold stress ratio {stress_ratio:g} on {path} "
-                                              f"(sigma1 = {s1:.4g} kPa, sigma3 = {s3:.4g} kPa)")
-        self._end()
+        reason = yield from self._servo_to_target(f"hold stress ratio {stress_ratio:g} on {path} "
+                                                  f"(sigma1 = {s1:.4g} kPa, sigma3 = {s3:.4g} kPa)", hold)
+        self._end(reason)
 
     @_stepping
-    def wet(self, increments: int | None = None, rate: float | None = None) -> None:
+    def wet(self, increments: int | None = None, rate: float | None = None,
+            duration: float | str | None = None) -> None:
         """Release ``P_s`` (or suction) to zero at the current stress state (seed section 3.2).
 
         ``increments`` equal decrements (default ``Fidelity.wet_increments``), each held to
-        equilibrium; or, with ``rate`` (N/s of ``P_s``, or kPa/s of suction in suction mode), a
-        continuous release while the servo holds the stresses, then a hold to equilibrium.
+        equilibrium or for ``duration`` s; or, with ``rate`` (N/s of ``P_s``, or kPa/s of suction
+        in suction mode), a continuous release while the servo holds the stresses, then a hold to
+        equilibrium or for ``duration`` s once the bond is zero (the whole release is one increment).
         """
         if self.sim.p_s <= 0.0 and not (self.suction > 0.0):
             raise ValueError(f"wet: nothing to release (P_s = {self.sim.p_s!r} N, suction = {self.suction!r} kPa); "
@@ -242,6 +277,7 @@ class TriaxialCell:
         if rate is not None and not (math.isfinite(rate) and rate > 0):
             raise ValueError(f"rate = {rate!r}: must be finite and > 0")
         self._need_stress_state("wet")
+        hold = self._hold_time(duration)
         suction_mode = math.isfinite(self.suction)
         start = self.suction if suction_mode else self.sim.p_s
         self._begin("wet")
@@ -252,15 +288,15 @@ class TriaxialCell:
             def release():
                 self._set_release_level(suction_mode, max(start - rate * (self.sim.time - t0), 0.0))
                 return self.sim.p_s == 0.0
-            yield from self._servo_to_equilibrium("wet at a rate", until=release)
+            reason = yield from self._servo_to_target("wet at a rate", hold, until=release)
         else:
             n = int(increments or self.fidelity.wet_increments)
             for k in range(1, n + 1):
                 self._set_release_level(suction_mode, start * (1.0 - k / n))
-                yield from self._servo_to_equilibrium(f"wet increment {k}/{n}")
+                reason = yield from self._servo_to_target(f"wet increment {k}/{n}", hold)
                 if k < n:
                     self._record()
-        self._end(snapshot_label="end:wet")
+        self._end(reason, snapshot_label="end:wet")
 
     @_stepping
     def shear(self, path: str = "constant_p", axial_strain: float = 0.10, p: float | None = None,
@@ -286,12 +322,12 @@ class TriaxialCell:
         eps_end = self._strains()[0] + axial_strain
         lateral = ("p", p_hold) if path == "constant_p" else ("sigma3", s3_hold)
         yield from self._run(f"shear on {path} to axial strain +{axial_strain:g}", axial_rate=rate,
-                             lateral=lateral, stop=lambda: self._strains()[0] >= eps_end,
+                             lateral=lateral, stop=lambda: "strain" if self._strains()[0] >= eps_end else None,
                              progress_total=axial_strain,
                              progress_value=lambda: axial_strain - (eps_end - self._strains()[0]))
         s1, s3 = self._wall_stresses_kpa()
         self.target = {"sigma1": s1, "sigma3": s3}
-        self._end()
+        self._end("strain")
 
     def stage_steps(self, name: str, **kwargs):
         """The stage ``name`` (e.g. ``"compress"``) as a generator of step requests.
@@ -388,8 +424,10 @@ class TriaxialCell:
         sim._needs_build = st["needs_build"]
         sim.step_count, sim.time, sim.rebuilds = st["step_count"], st["time"], st["rebuilds"]
         model = SuctionModel(float(attrs["suction_a"]), float(attrs["suction_b"]))
+        duration = float(attrs.get("stage_duration", math.nan))
         cell = cls(spec, material, fidelity, model, bool(attrs["suction_track_void_ratio"]),
-                   autosave=autosave, progress=progress, threads=threads, _sim=sim)
+                   autosave=autosave, progress=progress, threads=threads,
+                   stage_duration=None if math.isnan(duration) else duration, _sim=sim)
         cell.suction = st["suction"]
         cell.target = st["target"]
         cell.stage_index = st["stage_index"]
@@ -406,6 +444,8 @@ class TriaxialCell:
             "suction_model": "sigma_0(s) = s / (a + b s) (kPa); P_s = pi^2 R_m^2 (1 + e) sigma_0 / 2 (seed Eq. 4)",
             "suction_P_s_mode": "tracks_e" if self.track_void_ratio else "fixed",
             "suction_track_void_ratio": int(self.track_void_ratio),
+            "stage_duration": math.nan if self.stage_duration is None else self.stage_duration,
+            "stage_duration_units": "s of physical time (NaN: stages end at equilibrium)",
             "cell_initial_wall_pos": json.dumps([float(v) for v in self.specimen.wall_pos]),
             "specimen_json": json.dumps(self.specimen.info),
             "axes": "axial = vertical y (sigma1, eps1); lateral = horizontal x (sigma3, eps3); compression positive",
@@ -444,31 +484,60 @@ class TriaxialCell:
         self._stage = kind
         self._v_int = [0.0, 0.0]  # servo integral terms (lateral, axial), m/s
 
-    def _end(self, snapshot_label: str | None = None) -> None:
-        self._record(end=True)
+    def _end(self, reason: str, snapshot_label: str | None = None) -> None:
+        self._record(end=True, reason=reason)
         self._snapshot(snapshot_label or f"end:{self._stage}")
         self._autosave()
+
+    def _hold_time(self, duration) -> float | None:
+        """Simulated seconds a stage holds its target (``None``: to equilibrium).
+
+        ``duration`` is physical time (default the cell's ``stage_duration``); under density
+        scaling the simulated time is ``duration * sqrt(mass_scale)`` (module docstring).
+        """
+        d = self.stage_duration if duration is None else check_duration("duration", duration)
+        if d is None or d == EQUILIBRIUM:
+            return None
+        hold = d * math.sqrt(self.sim.mass_scale)
+        if hold / self.sim.dt > self.fidelity.max_stage_steps:
+            raise ValueError(f"duration = {d:g} s needs {hold / self.sim.dt:.4g} steps of dt = {self.sim.dt:.4g} s "
+                             f"(mass_scale {self.sim.mass_scale:g}), more than Fidelity.max_stage_steps = "
+                             f"{self.fidelity.max_stage_steps}")
+        return hold
 
     def _autosave(self) -> None:
         if self.autosave:
             self.save(self.autosave)
 
     # -- the servo loop -------------------------------------------------------------------
-    def _servo_to_equilibrium(self, what: str, until=None) -> None:
-        """Stress control of both axes at ``self.target`` until equilibrium (and ``until()``)."""
+    def _servo_to_target(self, what: str, hold: float | None, until=None):
+        """Stress control of both axes at ``self.target`` (and ``until()`` first) until equilibrium
+        (``hold`` None) or for ``hold`` simulated seconds after the wall stresses first reach the
+        target within ``Fidelity.stress_tol``; returns the end reason."""
+        if hold is None:
+            def done():
+                return "equilibrium" if (until is None or until()) and self._at_equilibrium() else None
+        else:
+            reached = []
 
-        def done():
-            extra = until() if until is not None else True
-            return extra and self._at_equilibrium()
-        yield from self._run(what, axial_rate=None, lateral=("sigma3", self.target["sigma3"]), stop=done)
+            def done():
+                if not reached:
+                    if (until is not None and not until()) or not self._stresses_at_target():
+                        return None
+                    reached.append(self.sim.time)
+                # half a step of slack: the time is a sum of dt
+                return "duration" if self.sim.time - reached[0] >= hold - 0.5 * self.sim.dt else None
+        return (yield from self._run(what, axial_rate=None, lateral=("sigma3", self.target["sigma3"]), stop=done))
 
     def _run(self, what, axial_rate, lateral, stop, progress_total=None, progress_value=None):
         """The servo loop of every stage, as a generator: it yields the number of DEM steps to run
-        next and the driver (:meth:`_drive`, or a batched driver) runs them on ``self.sim``."""
+        next and the driver (:meth:`_drive`, or a batched driver) runs them on ``self.sim``.
+        ``stop()`` returns the end reason (or None to go on); the loop returns it."""
         f, sim = self.fidelity, self.sim
         interval_time = f.servo_interval * sim.dt
         rho = sim.mass_scale * self.material.density
         steps0 = sim.step_count
+        reason = None
         next_record = steps0 + f.record_interval
         bar = tqdm(total=progress_total, desc=what, disable=not self.progress, leave=False,
                    unit="strain" if progress_total else "step")
@@ -476,10 +545,13 @@ class TriaxialCell:
             while True:
                 s1, s3 = self._elastic_wall_stresses_kpa()
                 self._elastic_now = (sim.step_count, s1, s3)  # for stop() at this same step
-                if sim.step_count > steps0 and stop():
-                    break
+                if sim.step_count > steps0:
+                    reason = stop()
+                    if reason:
+                        break
                 if sim.step_count - steps0 >= f.max_stage_steps:
                     self._record()
+                    self.records.close_stage(self.stage_index, "step_limit")
                     if self.autosave:
                         self.save(self.autosave)
                     raise StageError(
@@ -494,6 +566,7 @@ class TriaxialCell:
                 try:
                     yield f.servo_interval
                 except SimulationError as exc:
+                    self.records.close_stage(self.stage_index, "failed")
                     if self.autosave:
                         self.save(self.autosave)
                     raise StageError(f"stage {self.stage_index} ({self._stage}: {what}) failed at step "
@@ -509,6 +582,7 @@ class TriaxialCell:
         finally:
             bar.close()
         sim.wall_vel[:] = 0.0
+        return reason
 
     def _set_wall_speeds(self, s1, s3, axial_rate, lateral, interval_time, rho) -> None:
         sim, f = self.sim, self.fidelity
@@ -545,15 +619,19 @@ class TriaxialCell:
             v1 = axial_rate * height / 2
         servo.set_axis_speed(sim.wall_vel, 1, v1)
 
-    def _at_equilibrium(self) -> bool:
+    def _stresses_at_target(self) -> bool:
+        """The elastic wall stresses (the servo's reading) within ``stress_tol`` of the target."""
         step, s1, s3 = self._elastic_now
         if step != self.sim.step_count:
             s1, s3 = self._elastic_wall_stresses_kpa()
         tol = self.fidelity.stress_tol
-        if abs(s1 - self.target["sigma1"]) > tol * self.target["sigma1"]:
+        return (abs(s1 - self.target["sigma1"]) <= tol * self.target["sigma1"]
+                and abs(s3 - self.target["sigma3"]) <= tol * self.target["sigma3"])
+
+    def _at_equilibrium(self) -> bool:
+        if not self._stresses_at_target():
             return False
-        if abs(s3 - self.target["sigma3"]) > tol * self.target["sigma3"]:
-            return False
+        tol = self.fidelity.stress_tol
         if self._unbalanced() > self.fidelity.unbalanced_tol:
             return False
         # quasi-static: the axial contact (Love-Weber) stress must agree with the axial walls, i.e.
@@ -617,7 +695,8 @@ class TriaxialCell:
             return math.inf
         return unbalanced_force_sum(self.sim.force) / self.sim.n / (float(fn.sum()) / n_touching)
 
-    def _record(self, end: bool = False) -> None:
+    def _record(self, end: bool = False, reason: str = "") -> None:
+        """Append a record; ``end`` closes the stage and gives every record of it ``reason``."""
         sim = self.sim
         hist, rho_sum, rho_cnt, per_disc, fabric, lw, n_pp, _, rho_total, rho_n = self._network()
         w = sim.wall_pos
@@ -643,8 +722,10 @@ class TriaxialCell:
             "fabric_anisotropy": fabric_anisotropy(fabric), "unbalanced_force": self._unbalanced(),
             "inertial_number": inertial, "kinetic_energy": sim.kinetic_energy(),
             "rho_mean": rho_total / rho_n if rho_n else math.nan, "max_overlap": self._max_overlap(),
-            "contact_normals": hist, "rho_by_angle": rho_by_angle,
+            "contact_normals": hist, "rho_by_angle": rho_by_angle, "end_reason": "",
         })
+        if end:
+            self.records.close_stage(self.stage_index, reason)
 
     def _max_overlap(self) -> float:
         sim, c = self.sim, self.sim.contacts
