@@ -1,13 +1,20 @@
 """The claims table: each qualitative statement of the seed paper (``claims.toml``) measured on results.
 
 Every evaluator takes the tests that feed the claim's figures and returns a :class:`Verdict`: the
-quantity measured, its values, and "holds", "does not hold" or "not run" (inputs missing). The same
-evaluators score DEM results and laboratory CSV data (bond = ``P_s`` [N] or suction ``s`` [kPa]).
-Claims are written once in ``claims.toml``; tolerances are documented there.
+quantity measured, its values, and "holds", "does not hold" or "not run" (inputs missing), plus the
+claim's *margin*: a signed number that is > 0 exactly when the claim's criterion holds (its
+definition is in each evaluator's docstring and in docs/reports.md). The same evaluators score DEM
+results and laboratory CSV data (bond = ``P_s`` [N] or suction ``s`` [kPa]). Claims are written once in
+``claims.toml``; tolerances are documented there.
+
+Replicates (``docs/programmes.md``): :func:`evaluate_ensemble` runs every evaluator on each replicate's
+tests (replicate ``r`` of every test, made on the same specimen) and scores the margins over the
+replicates (``reports.ensemble``).
 """
 
 from __future__ import annotations
 
+import math
 import tomllib
 from collections import defaultdict
 from dataclasses import dataclass
@@ -35,10 +42,19 @@ class Verdict:
     verdict: str
     quantity: str
     values: str
+    margin: float = math.nan   # > 0 exactly when the criterion holds (NaN when not run)
 
     @staticmethod
-    def of(ok: bool, quantity: str, values: str) -> Verdict:
-        return Verdict(HOLDS if ok else FAILS, quantity, values)
+    def of(ok: bool, quantity: str, values: str, margin: float) -> Verdict:
+        ok, margin = bool(ok), float(margin)
+        if not math.isfinite(margin):       # undefined (NaN data): a full unit on the verdict's side
+            margin = 1.0 if ok else -1.0
+        elif (margin > 0) != ok:
+            if abs(margin) > 1e-9:
+                raise ValueError(f"{quantity}: margin {margin!r} disagrees with the verdict ({ok}): a bug in the "
+                                 "evaluator's margin")
+            margin = 1e-12 if ok else -1e-12    # a tie at the threshold: the verdict's side
+        return Verdict(HOLDS if ok else FAILS, quantity, values, margin)
 
 
 def load_claims(text: str | None = None) -> list[Claim]:
@@ -72,6 +88,25 @@ def _not_run(quantity: str, why: str) -> Verdict:
 def _increasing(v, rtol: float = 1e-6) -> bool:
     v = np.asarray(v, float)
     return v.size >= 2 and bool(np.all(np.diff(v) > rtol * np.max(np.abs(v))))
+
+
+def _increasing_margin(v, rtol: float = 1e-6) -> float:
+    """Margin of :func:`_increasing`: the smallest step relative to the largest |value|, minus ``rtol``."""
+    v = np.asarray(v, float)
+    scale = float(np.max(np.abs(v))) if v.size else 0.0
+    if v.size < 2 or not scale > 0:
+        return -1.0
+    return float(np.min(np.diff(v)) / scale - rtol)
+
+
+def _share_margin(d, min_fraction: float, scale: float) -> float:
+    """Margin of "``d > 0`` on at least ``min_fraction`` of the entries": the ``j``-th smallest entry
+    over ``scale``, ``j`` the number of entries allowed to fail (> 0 exactly when the share holds)."""
+    d = np.sort(np.asarray(d, float))
+    if d.size == 0 or not scale > 0:
+        return -1.0
+    j = min(int(math.floor((1.0 - min_fraction) * d.size + 1e-9)), d.size - 1)
+    return float(d[j] / scale)
 
 
 def _g(x: float) -> str:
@@ -139,7 +174,8 @@ def _tv(m1, m2) -> float:
 # -- evaluators: section 4.2 (isotropic compression, Figs 6-7) -------------------------------------
 
 def converge_high_p(pool, ratio: float) -> Verdict:
-    """Fig 6a: spread of e between curves at the highest common p against the largest spread."""
+    """Fig 6a: spread of e between curves at the highest common p against the largest spread.
+    Margin: ``ratio - spread(p_max) / largest spread``."""
     q = "spread of e between compression curves (max - min over P_s)"
     cur = _curves(pool)
     if len(cur) < 2:
@@ -153,24 +189,28 @@ def converge_high_p(pool, ratio: float) -> Verdict:
     spread = ee.max(0) - ee.min(0)
     k = int(np.argmax(spread))
     ok = spread[k] > 0 and spread[-1] <= ratio * spread[k]
+    margin = ratio - spread[-1] / spread[k] if spread[k] > 0 else -1.0
     return Verdict.of(ok, q, f"{_g(spread[-1])} at p = {_g(grid[-1])} kPa; largest {_g(spread[k])} "
-                             f"at p = {_g(grid[k])} kPa (limit ratio {ratio})")
+                             f"at p = {_g(grid[k])} kPa (limit ratio {ratio})", margin)
 
 
 def yield_stress_increases(pool, drop_fraction: float) -> Verdict:
-    """Fig 6a: yield stress p_y of each compression curve, increasing with the initial bond."""
+    """Fig 6a: yield stress p_y of each compression curve, increasing with the initial bond.
+    Margin: smallest step of p_y between bonds / largest p_y."""
     q = f"yield stress p_y [kPa] ({drop_fraction:.0%} of the fall of e)"
     cur = _curves(pool)
     if len(cur) < 2 or max(cur) <= 0:
         return _not_run(q, "needs compression curves for two bonds, one of them > 0")
     py = {b: yield_stress(p, e, drop_fraction) for b, (p, e, _) in cur.items()}
     unit = next(iter(cur.values()))[2].bond_unit
-    return Verdict.of(_increasing(list(py.values())), q, ", ".join(f"{b:g} {unit}: {_g(v)}" for b, v in py.items()))
+    return Verdict.of(_increasing(list(py.values())), q, ", ".join(f"{b:g} {unit}: {_g(v)}" for b, v in py.items()),
+                      _increasing_margin(list(py.values())))
 
 
 def collapse_increases_with_bond(pool, min_collapse_fraction: float = 0.0) -> Verdict:
     """Fig 6b: collapse de at the same wetting p, increasing with the initial bond. Stresses where every
-    collapse is below ``min_collapse_fraction`` of the largest are too small to judge and skipped."""
+    collapse is below ``min_collapse_fraction`` of the largest are too small to judge and skipped.
+    Margin: the smallest step of de between bonds (over the judged stresses) / largest de there."""
     q = "collapse de at the same mean stress"
     groups: list[list[dict]] = []
     for c in (c for cs in _collapses(pool).values() for c in cs):
@@ -183,13 +223,15 @@ def collapse_increases_with_bond(pool, min_collapse_fraction: float = 0.0) -> Ve
     big = max(abs(c["de"]) for g in groups for c in g)
     judged = [g for g in groups if big > 0 and max(abs(c["de"]) for c in g) >= min_collapse_fraction * big]
     ok = bool(judged) and all(_increasing([c["de"] for c in g]) for g in judged)
+    margin = min((_increasing_margin([c["de"] for c in g]) for g in judged), default=-1.0)
     vals = "; ".join(f"p = {_g(g[0]['p'])} kPa: " + ", ".join(f"{_bond(c['test'])} -> {_g(c['de'])}" for c in g)
                      + ("" if g in judged else " (too small, skipped)") for g in groups)
-    return Verdict.of(ok, q, vals)
+    return Verdict.of(ok, q, vals, margin)
 
 
 def collapse_depends_on_p(pool, min_rel_range: float) -> Verdict:
-    """Fig 3 / 6b: relative range of collapse over the wetting stresses of one initial bond."""
+    """Fig 3 / 6b: relative range of collapse over the wetting stresses of one initial bond.
+    Margin: smallest relative range minus ``min_rel_range``."""
     q = "(max de - min de) / max de over wetting p"
     groups = {b: cs for b, cs in _collapses(pool).items() if len({round(np.log(c['p']), 2) for c in cs}) >= 2}
     if not groups:
@@ -198,41 +240,54 @@ def collapse_depends_on_p(pool, min_rel_range: float) -> Verdict:
            for b, cs in groups.items()}
     unit = next(iter(groups.values()))[0]["test"].bond_unit
     return Verdict.of(all(r >= min_rel_range for r in rel.values()), q,
-                      ", ".join(f"{b:g} {unit}: {_g(r)}" for b, r in rel.items()) + f" (needs >= {min_rel_range})")
+                      ", ".join(f"{b:g} {unit}: {_g(r)}" for b, r in rel.items()) + f" (needs >= {min_rel_range})",
+                      min(rel.values()) - min_rel_range)
 
 
 def interior_maximum(pool, min_rise: float) -> Verdict:
-    """Fig 6b, Conclusion (1): de(p) of one initial bond peaks strictly inside the range of p."""
+    """Fig 6b, Conclusion (1): de(p) of one initial bond peaks strictly inside the range of p.
+    Margin (smallest over bonds): ``(max interior de - max end de) / max de - min_rise``."""
     q = "collapse de against wetting p"
     groups = {b: cs for b, cs in _collapses(pool).items() if len(cs) >= 3}
     if not groups:
         return _not_run(q, "needs isotropic wetting at three or more p from one initial bond")
-    oks, vals = [], []
+    oks, vals, margins = [], [], []
     for cs in groups.values():
         de = np.array([c["de"] for c in cs])
         k = int(np.argmax(de))
         oks.append(0 < k < de.size - 1 and de[k] - max(de[0], de[-1]) >= min_rise * de[k] > 0)
+        margins.append(_interior_margin(de) - min_rise if de[k] > 0 else -1.0)
         vals.append(f"{_bond(cs[0]['test'])}: " + ", ".join(f"{_g(c['de'])} @ {_g(c['p'])} kPa" for c in cs))
-    return Verdict.of(all(oks), q, "; ".join(vals))
+    return Verdict.of(all(oks), q, "; ".join(vals), min(margins))
+
+
+def _interior_margin(de) -> float:
+    """``(max interior value - max end value) / max value``: > 0 when the maximum is strictly inside."""
+    de = np.asarray(de, float)
+    top = float(np.max(de))
+    return float((np.max(de[1:-1]) - max(de[0], de[-1])) / top) if top > 0 and de.size >= 3 else -1.0
 
 
 def max_near_yield(pool, factor: float, drop_fraction: float) -> Verdict:
-    """Fig 6a-b: p of maximum collapse within a factor of the yield stress of the same bond."""
+    """Fig 6a-b: p of maximum collapse within a factor of the yield stress of the same bond.
+    Margin (smallest over bonds): the smaller of the interior-maximum margin (``interior_maximum``
+    with no rise) and ``1 - |ln(p_max / p_y)| / ln(factor)``."""
     q = "p at maximum collapse / yield stress p_y"
     cur, col = _curves(pool), _collapses(pool)
     both = [b for b in col if b in cur and b > 0 and len(col[b]) >= 3]
     if not both:
         return _not_run(q, "needs a compression curve and wetting at three or more p for the same bond")
-    oks, vals = [], []
+    oks, vals, margins = [], [], []
     for b in both:
         de = np.array([c["de"] for c in col[b]])
         k = int(np.argmax(de))
         py = yield_stress(cur[b][0], cur[b][1], drop_fraction)
         r = col[b][k]["p"] / py
         oks.append(0 < k < de.size - 1 and 1 / factor <= r <= factor)
+        margins.append(min(_interior_margin(de), 1.0 - abs(math.log(r)) / math.log(factor)))
         vals.append(f"{_bond(cur[b][2])}: p_max = {_g(col[b][k]['p'])} kPa, p_y = {_g(py)} kPa, ratio {_g(r)}"
                     + ("" if 0 < k < de.size - 1 else " (maximum at an end)"))
-    return Verdict.of(all(oks), q, "; ".join(vals) + f" (within x{factor:g})")
+    return Verdict.of(all(oks), q, "; ".join(vals) + f" (within x{factor:g})", min(margins))
 
 
 def near_reference_curve(pool, reference: str, points: str, scale: str, tol: float) -> Verdict:
@@ -242,6 +297,7 @@ def near_reference_curve(pool, reference: str, points: str, scale: str, tol: flo
     compressed after wetting). ``points``: ``end_of_wet`` (state at the end of each wetting),
     ``post_wet`` (that and the compression after it) or ``post_wet_curves`` (only tests compressed after
     wetting). ``scale``: ``collapse`` (median de) or ``reference_range`` (e range of the reference).
+    Margin: ``tol - max deviation / scale``.
     """
     q = f"max |e - e_ref(p)| / {scale} (reference: {reference})"
     wet = _iso(pool, wet=True)
@@ -275,11 +331,12 @@ def near_reference_curve(pool, reference: str, points: str, scale: str, tol: flo
     dev = max(pts)
     ok = s > 0 and dev <= tol * s
     return Verdict.of(ok, q, f"max deviation {_g(dev)} = {_g(dev / s if s > 0 else np.inf)} x {scale} "
-                             f"({_g(s)}), {len(pts)} states (limit {tol})")
+                             f"({_g(s)}), {len(pts)} states (limit {tol})", tol - dev / s if s > 0 else -1.0)
 
 
 def release_rate(pool, min_collapse_fraction: float) -> Verdict:
-    """Fig 7: collapse over the first half of the bond release against the second half."""
+    """Fig 7: collapse over the first half of the bond release against the second half.
+    Margin: smallest ``(second half - first half) / de`` over the judged curves."""
     q = "de over first / second half of the release"
     curves = []
     for t in _iso(pool, wet=True):
@@ -299,13 +356,15 @@ def release_rate(pool, min_collapse_fraction: float) -> Verdict:
         return _not_run(q, "no wetting produced measurable collapse")
     vals = ", ".join(f"p = {_g(c[0])} kPa: {_g(c[1])} / {_g(c[2])}" + ("" if c in judged else " (too small, skipped)")
                      for c in sorted(curves, key=lambda c: c[0]))
-    return Verdict.of(all(c[1] < c[2] for c in judged), q, vals)
+    return Verdict.of(all(c[1] < c[2] for c in judged), q, vals,
+                      min((c[2] - c[1]) / abs(c[3]) if c[3] else -1.0 for c in judged))
 
 
 def bonding_stress(pool, expected: dict, tol: float) -> Verdict:
     """Sec. 4.2, Eq. 4: 2D mean-field bonding stress Z P_s / (2 pi R_m t (1 + e)) of each DEM test, with
     Z and e at the first loaded equilibrium record (end of stage, p > 0, Z > 0; else the first loaded
-    record), R_m the ``R_m`` attr (else the mean radius) and t the ``material_thickness`` attr."""
+    record), R_m the ``R_m`` attr (else the mean radius) and t the ``material_thickness`` attr.
+    Margin: ``tol - max |sigma_s / expected - 1|``."""
     q = "sigma_s [kPa]: 2D mean-field (Eq. 4 with R_m), Z at first loaded equilibrium"
     rows = {}
     for t in pool:
@@ -330,7 +389,8 @@ def bonding_stress(pool, expected: dict, tol: float) -> Verdict:
         return _not_run(q, "needs DEM result files with P_s in " + ", ".join(expected) + " N and radius, thickness")
     ok = all(abs(s / x - 1) <= tol for s, _, x in rows.values())
     return Verdict.of(ok, q, "; ".join(f"{k} N: {_g(s)} (Eq. 4: {_g(e4)}), paper {x:g}"
-                                       for k, (s, e4, x) in sorted(rows.items(), key=lambda r: float(r[0]))))
+                                       for k, (s, e4, x) in sorted(rows.items(), key=lambda r: float(r[0]))),
+                      tol - max(abs(s / x - 1) for s, _, x in rows.values()))
 
 
 # -- evaluators: section 4.3 (shear, Figs 8-10) -----------------------------------------------------
@@ -345,12 +405,13 @@ def _shear_plain(pool, paths=None) -> dict[str, dict[float, Test]]:
 
 def shear_stronger_with_bond(pool, min_fraction: float) -> Verdict:
     """Fig 8: share of the common eps1 range where the stress ratio of the largest bond exceeds that
-    of the smallest (strains from the start of shear)."""
+    of the smallest (strains from the start of shear). Margin: the stress-ratio difference at the
+    grid point where the share would fail (``_share_margin``), over the low bond's peak ratio."""
     q = "share of eps1 where stress ratio(high bond) > stress ratio(low bond)"
     groups = {k: v for k, v in _shear_plain(pool).items() if len(v) >= 2}
     if not groups:
         return _not_run(q, "needs un-wetted shear tests with two initial bonds on one path")
-    oks, vals = [], []
+    oks, vals, margins = [], [], []
     for path, by in groups.items():
         lo, hi = by[min(by)].shear_curve(), by[max(by)].shear_curve()
         top = min(np.nanmax(lo["eps1"]), np.nanmax(hi["eps1"]))
@@ -358,26 +419,32 @@ def shear_stronger_with_bond(pool, min_fraction: float) -> Verdict:
         d = np.interp(grid, hi["eps1"], hi["stress_ratio"]) - np.interp(grid, lo["eps1"], lo["stress_ratio"])
         f = float(np.mean(d > 0))
         oks.append(top > 0 and f >= min_fraction)
+        margins.append(_share_margin(d, min_fraction, float(np.nanmax(lo["stress_ratio"]))) if top > 0 else -1.0)
         vals.append(f"{path}: {f:.0%} ({_bond(by[max(by)])} vs {_bond(by[min(by)])}, mean diff {_g(d.mean())})")
-    return Verdict.of(all(oks), q, "; ".join(vals) + f" (needs >= {min_fraction:.0%})")
+    return Verdict.of(all(oks), q, "; ".join(vals) + f" (needs >= {min_fraction:.0%})", min(margins))
 
 
 def peak_strength_increases(pool, paths=None) -> Verdict:
-    """Fig 4 / 8: peak stress ratio sigma1/sigma3 of un-wetted shear tests, increasing with the bond."""
+    """Fig 4 / 8: peak stress ratio sigma1/sigma3 of un-wetted shear tests, increasing with the bond.
+    Margin: smallest step of the peak between bonds / largest peak."""
     q = "peak stress ratio sigma1/sigma3"
     groups = {k: v for k, v in _shear_plain(pool, paths).items() if len(v) >= 2}
     if not groups:
         return _not_run(q, "needs un-wetted shear tests with two initial bonds on one path")
-    oks, vals = [], []
+    oks, vals, margins = [], [], []
     for path, by in groups.items():
         peak = [float(np.nanmax(t.shear_curve()["stress_ratio"])) for t in by.values()]
         oks.append(_increasing(peak))
+        margins.append(_increasing_margin(peak))
         vals.append(f"{path}: " + ", ".join(f"{_bond(t)} -> {_g(v)}" for t, v in zip(by.values(), peak, strict=True)))
-    return Verdict.of(all(oks), q, "; ".join(vals))
+    return Verdict.of(all(oks), q, "; ".join(vals), min(margins))
 
 
 def collapse_strains_vs_ratio(pool, weak_tol: float, paths=None) -> Verdict:
-    """Fig 5 / 9, Conclusion (2): collapse strains against the stress ratio wetted at, per path and bond."""
+    """Fig 5 / 9, Conclusion (2): collapse strains against the stress ratio wetted at, per path and bond.
+    Margin: the smallest of the parts' margins: eps1 increasing and -eps3 increasing (smallest step /
+    largest value), eps3 at the highest ratio in extension (-eps3 / max |eps3|), ``weak_tol - rel(epsv)``
+    and ``(rel(eps1) - rel(epsv)) / rel(eps1)``."""
     q = "collapse deps1, deps3, depsv against stress ratio"
     groups = defaultdict(list)
     for c in _shear_wets(pool, paths):
@@ -386,7 +453,7 @@ def collapse_strains_vs_ratio(pool, weak_tol: float, paths=None) -> Verdict:
               if len({round(c["ratio"], 3) for c in v}) >= 2}
     if not groups:
         return _not_run(q, "needs wetting during shear at two or more stress ratios from one bond")
-    oks, vals = [], []
+    oks, vals, margins = [], [], []
     for (path, _), cs in sorted(groups.items()):
         e1, e3, ev = (np.array([c[k] for c in cs]) for k in ("deps1", "deps3", "depsv"))
 
@@ -395,17 +462,21 @@ def collapse_strains_vs_ratio(pool, weak_tol: float, paths=None) -> Verdict:
         parts = {"eps1 increases": _increasing(e1), "eps3 extends": _increasing(-e3) and e3[-1] < 0,
                  "epsv weak": rel(ev) <= weak_tol and rel(ev) < rel(e1)}
         oks.append(all(parts.values()))
+        scale3 = float(np.max(np.abs(e3))) or 1e-300
+        margins.append(min(_increasing_margin(e1), _increasing_margin(-e3), -float(e3[-1]) / scale3,
+                           weak_tol - rel(ev), (rel(e1) - rel(ev)) / max(rel(e1), 1e-300)))
         vals.append(f"{path}, {_bond(cs[0]['test'])}: " + ", ".join(
             f"R={_g(c['ratio'])}: {_g(c['deps1'])}/{_g(c['deps3'])}/{_g(c['depsv'])}" for c in cs)
             + " [" + ", ".join(f"{k}: {'yes' if v else 'no'}" for k, v in parts.items()) + "]")
-    return Verdict.of(all(oks), q, "; ".join(vals))
+    return Verdict.of(all(oks), q, "; ".join(vals), min(margins))
 
 
 def post_wet_follows_reference(pool, tol: float) -> Verdict:
-    """Fig 9: after collapse, stress ratio against eps1 against that of the bond-0 specimen on the same path."""
+    """Fig 9: after collapse, stress ratio against eps1 against that of the bond-0 specimen on the same path.
+    Margin: ``tol - largest relative mean deviation``."""
     q = "mean |R - R_0| after collapse / (max R_0 - 1)"
     refs = {path: by[0] for path, by in _shear_plain(pool).items() if 0 in by}
-    oks, vals = [], []
+    oks, vals, margins = [], [], []
     for c in _shear_wets(pool):
         t = c["test"]
         if t.path not in refs:
@@ -419,14 +490,16 @@ def post_wet_follows_reference(pool, tol: float) -> Verdict:
         d = np.mean(np.abs(cur["stress_ratio"][after][x_ok] - np.interp(x[x_ok], ref["eps1"], ref["stress_ratio"])))
         r = d / (np.nanmax(ref["stress_ratio"]) - 1)
         oks.append(r <= tol)
+        margins.append(tol - r)
         vals.append(f"{t.test_id} ({t.path}, R={_g(c['ratio'])}): {_g(r)}")
     if not oks:
         return _not_run(q, "needs wetting during shear followed by shear, and a bond-0 shear test on the same path")
-    return Verdict.of(all(oks), q, "; ".join(vals) + f" (limit {tol})")
+    return Verdict.of(all(oks), q, "; ".join(vals) + f" (limit {tol})", min(margins))
 
 
 def epsv_collapse_increases_with_bond(pool) -> Verdict:
-    """Fig 10: volumetric collapse strain during shear, increasing with the initial bond at one ratio."""
+    """Fig 10: volumetric collapse strain during shear, increasing with the initial bond at one ratio.
+    Margin: smallest step of depsv between bonds / largest |depsv|."""
     q = "collapse depsv during shear against initial bond"
     groups: list[list[dict]] = []
     for c in _shear_wets(pool):
@@ -439,7 +512,8 @@ def epsv_collapse_increases_with_bond(pool) -> Verdict:
         return _not_run(q, "needs wetting during shear at one stress ratio from two initial bonds")
     ok = all(_increasing([c["depsv"] for c in g]) for g in groups)
     return Verdict.of(ok, q, "; ".join(f"{g[0]['test'].path}, R={_g(g[0]['ratio'])}: " + ", ".join(
-        f"{_bond(c['test'])} -> {_g(c['depsv'])}" for c in g) for g in groups))
+        f"{_bond(c['test'])} -> {_g(c['depsv'])}" for c in g) for g in groups),
+        min(_increasing_margin([c["depsv"] for c in g]) for g in groups))
 
 
 # -- evaluators: section 5 (fabric, Figs 11-13) -----------------------------------------------------
@@ -449,10 +523,13 @@ def fabric_change(pool, quantity: str, min_fraction: float = 1.0) -> Verdict:
 
     ``contacts``: M(theta) larger in ``min_fraction`` of the bins and in total; ``rho``: mean rho larger
     and rho(theta) larger in ``min_fraction`` of the bins; ``anisotropy``: fabric anisotropy larger.
+    Margin (smallest over tests): for contacts and rho, the smaller of the bin share's margin
+    (``_share_margin`` of the per-bin increase over the mean before) and the relative increase of the
+    total (mean); for anisotropy ``(a_after - a_before) / max(a_before, a_after)``.
     """
     q = {"contacts": "M(theta) after > before", "rho": "rho after > before",
          "anisotropy": "fabric anisotropy a after > before"}[quantity]
-    oks, vals = [], []
+    oks, vals, margins = [], [], []
     for t in (t for t in pool if t.wets):
         c = t.collapse()
         f0, f1 = t.fabric(c["start"]), t.fabric(c["end"])
@@ -461,29 +538,36 @@ def fabric_change(pool, quantity: str, min_fraction: float = 1.0) -> Verdict:
         if quantity == "contacts":
             share = float(np.mean(f1["M"] > f0["M"]))
             oks.append(share >= min_fraction and f1["M"].sum() > f0["M"].sum())
+            m0 = float(np.mean(f0["M"])) or 1.0
+            margins.append(min(_share_margin(f1["M"] - f0["M"], min_fraction, m0),
+                               float(f1["M"].sum() - f0["M"].sum()) / (m0 * f0["M"].size)))
             vals.append(f"{t.test_id}: {share:.0%} of bins, total {f0['M'].sum():g} -> {f1['M'].sum():g}")
         elif quantity == "rho":
             ok = np.isfinite(f0["rho"]) & np.isfinite(f1["rho"])
             share = float(np.mean(f1["rho"][ok] > f0["rho"][ok])) if ok.any() else 0.0
             oks.append(share >= min_fraction and f1["rho_mean"] > f0["rho_mean"])
+            r0 = abs(float(f0["rho_mean"])) or 1.0
+            margins.append(min(_share_margin(f1["rho"][ok] - f0["rho"][ok], min_fraction, r0) if ok.any() else -1.0,
+                               float(f1["rho_mean"] - f0["rho_mean"]) / r0))
             vals.append(f"{t.test_id}: {share:.0%} of bins, mean {_g(f0['rho_mean'])} -> {_g(f1['rho_mean'])}")
         else:
             oks.append(f1["a"] > f0["a"])
+            margins.append(float(f1["a"] - f0["a"]) / (max(abs(f0["a"]), abs(f1["a"])) or 1.0))
             vals.append(f"{t.test_id}: {_g(f0['a'])} -> {_g(f1['a'])}")
     if not oks:
         return _not_run(q, "needs a wetting test with contact_normals / rho_by_angle (not in lab CSV)")
     tail = f" (needs >= {min_fraction:.0%})" if quantity != "anisotropy" else ""
-    return Verdict.of(all(oks), q, "; ".join(vals) + tail)
+    return Verdict.of(all(oks), q, "; ".join(vals) + tail, min(margins))
 
 
 def fabric_similar_unwetted(pool, ratio: float) -> Verdict:
     """Fig 13: total-variation distance of contact normals after collapse (B) from the un-wetted
     specimen at the same axial strain from the start of shear (B', interpolated between its records),
-    against that of the state before collapse (A)."""
+    against that of the state before collapse (A). Margin: ``ratio - TV(B, B') / TV(A, B')``."""
     q = "TV(B, B') / TV(A, B')"
     wet = _shear_wets(pool)
     plain = [t for t in pool if t.shears and not t.wets and t.initial_bond > 0]
-    oks, vals = [], []
+    oks, vals, margins = [], [], []
     for c in wet:
         t = c["test"]
         ref = next((r for r in plain if r.path == t.path and same_value(r.initial_bond, t.initial_bond)), None)
@@ -497,10 +581,11 @@ def fabric_similar_unwetted(pool, ratio: float) -> Verdict:
             continue
         dab, dbb = _tv(fa["M"], fr["M"]), _tv(fb["M"], fr["M"])
         oks.append(dbb <= ratio * dab)
+        margins.append(ratio - dbb / dab if dab > 0 else (-1.0 if dbb > 0 else 0.0))
         vals.append(f"{t.test_id} vs {ref.test_id} at eps1 = {_g(eb)}: TV(B,B') = {_g(dbb)}, TV(A,B') = {_g(dab)}")
     if not oks:
         return _not_run(q, "needs a shear test wetted and an un-wetted one with the same bond, with contact_normals")
-    return Verdict.of(all(oks), q, "; ".join(vals) + f" (limit ratio {ratio})")
+    return Verdict.of(all(oks), q, "; ".join(vals) + f" (limit ratio {ratio})", min(margins))
 
 
 def all_of(results: dict[str, Verdict], claims: list[str]) -> Verdict:
@@ -508,11 +593,12 @@ def all_of(results: dict[str, Verdict], claims: list[str]) -> Verdict:
     if a statement was not run, it is not run."""
     sub = {c: results[c].verdict for c in claims}
     vals = ", ".join(f"{c}: {v}" for c, v in sub.items())
+    margins = [results[c].margin for c in claims]
     if FAILS in sub.values():
-        return Verdict(FAILS, "verdicts of the statements", vals)
+        return Verdict(FAILS, "verdicts of the statements", vals, min(m for m in margins if math.isfinite(m)))
     if NOT_RUN in sub.values():
         return Verdict(NOT_RUN, "verdicts of the statements", vals)
-    return Verdict(HOLDS, "verdicts of the statements", vals)
+    return Verdict(HOLDS, "verdicts of the statements", vals, min(margins))
 
 
 EVALUATORS = {f.__name__: f for f in (

@@ -7,6 +7,7 @@ import re
 from datetime import UTC, datetime
 
 from .claims import FAILS, HOLDS, NOT_RUN, Claim, Verdict
+from .ensemble import INCONCLUSIVE, EnsembleVerdict
 from .load import Programme
 from .records import Test
 
@@ -29,12 +30,13 @@ table{border-collapse:collapse;width:100%;font-size:.85em}td,th{border:1px solid
 vertical-align:top;text-align:left}th{background:#f3f3f3}
 .v{font-weight:bold;white-space:nowrap;padding:1px 6px;border-radius:3px}
 .holds{background:#d4edda;color:#155724}.fails{background:#f8d7da;color:#721c24}.notrun{background:#e2e3e5;color:#555}
+.inconclusive{background:#fff3cd;color:#6c5300}
 .synthetic{background:#fff3cd;color:#856404;font-weight:bold;padding:1px 6px;border-radius:3px}
 figure{margin:1em 0;border:1px solid #eee;padding:.5em}figure img{max-width:100%}
 .small{font-size:.8em;color:#555}
 """
 
-CLS = {HOLDS: "holds", FAILS: "fails", NOT_RUN: "notrun"}
+CLS = {HOLDS: "holds", FAILS: "fails", INCONCLUSIVE: "inconclusive", NOT_RUN: "notrun"}
 
 
 def _e(x) -> str:
@@ -45,13 +47,25 @@ def _badge(v: Verdict) -> str:
     return f'<span class="v {CLS[v.verdict]}">{_e(v.verdict)}</span>'
 
 
-def _cell(v: Verdict) -> str:
-    return f"{_badge(v)}<br><span class='small'>{_e(v.quantity)}</span><br>{_e(v.values)}"
+def _cell(v: Verdict | EnsembleVerdict) -> str:
+    text = f"{_badge(v)}<br><span class='small'>{_e(v.quantity)}</span><br>{_e(v.values)}"
+    if isinstance(v, EnsembleVerdict):
+        reps = ""
+        if v.replicates > 1:
+            reps = " ".join(f"r{k}: " + ("not run" if r is None else _e(r.verdict))
+                            for k, r in enumerate(v.per_replicate))
+            reps = f"<br><span class='small'>{reps}</span>"
+        text = (f"{_badge(v)} <span class='small'>{_e(v.note)}</span><br><span class='small'>{_e(v.quantity)}</span>"
+                f"<br>{_e(v.values)}{reps}")
+    return text
 
 
-def _summary(results: dict[str, Verdict]) -> str:
+def _summary(results: dict[str, Verdict | EnsembleVerdict]) -> str:
     n = {k: sum(v.verdict == k for v in results.values()) for k in CLS}
-    return ", ".join(f'<span class="v {CLS[k]}">{c} {_e(k)}</span>' for k, c in n.items())
+    text = ", ".join(f'<span class="v {CLS[k]}">{c} {_e(k)}</span>' for k, c in n.items() if c or k != INCONCLUSIVE)
+    reps = max((getattr(v, "replicates", 1) for v in results.values()), default=1)
+    return text + (f" (scored over {reps} replicates: 95 % t intervals of each claim's margin)" if reps > 1
+                   else " (1 specimen per test)")
 
 
 def _figs(figures) -> str:
@@ -90,7 +104,7 @@ def _thickness(prog: Programme) -> str:
     return "<table>" + "".join(f"<tr><th>{_e(k)}</th><td>{_e(v)}</td></tr>" for k, v in attrs.items()) + "</table>"
 
 
-def render(prog: Programme, claims: list[Claim], dem: dict[str, Verdict], lab: dict[str, dict[str, Verdict]],
+def render(prog: Programme, claims: list[Claim], dem: dict[str, EnsembleVerdict], lab: dict[str, dict[str, Verdict]],
            lab_tests: dict[str, list[Test]], figures: dict[str, tuple[str, str | None, str | None]]) -> str:
     """The report page. ``figures``: name -> (caption, PNG file name or None, base64 PNG or not-run reason)."""
     lab_files = "".join(
@@ -135,7 +149,10 @@ verdicts in <a href="claims.json">claims.json</a>.</p>
 <h2>Claims of the seed paper</h2>
 <p class="small">Each statement of the seed paper (sections 4.1-5 and conclusions (1)-(3)) is written once in
 <code>reports/claims.toml</code> with its evaluator and tolerances. Verdicts: <i>holds</i>, <i>does not hold</i>,
-<i>not run</i> (inputs absent).</p>
+<i>not run</i> (inputs absent). With replicates, each claim's margin (&gt; 0 where it holds) is scored over the
+replicates: <i>holds</i> where its 95 % t interval lies above 0, <i>does not hold</i> where it lies below,
+<i>inconclusive</i> where it straddles 0; numbers that vary between replicates show as mean [95 % interval]
+(docs/reports.md).</p>
 <table>{head}{rows}</table>
 <h2>Tests</h2>
 {_tests_table(prog)}

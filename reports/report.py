@@ -5,12 +5,14 @@ from __future__ import annotations
 import base64
 import io
 import json
+import math
 from dataclasses import asdict
 from pathlib import Path
 
 from matplotlib.backends.backend_pdf import PdfPages
 
 from .claims import evaluate, load_claims
+from .ensemble import evaluate_ensemble
 from .figures import FIGURES, build_figures
 from .html import render
 from .labdata import read_lab_csv
@@ -45,13 +47,24 @@ def build_report(directory, lab_files=(), out=None, dpi: int = 110) -> Path:
             rendered[name] = (caption, f"{name}.png", base64.b64encode(buf.getvalue()).decode("ascii"))
 
     claims = load_claims()
-    dem = evaluate(claims, prog.tests)
+    dem = evaluate_ensemble(claims, prog.tests)
     lab = {name: evaluate(claims, ts) for name, ts in lab_tests.items()}
-    (out / "claims.json").write_text(json.dumps(
+    (out / "claims.json").write_text(json.dumps(_finite(
         {"claims": [asdict(c) for c in claims], "dem": {k: asdict(v) for k, v in dem.items()},
          "lab": {n: {k: asdict(v) for k, v in r.items()} for n, r in lab.items()},
          "synthetic_lab_files": [n for n, ts in lab_tests.items() if any(t.synthetic for t in ts)],
-         "figures_not_run": {n: r[2] for n, r in rendered.items() if r[1] is None}}, indent=1))
+         "figures_not_run": {n: r[2] for n, r in rendered.items() if r[1] is None}}), indent=1))
     page = out / "index.html"
     page.write_text(render(prog, claims, dem, lab, lab_tests, rendered), encoding="utf-8")
     return page
+
+
+def _finite(obj):
+    """``obj`` with NaN and infinities as ``None``: claims.json is strict JSON."""
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
