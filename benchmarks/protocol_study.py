@@ -1,0 +1,170 @@
+"""Tables of the protocol study (docs/reproduction.md) from a run of ``study_protocol.toml``.
+
+Reads the result files of a programme run (nothing is simulated), groups them by their stage
+control (attr ``stage_control``) and writes, per control, as Markdown and JSON:
+
+* the compression curves e(p) at the end of each loading stage, per P_s: mean [95 % t interval];
+* the collapse de on wetting against the wetting stress, per P_s: mean [interval];
+* coordination before and after wetting (record variables ``coordination``, ``coordination_mech``);
+* the claims of the seed scored over the replicates (``reports.ensemble``): the claims x control matrix;
+* the CPU time of each control (the tests' ``seconds`` in ``manifest.json``; a test ran on one core).
+
+With ``--reports`` each control also gets its own report (figures and claims) in
+``DIR/by_control/<control>/report`` over links to its result files. Usage::
+
+    python benchmarks/protocol_study.py runs/study --md runs/study/tables.md --reports
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+from dem_lab.reports import build_report, load_claims, load_programme
+from dem_lab.reports.ensemble import evaluate_ensemble, t_interval
+
+
+def control_key(test) -> str:
+    return str(test.attrs.get("stage_control", "equilibrium"))
+
+
+def _order(control: str) -> float:
+    return 0.0 if control == "equilibrium" else float(control.split()[1])
+
+
+def interval(values) -> str:
+    v = [x for x in values if math.isfinite(x)]
+    if not v:
+        return "-"
+    if len(v) == 1:
+        return f"{v[0]:.4f} (n=1)"
+    m, lo, hi = t_interval(v)
+    return f"{m:.4f} [{lo:.4f}, {hi:.4f}]"
+
+
+LADDER = (1, 2, 5, 10, 20, 50, 100, 200, 400, 1000, 2000)   # kPa, the study's loading stages
+
+
+def curves(tests) -> dict:
+    """P_s -> target p -> [(e, measured p) at the end of that loading stage, per replicate] (tests without
+    wetting). The k-th compress stage has the k-th target of the ladder: a stage that ends on its duration
+    may end away from its target (a specimen still collapsing has shed load), so the measured p is kept."""
+    out = defaultdict(lambda: defaultdict(list))
+    for t in tests:
+        if t.wets or t.path != "isotropic":
+            continue
+        end = (t.rec["end_of_stage"] == 1) & (t.rec["stage"] == "compress")
+        for target, p, e in zip(LADDER, t.rec["p"][end], t.rec["e"][end], strict=False):
+            out[t.initial_bond][float(target)].append((float(e), float(p)))
+    return out
+
+
+def _mean_range(values) -> str:
+    v = np.asarray(values, float)
+    return "-" if v.size == 0 else f"{v.mean():.3g} ({v.min():.3g}-{v.max():.3g})"
+
+
+def collapses(tests) -> dict:
+    """P_s -> wetting p -> [(de, Z before, Z after, Zmech before, Zmech after), per replicate]."""
+    out = defaultdict(lambda: defaultdict(list))
+    for t in tests:
+        if not t.wets or t.path != "isotropic":
+            continue
+        c = t.collapse()
+        z = t.ds["coordination"].values
+        zm = t.ds["coordination_mech"].values
+        out[t.initial_bond][float(t.wet_p)].append(
+            (float(c["de"]), float(z[c["start"]]), float(z[c["end"]]), float(zm[c["start"]]), float(zm[c["end"]])))
+    return out
+
+
+def cpu_seconds(directory: Path, tests) -> float:
+    manifest = json.loads((directory / "manifest.json").read_text())["tests"]
+    return sum(float(manifest.get(t.test_id, {}).get("seconds", math.nan)) for t in tests)
+
+
+def tables(directory: Path, write_reports: bool) -> tuple[str, dict]:
+    prog = load_programme(directory)
+    groups = defaultdict(list)
+    for t in prog.tests:
+        groups[control_key(t)].append(t)
+    controls = sorted(groups, key=_order)
+    claims = load_claims()
+    md, data = [], {"controls": controls, "per_control": {}}
+    verdicts = {}
+    for ctl in controls:
+        tests = groups[ctl]
+        reps = max(int(t.attrs.get("replicates", 1)) for t in tests)
+        verdicts[ctl] = evaluate_ensemble(claims, tests)
+        cur, col = curves(tests), collapses(tests)
+        secs = cpu_seconds(directory, tests)
+        md.append(f"\n### Control: {ctl} ({len(tests)} tests, {reps} replicates, {secs / 3600:.2f} CPU hours)\n")
+        stresses = sorted({p for by in cur.values() for p in by})
+        md.append("e at the end of each loading stage (and the p measured there, kPa), mean [95 % t interval] "
+                  "over the replicates:\n")
+        md.append("| target p (kPa) | " + " | ".join(f"P_s = {b:g} N: e | p" for b in sorted(cur)) + " |")
+        md.append("|---|" + "---|---|" * len(cur))
+        for p in stresses:
+            cells = []
+            for b in sorted(cur):
+                rows = np.array(cur[b].get(p, []), float).reshape(-1, 2)
+                cells += [interval(rows[:, 0]), _mean_range(rows[:, 1])]
+            md.append(f"| {p:g} | " + " | ".join(cells) + " |")
+        md.append("\nCollapse de on wetting, and coordination (all contacts; mechanical, rattlers excluded) "
+                  "before -> after:\n")
+        md.append("| P_s (N) | wet p (kPa) | de | Z before | Z after | Z_mech before | Z_mech after |")
+        md.append("|---|---|---|---|---|---|---|")
+        for b in sorted(col):
+            for p in sorted(col[b]):
+                rows = np.array(col[b][p])
+                md.append(f"| {b:g} | {p:g} | " + " | ".join(interval(rows[:, k]) for k in range(5)) + " |")
+        data["per_control"][ctl] = {
+            "tests": len(tests), "replicates": reps, "cpu_seconds": secs,
+            "curves": {f"{b:g}": {f"{p:g}": v for p, v in by.items()} for b, by in cur.items()},  # (e, p)
+            "collapses": {f"{b:g}": {f"{p:g}": v for p, v in by.items()} for b, by in col.items()},
+            "claims": {k: {"verdict": v.verdict, "margin": v.margin, "low": v.margin_low, "high": v.margin_high,
+                           "n": v.n, "values": v.values} for k, v in verdicts[ctl].items()},
+        }
+        if write_reports:
+            sub = directory / "by_control" / ctl.replace(" ", "_")
+            sub.mkdir(parents=True, exist_ok=True)
+            for t in tests:
+                link = sub / f"{t.test_id}.nc"
+                if not link.exists():
+                    link.symlink_to((directory / f"{t.test_id}.nc").resolve())
+            build_report(sub)
+    md.append("\n### Claims x control (ensemble verdicts; margin mean [95 % t interval])\n")
+    md.append("| claim | " + " | ".join(controls) + " |")
+    md.append("|---|" + "---|" * len(controls))
+    for c in claims:
+        cells = []
+        for ctl in controls:
+            v = verdicts[ctl][c.id]
+            cells.append(v.verdict if math.isnan(v.margin_low) else
+                         f"{v.verdict} {v.margin:.2g} [{v.margin_low:.2g}, {v.margin_high:.2g}]")
+        md.append(f"| {c.id} | " + " | ".join(cells) + " |")
+    return "\n".join(md) + "\n", data
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("directory", type=Path)
+    ap.add_argument("--md", type=Path, default=None, help="write the Markdown tables here (default: print)")
+    ap.add_argument("--json", type=Path, default=None, help="write the numbers as JSON here")
+    ap.add_argument("--reports", action="store_true", help="a report per control under DIR/by_control/")
+    args = ap.parse_args()
+    md, data = tables(args.directory, args.reports)
+    if args.md:
+        args.md.write_text(md)
+    else:
+        print(md)
+    if args.json:
+        args.json.write_text(json.dumps(data, indent=1, default=float))
+
+
+if __name__ == "__main__":
+    main()
