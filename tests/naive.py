@@ -1,7 +1,8 @@
 """Slow, obviously-correct references for the DEM kernels (stumpy ``tests/naive.py`` style).
 
-Everything here is plain Python/NumPy written straight from the formulas, with no cell lists,
-no Numba and no cleverness, so that a disagreement with a kernel points at the kernel.
+Everything here is plain Python/NumPy written straight from the formulas, with no cell lists
+and no cleverness, so that a disagreement with a kernel points at the kernel; only
+:func:`run_steps_reference` is compiled, as the kernel it must match bit for bit is.
 
 * :func:`naive_pairs` - O(N^2) Verlet pair search.
 * :func:`naive_contact` / :func:`naive_pair_forces` / :func:`naive_wall_contact` - the contact law
@@ -12,6 +13,10 @@ no Numba and no cleverness, so that a disagreement with a kernel points at the k
 * :func:`leapfrog_with_external_force` - the integrator of ``dem_lab/core/integrator.py`` for a
   handful of free discs (no walls) with a constant external force per disc, built from the
   real ``pair_forces`` kernel; used to pull adhering discs apart.
+* :func:`reference_wall_forces` / :func:`run_steps_reference` - the step kernel written plainly
+  (every disc against every wall, one disc after another, no disc ranges or wall candidates),
+  compiled like the real one so that it must agree bit for bit; built from the core's one-pair,
+  one-wall and one-disc functions, which the other references here check against the formulas.
 
 Units are SI for the slab of out-of-plane thickness ``t``: stiffness N/m, dashpot N s/m,
 forces N, lengths m, times s (``Material.contact_params``).
@@ -22,6 +27,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from dem_lab.core.contact_law import pair_forces
+from dem_lab.core.integrator import advance_disc
+from dem_lab.core.jit import kernel
+from dem_lab.core.neighbours import rebuild_verlet
+from dem_lab.core.stepping import STATUS_ESCAPED, STATUS_NONFINITE, STATUS_OVERFLOW
+from dem_lab.core.walls import wall_contact
 
 
 # -- neighbour search -----------------------------------------------------------------------------
@@ -209,17 +221,15 @@ def leapfrog_with_external_force(pos, vel, omega, radius, inv_mass, inv_inertia,
                                  pair_fs=None):
     """Advance free discs (no walls) ``n_steps`` leap-frog steps with a constant external force.
 
-    The same update as ``integrator.run_steps`` (forces at ``x_n`` with dashpots at
+    The same update as ``integrator.advance_disc`` (forces at ``x_n`` with dashpots at
     ``v_{n-1/2}``, then ``v += F (1/m) dt``, ``x += v dt``, in the kernel's operation order so
     that with ``f_ext = 0`` it reproduces ``Simulation.run`` to round-off), with contact forces from the real
-    :func:`dem_lab.core.integrator.pair_forces` kernel over *all* pairs (no Verlet list, so no
+    :func:`dem_lab.core.contact_law.pair_forces` kernel over *all* pairs (no Verlet list, so no
     neighbour search is involved) plus ``f_ext`` (N, shape (N, 2)) on every disc. ``params`` is
     ``Material.contact_params()``. Arrays change in place; returns the pair table
     ``(pair_i, pair_j, pair_fs, pair_fn, pair_ft)``.
     """
-    from dem_lab.core.integrator import pair_forces
-
-    kn, ks, etan, etas, mu = params[:5]
+    law = (*params[:5], p_s)
     n = len(radius)
     pi_, pj_ = np.triu_indices(n, 1)
     pair_i = np.ascontiguousarray(pi_, dtype=np.int64)
@@ -232,10 +242,96 @@ def leapfrog_with_external_force(pos, vel, omega, radius, inv_mass, inv_inertia,
     for _ in range(n_steps):
         force[:] = 0.0
         torque[:] = 0.0
-        pair_forces(pos, vel, omega, radius, pair_i, pair_j, fs, fn, ft, pair_i.size,
-                    kn, ks, etan, etas, mu, p_s, dt, force, torque)
+        pair_forces(pos, vel, omega, radius, pair_i, pair_j, fs, fn, ft, pair_i.size, law, dt, force, torque)
         force += f_ext
         vel += force * inv_mass[:, None] * dt
         pos += vel * dt
         omega += torque * inv_inertia * dt
     return pair_i, pair_j, fs, fn, ft
+
+
+# -- the step kernel, plainly ------------------------------------------------------------------------
+@kernel
+def reference_wall_forces(discs, walls, contacts, wall_law, dt):
+    """Add every disc's contacts with every wall (``walls.wall_contact``) to ``force``/``torque``, store
+    each disc-wall history and forces, and set the wall sums ``wall_load``, ``wall_shear``,
+    ``wall_contacts`` (arguments as ``stepping.run_steps``)."""
+    pos, vel, omega, radius, force, torque = discs[0], discs[1], discs[2], discs[3], discs[7], discs[8]
+    wall_pos, wall_vel, wall_axis, wall_side, wall_load, wall_shear, wall_contacts = walls[:7]
+    wall_fs, wall_fn, wall_ft = contacts[6], contacts[7], contacts[8]
+    wall_load[:] = 0.0
+    wall_shear[:] = 0.0
+    wall_contacts[:] = 0
+    for i in range(pos.shape[0]):
+        for w in range(4):
+            touching, fx, fy, t_force, spring, n_force = wall_contact(
+                pos, vel, omega, radius[i], i, w, wall_pos, wall_vel, wall_axis, wall_side, wall_fs[i, w], wall_law, dt)
+            wall_fs[i, w] = spring
+            wall_fn[i, w] = n_force
+            wall_ft[i, w] = t_force
+            if touching:
+                force[i, 0] += fx
+                force[i, 1] += fy
+                torque[i] += radius[i] * t_force
+                wall_load[w] += n_force
+                wall_shear[w] += t_force
+                wall_contacts[w] += 1
+
+
+@kernel
+def run_steps_reference(discs, walls, contacts, params, n_steps, force_rebuild, info):
+    """``stepping.run_steps`` (same arguments, less ``n_ranges``), one step at a time: rebuild,
+    every pair, every disc against every wall, the wall sums, then every disc's update."""
+    pos, vel, omega, radius, inv_mass, inv_inertia, pos_ref, force, torque = discs
+    wall_pos, wall_vel, wall_axis, wall_side, wall_load, wall_shear, wall_contacts, wall_load_mean = walls
+    pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs_io, wall_fs, wall_fn, wall_ft = contacts
+    pair_law, wall_law, dt, alpha, skin = params
+    n = pos.shape[0]
+    n_pairs = n_pairs_io[0]
+    half_skin2 = 0.25 * skin * skin
+    need_rebuild = force_rebuild
+    info[:] = 0
+    load_sum = np.zeros(4)
+    for step in range(n_steps + 1):
+        if need_rebuild:
+            count = rebuild_verlet(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs, pos_ref)
+            if count < 0:
+                info[1] = STATUS_OVERFLOW
+                info[2] = -count
+                break
+            info[3] += 1
+            n_pairs = count
+            need_rebuild = False
+        if step == n_steps:  # the last rebuild leaves a valid list for measurements
+            break
+        force[:, :] = 0.0
+        torque[:] = 0.0
+        pair_forces(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs, pair_law, dt,
+                    force, torque)
+        reference_wall_forces(discs, walls, contacts, wall_law, dt)
+        for w in range(4):
+            load_sum[w] += wall_load[w]
+            wall_load_mean[w] = load_sum[w] / (step + 1)
+        moved = 0.0
+        for i in range(n):
+            x, y, vx, vy, w_i = advance_disc(pos, vel, omega, inv_mass, inv_inertia, i, force[i, 0], force[i, 1],
+                                             torque[i], alpha, dt)
+            if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(vx) and math.isfinite(vy)
+                    and math.isfinite(w_i)):
+                info[0], info[1], info[2] = step + 1, STATUS_NONFINITE, i
+                n_pairs_io[0] = n_pairs
+                return
+            ddx = x - pos_ref[i, 0]
+            ddy = y - pos_ref[i, 1]
+            moved = max(moved, ddx * ddx + ddy * ddy)
+        for w in range(4):
+            wall_pos[w] += wall_vel[w] * dt
+        for i in range(n):
+            for w in range(4):
+                if wall_side[w] * (pos[i, wall_axis[w]] - wall_pos[w]) < 0.0:
+                    info[0], info[1], info[2] = step + 1, STATUS_ESCAPED, i
+                    n_pairs_io[0] = n_pairs
+                    return
+        need_rebuild = moved > half_skin2
+        info[0] = step + 1
+    n_pairs_io[0] = n_pairs

@@ -14,7 +14,7 @@ import pytest
 from conftest import R_SMALL, undamped
 
 from dem_lab.core import Material, Simulation, critical_time_step
-from dem_lab.core.integrator import pair_forces
+from dem_lab.core.contact_law import pair_forces
 from dem_lab.core.neighbours import build_pairs
 
 FAR_WALLS = [-1.0, 1.0, -1.0, 1.0]  # m: a box no disc reaches in these runs
@@ -141,7 +141,7 @@ def test_action_equals_reaction(make_random_assembly):
         fs = rng.normal(0.0, 1.0, k)
         fn, ft = np.zeros(k), np.zeros(k)
         force, torque = np.zeros_like(pos), np.zeros(radius.size)
-        pair_forces(pos, vel, omega, radius, pi_, pj_, fs, fn, ft, k, kn, ks, etan, etas, mu, 5.0, 2e-7,
+        pair_forces(pos, vel, omega, radius, pi_, pj_, fs, fn, ft, k, (kn, ks, etan, etas, mu, 5.0), 2e-7,
                     force, torque)
         assert np.count_nonzero(fn) > radius.size  # a real contact network
         total = force.sum(axis=0)

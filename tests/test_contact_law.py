@@ -5,7 +5,8 @@
   underdamped material and for Table I itself (overdamped);
 * tangential loading: elastic ``T = ks s`` up to the Coulomb limit ``mu N``, then slip at exactly
   ``mu N``; with adhesion the limit is ``mu (N + P_s)`` (Eq. 7-8); torques ``r T``;
-* ``pair_forces`` / ``wall_forces`` equal :mod:`naive` on two and three discs along random paths.
+* ``pair_forces`` / the wall contacts (``walls.wall_contact``, through ``naive.reference_wall_forces``)
+  equal :mod:`naive` on two and three discs along random paths.
 """
 
 from __future__ import annotations
@@ -21,10 +22,11 @@ from naive import (
     leapfrog_with_external_force,
     naive_pair_forces,
     naive_wall_contact,
+    reference_wall_forces,
 )
 
 from dem_lab.core import Material, Simulation, critical_time_step
-from dem_lab.core.integrator import pair_forces, wall_forces
+from dem_lab.core.contact_law import pair_forces
 from dem_lab.core.state import disc_mass
 from dem_lab.core.walls import WALL_AXIS, WALL_NAMES, WALL_SIDE
 
@@ -133,7 +135,7 @@ def _spin_shear(material, p_s, overlap, n_steps, dt=2e-7):
     for _ in range(n_steps):
         force = np.zeros((2, 2))
         torque = np.zeros(2)
-        pair_forces(pos, vel, omega, radius, pi_, pj_, fs, fn, ft, 1, kn, ks, etan, etas, mu, p_s, dt, force, torque)
+        pair_forces(pos, vel, omega, radius, pi_, pj_, fs, fn, ft, 1, (kn, ks, etan, etas, mu, p_s), dt, force, torque)
         out_t.append(ft[0])
         out_ti.append(torque[0])
         out_tj.append(torque[1])
@@ -204,8 +206,8 @@ def _random_path_check(n_discs, seed, p_s):
         vel = rng.normal(0.0, 0.05, (n_discs, 2))
         omega = rng.normal(0.0, 200.0, n_discs)
         force, torque = np.zeros((n_discs, 2)), np.zeros(n_discs)
-        pair_forces(pos, vel, omega, radius, pi_, pj_, fs, fn, ft, len(pairs),
-                    kn, ks, etan, etas, mu, p_s, dt, force, torque)
+        pair_forces(pos, vel, omega, radius, pi_, pj_, fs, fn, ft, len(pairs), (kn, ks, etan, etas, mu, p_s), dt,
+                    force, torque)
         f_ref, t_ref, fs_ref, fn_ref, ft_ref, slip = naive_pair_forces(pos, vel, omega, radius, pairs, fs_ref,
                                                                  kn, ks, etan, etas, mu, p_s, dt)
         # round-off only: the kernel is compiled with fused multiply-add and reciprocal
@@ -235,8 +237,9 @@ def test_pair_forces_equal_naive_contact_law(n_discs, p_s):
 
 
 def test_wall_forces_equal_naive_wall_contact():
-    """``wall_forces`` reproduces :func:`naive.naive_wall_contact` on all four walls, with wall motion
-    (wall friction as ``Material.contact_params`` gives it: one coefficient or one per wall)."""
+    """``walls.wall_contact`` (every disc against every wall) reproduces :func:`naive.naive_wall_contact`
+    on all four walls, with wall motion (wall friction as ``Material.contact_params`` gives it: one
+    coefficient or one per wall)."""
     rng = np.random.default_rng(3)
     material = Material()
     *_, kn_w, ks_w, etan_w, etas_w, mu_w = material.contact_params()
@@ -256,8 +259,10 @@ def test_wall_forces_equal_naive_wall_contact():
         force, torque = np.zeros((4, 2)), np.zeros(4)
         load, shear, cnt = np.zeros(4), np.zeros(4), np.zeros(4, dtype=np.int64)
         wfn, wft = np.zeros((4, 4)), np.zeros((4, 4))
-        wall_forces(pos, vel, omega, radius, walls, wall_vel, WALL_AXIS, WALL_SIDE, wall_fs, wfn, wft,
-                    kn_w, ks_w, etan_w, etas_w, mu_w, dt, force, torque, load, shear, cnt)
+        reference_wall_forces((pos, vel, omega, radius, None, None, None, force, torque),
+                              (walls, wall_vel, WALL_AXIS, WALL_SIDE, load, shear, cnt),
+                              (None, None, None, None, None, None, wall_fs, wfn, wft),
+                              (kn_w, ks_w, etan_w, etas_w, mu_w), dt)
         f_ref, t_ref, load_ref = np.zeros((4, 2)), np.zeros(4), np.zeros(4)
         for i in range(4):
             for w, name in enumerate(WALL_NAMES):

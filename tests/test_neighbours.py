@@ -8,7 +8,7 @@ from conftest import R_LARGE, R_SMALL, with_params
 from naive import naive_pairs, naive_transfer
 
 from dem_lab.core import Material, Simulation
-from dem_lab.core.neighbours import build_pairs, transfer_history
+from dem_lab.core.neighbours import build_pairs, carry_history, match_pairs
 
 
 def _build(pos, radius, skin, bounds=None, cap=None):
@@ -53,18 +53,20 @@ def test_build_pairs_reports_overflow():
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_transfer_history_equals_naive_merge(seed):
-    """History follows each pair key ``(i, j)`` into the new sorted list; new pairs start at zero."""
+def test_carried_history_equals_naive_merge(seed):
+    """History follows each pair key ``(i, j)`` into the new sorted list (``match_pairs`` then
+    ``carry_history``, as ``rebuild_verlet`` does); new pairs start at zero."""
     rng = np.random.default_rng(seed)
     n = 60
     universe = [(i, j) for i in range(n) for j in range(i + 1, n)]
     old = sorted(universe[k] for k in rng.choice(len(universe), 300, replace=False))
     new = sorted(universe[k] for k in rng.choice(len(universe), 300, replace=False))
     old_fs = rng.normal(size=len(old))
-    new_fs = np.full(len(new), np.nan)
+    new_fs = np.concatenate([old_fs, np.full(max(0, len(new) - len(old)), np.nan)])
     oi, oj = (np.array(c, dtype=np.int64) for c in zip(*old, strict=True))
     ni, nj = (np.array(c, dtype=np.int64) for c in zip(*new, strict=True))
-    transfer_history(oi, oj, old_fs, len(old), ni, nj, new_fs, len(new), n)
+    carry_history(new_fs, match_pairs(oi, oj, len(old), ni, nj, len(new), n), len(new))
+    new_fs = new_fs[:len(new)]
     expected = naive_transfer(old, old_fs, new)
     assert 0 < np.count_nonzero(expected) < len(new)
     np.testing.assert_array_equal(new_fs, expected)

@@ -6,11 +6,11 @@ steps with the walls still moving (so Verlet rebuilds and wall contacts are exer
 
 Tolerances:
 
-* the serial kernel of ``Simulation`` (``parallel.run_steps_serial``) and the parallel kernel on
-  any number of threads, and of disc ranges (2, 3, 4, also more ranges than threads), against
-  the reference ``integrator.run_steps``: **bit-identical** (each disc's forces are summed in the
-  reference's order, and a pair across two ranges is evaluated by both owners from the same
-  snapshot; only the wall tests of discs far from the walls are skipped);
+* the step kernel ``stepping.run_steps`` on one thread (``Simulation``'s serial kernel), on any
+  number of threads, and on any number of disc ranges (2, 3, 4, also more ranges than threads),
+  against the plain reference ``naive.run_steps_reference``: **bit-identical** (each disc's
+  forces are summed in the reference's order, and a pair across two ranges is evaluated by both
+  owners from the same snapshot; only the wall tests of discs far from the walls are skipped);
 * a fixed thread count run to run: **bit-identical**;
 * batched kernel against stepping the specimens one by one: **bit-identical** (each specimen is
   stepped by the serial kernel on its own arrays).
@@ -21,6 +21,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 import pytest
+from naive import run_steps_reference
 
 from dem_lab.cell.batch import advance_all
 from dem_lab.core import Material, Simulation, SimulationError, threads
@@ -57,7 +58,7 @@ def compressed():
             table = ContactTable(sim.n, capacity=capacity)
         out = Simulation(sim.pos, sim.radius, sim.wall_pos, Material(), dt=sim.dt, p_s=sim.p_s, vel=sim.vel,
                          omega=sim.omega, contacts=table, threads=threads)
-        out._needs_build = capacity is not None
+        out.needs_build = capacity is not None
         out.wall_vel[:] = sim.wall_vel
         return out
 
@@ -82,15 +83,11 @@ def _run(sim, chunks=(1000, 1500, 500)):
     return sim
 
 
-def _run_reference(sim, chunks=(1000, 1500, 500)):
-    """``_run`` with the reference kernel ``integrator.run_steps`` in place of ``Simulation.run``'s."""
-    from dem_lab.core.integrator import run_steps
-
+def _run_reference(sim, chunks=(1000, 1500, 500), kernel=run_steps_reference):
+    """``_run`` with ``kernel`` (default the reference ``naive.run_steps_reference``) in place of
+    ``Simulation.run``'s."""
     for n in chunks:
-        done = 0
-        while done < n:
-            run_steps(*sim.kernel_args(n - done))
-            done += sim.account(*(int(v) for v in sim._info))
+        sim.run_with(kernel, n)
     return sim
 
 
@@ -111,18 +108,12 @@ def test_threads_equal_one_thread_bit_for_bit(compressed):
 @pytest.mark.parametrize("n_ranges", [2, 3, 4, 7])
 def test_any_number_of_disc_ranges_equals_the_reference_bit_for_bit(compressed, n_ranges):
     """The kernel cut into ``n_ranges`` disc ranges (on however many threads the pool has: the
-    ranges share no writes, so their order does not matter) against ``integrator.run_steps``;
-    the scene has pairs across every range border."""
-    from dem_lab.core.parallel import _run_steps_parallel
+    ranges share no writes, so their order does not matter) against the reference; the scene
+    has pairs across every range border."""
+    from dem_lab.core.stepping import run_steps
 
     ref = _run_reference(compressed())
-    sim = compressed()
-    for n in (1000, 1500, 500):
-        done = 0
-        while done < n:
-            _run_steps_parallel(*sim.kernel_args(n - done), n_ranges)
-            done += sim.account(*(int(v) for v in sim._info))
-    _assert_same(ref, sim)
+    _assert_same(ref, _run_reference(compressed(), kernel=lambda *args: run_steps(*args, n_ranges)))
 
 
 @needs_two

@@ -2,8 +2,8 @@
 
 **Threads.** The kernel benchmark's reference scene (``kernel.reference_state``: the paper
 specimen, 5443 discs, Table I, ``P_s = 5 N``, compressed to a held 50 kPa, walls fixed). Copies
-of it are stepped by the serial kernel (``Simulation(threads=None)``, ``parallel.run_steps_serial``)
-and by the parallel kernel (``parallel.run_steps_parallel``) on 1 and on ``--threads`` threads,
+of it are stepped by the serial kernel (``Simulation(threads=None)``, ``simulation.serial_kernel``)
+and by the parallel kernel (``simulation.parallel_kernel``) on 1 and on ``--threads`` threads,
 in ``run(--chunk)`` calls (the cell's servo requests), ``--steps`` steps per variant per round,
 ``--repeat`` rounds, medians and the median per-round ratios reported. The variants take turns
 (in a new random order each round) so that load from other processes hits every variant alike;
@@ -191,13 +191,12 @@ def bench_threads(steps=2000, repeat=5, threads=2, before=None, chunk=20, verbos
 def _reference_loops(sim, chunk: int, n_threads: int) -> dict:
     """The loops of ``reference_loops`` on 1 and ``n_threads`` threads, their step as long as a
     serial step of ``sim`` now; the memory loop over as many bytes as ``sim``'s state arrays."""
-    from dem_lab.core.batch import CONTACT_FIELDS, SIM_FIELDS
+    from dem_lab.core.state import contacts_of, discs_of, walls_of
 
     t0 = time.perf_counter()
     sim.run(chunk)
     step = (time.perf_counter() - t0) / chunk
-    nbytes = sum(getattr(sim, f).nbytes for f in SIM_FIELDS) + sum(getattr(sim.contacts, f).nbytes
-                                                                 for f in CONTACT_FIELDS)
+    nbytes = sum(a.nbytes for a in discs_of(sim) + walls_of(sim) + contacts_of(sim.contacts))
     out = {}
     for t in (1, n_threads):  # matched() has compiled (or loaded) the loops
         out[f"compute_loop_{t}"] = ComputeLoop.matched(t, step)

@@ -199,7 +199,7 @@ def run(n: int = DEFAULT_N, steps: int = 2000, threads: int | None = None, repea
                  f"compressed until a held p >= {stress / 1e3:g} kPa, then walls fixed",
         "particles": int(sim.n), "steps": int(steps), "seconds": seconds,
         "particle_steps_per_s": sim.n * steps / seconds,
-        # the serial step kernel (parallel.run_steps_serial) runs on one thread whatever Numba's setting
+        # the serial step kernel (simulation.serial_kernel) runs on one thread whatever Numba's setting
         "threads": int(threads) if parallel else 1, "numba_threads": int(numba.get_num_threads()),
         "kernel_parallel": parallel, "repeats_seconds": times, "compile_seconds": compile_s,
         "first_call_in_scene_seconds": first_scene_s,

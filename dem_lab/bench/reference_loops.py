@@ -1,10 +1,9 @@
 """What the machine gives two perfectly parallel loops: references for the thread benchmark.
 
-On shared and virtual machines the speed of each core wanders: on the 2-core VM of
-docs/benchmarks.md a compute-bound ``prange`` gave 1.60-1.99x on 2 threads from one minute to
-the next. The thread benchmark therefore runs two reference loops as variants taking turns with
-the kernels, so a kernel's 2-thread figure can be read against what the machine gave in the
-same minutes.
+On shared and virtual machines the speed of each core wanders from one minute to the next
+(docs/benchmarks.md gives what a compute-bound ``prange`` got on 2 threads). The thread
+benchmark therefore runs two reference loops as variants taking turns with the kernels, so a
+kernel's 2-thread figure can be read against what the machine gave in the same minutes.
 
 Both have the shape of the parallel step kernel: one ``prange`` region per step, called from a
 compiled loop over the steps, the step's work split evenly over the threads, a step on one
@@ -16,8 +15,7 @@ thread as long as the serial kernel's step. They differ in what a step does:
   2 by what the machine withholds that minute.
 * :class:`MemoryLoop`: each thread sweeps its share of two arrays as large as the kernel's
   state arrays (``a = s a + b``). Its ratio adds the caches: split over two cores, each half of
-  the state may fit a core's cache where the whole did not fit one, and the ratio can exceed 2
-  (2.07-2.19x on the paper specimen's 2.0 MB there).
+  the state may fit a core's cache where the whole did not fit one, and the ratio can exceed 2.
 
 Neither bounds the kernel (it has both kinds of work, plus serial parts); together they show
 whether a low figure came from the machine or from the kernel.

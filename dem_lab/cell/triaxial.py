@@ -387,7 +387,7 @@ class TriaxialCell:
         ds.attrs["state_json"] = json.dumps({
             "step_count": sim.step_count, "time": sim.time, "rebuilds": sim.rebuilds, "dt": sim.dt,
             "p_s": sim.p_s, "suction": self.suction, "target": self.target, "stage_index": self.stage_index,
-            "needs_build": bool(sim._needs_build), "skin": sim.skin,
+            "needs_build": bool(sim.needs_build), "skin": sim.skin,
         })
         _write_atomic(ds, Path(path))
 
@@ -421,7 +421,7 @@ class TriaxialCell:
         for name in ("wall_vel", "wall_load", "wall_shear", "wall_load_mean"):
             getattr(sim, name)[:] = ds["state_" + name].values
         sim.wall_contacts[:] = ds["state_wall_contacts"].values
-        sim._needs_build = st["needs_build"]
+        sim.needs_build = st["needs_build"]
         sim.step_count, sim.time, sim.rebuilds = st["step_count"], st["time"], st["rebuilds"]
         model = SuctionModel(float(attrs["suction_a"]), float(attrs["suction_b"]))
         duration = float(attrs.get("stage_duration", math.nan))

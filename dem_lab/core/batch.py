@@ -1,25 +1,26 @@
 """Batched kernel: many independent specimens (any sizes) advanced in one call.
 
 :func:`run_steps_batch` is one compiled call that advances the specimens listed in ``order``,
-each by the serial kernel :func:`~dem_lab.core.parallel.run_steps_serial` (bit-identical to the
-reference :func:`~dem_lab.core.integrator.run_steps`). Its arguments are,
-per state field, a ``numba.typed.List`` holding each specimen's own array (no copies: the kernel
-writes the simulations' arrays in place). Specimens share nothing, so there are no races and
-every specimen's result is bit-identical to ``Simulation.run`` on its own.
+each by the step kernel :func:`~dem_lab.core.stepping.run_steps` on one disc range (the serial
+kernel of ``Simulation.run``). Its arguments are ``numba.typed.List`` of each specimen's
+``discs``, ``walls`` and ``contacts`` tuples (``state.DISC_FIELDS`` ...: the simulations' own
+arrays, no copies; the kernel writes them in place) and one row of parameters per specimen.
+Specimens share nothing, so there are no races and every specimen's result is bit-identical to
+``Simulation.run`` on its own.
 
 :func:`step_batch` is the Python face. On ``T`` threads (at most ``numba.get_num_threads()``, set
 with :func:`~dem_lab.core.parallel.threads`, and one per ``MIN_WORK_PER_THREAD`` particle-steps of
 the request, :func:`thread_count`) the specimens are split into ``T`` groups of near-equal
 work (``n x steps``, :func:`groups_by_work`); the calling thread and ``T - 1`` pooled OS threads
 each step one group in one :func:`run_steps_batch` call, concurrently: the kernel releases the
-GIL (``nogil``). One call per thread, not per specimen: a call's dispatch (about 20 us for the
-typed-list arguments) is as long as 10 steps of a 150-disc specimen, and the vector env asks
-for 20 steps at a time. OS threads block instead of spinning while they wait, so on a machine
-whose cores are busy with other work the batch stays near the speed of the one-by-one loop,
-where a ``prange`` over specimens (OpenMP threads spinning at every barrier) ran at 0.3-0.6x of
-it (docs/benchmarks.md). It books each specimen's ``info`` with ``Simulation.account`` exactly as
-``Simulation.run`` does (the contact table of an overflowing specimen grows and its remaining
-steps run in another round) and returns the
+GIL (``nogil``). One call per thread, not per specimen: a call's dispatch (typed-list arguments)
+is as long as several steps of a small specimen, and the vector env asks for 20 steps at a
+time. OS threads block instead of spinning while they wait, so on a machine whose cores are
+busy with other work the batch stays near the speed of the one-by-one loop, where a ``prange``
+over specimens (OpenMP threads spinning at every barrier) ran well below it
+(docs/benchmarks.md). The pool does not use Numba's threading layer. It books each specimen's
+``info`` with ``Simulation.account`` exactly as ``Simulation.run`` does (the contact table of an
+overflowing specimen grows and its remaining steps run in another round) and returns the
 :class:`~dem_lab.core.simulation.SimulationError` of each failed specimen.
 """
 
@@ -36,45 +37,40 @@ import numpy as np
 from numba import typed
 
 from .jit import kernel
-from .parallel import _run_steps_parallel
 from .simulation import Simulation, SimulationError
-from .walls import WALL_AXIS, WALL_SIDE
+from .state import contacts_of, discs_of, walls_of
+from .stepping import run_steps
 
-SIM_FIELDS = ("pos", "vel", "omega", "radius", "inv_mass", "inv_inertia", "wall_pos", "wall_vel", "pos_ref",
-              "force", "torque", "wall_load", "wall_shear", "wall_contacts", "wall_load_mean")
-CONTACT_FIELDS = ("pair_i", "pair_j", "pair_fs", "pair_fn", "pair_ft", "n_pairs", "wall_fs", "wall_fn", "wall_ft")
+#: a row of ``run_steps_batch``'s ``params``: ``Material.contact_params()`` without ``mu_w``, then these
+PARAM_ROW = ("kn", "ks", "etan", "etas", "mu", "kn_w", "ks_w", "etan_w", "etas_w", "p_s", "dt", "alpha", "skin")
+
+
+@kernel(inline="always")
+def params_of(row, mu_w):
+    """``stepping.run_steps``' ``params`` from a row of ``PARAM_ROW`` and the four wall frictions."""
+    return (row[0], row[1], row[2], row[3], row[4], row[9]), (row[5], row[6], row[7], row[8], mu_w), row[10], \
+        row[11], row[12]
 
 
 @kernel(nogil=True)
-def run_steps_batch(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel, pos_ref,
-                    force, torque, wall_load, wall_shear, wall_contacts, wall_load_mean,
-                    pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs, wall_fs, wall_fn, wall_ft,
-                    wall_axis, wall_side, params, mu_w, n_steps, force_rebuild, order, info):
-    """Advance specimen ``b`` by ``n_steps[b]`` steps of ``parallel.run_steps_serial`` for each ``b`` in
-    ``order``.
+def run_steps_batch(discs, walls, contacts, params, mu_w, n_steps, force_rebuild, order, info):
+    """Advance specimen ``b`` by ``n_steps[b]`` steps of ``stepping.run_steps`` (one disc range) for each
+    ``b`` in ``order``; ``info[b]`` is its ``info``.
 
-    List arguments hold one array per specimen (the arguments of ``run_steps`` of the same
-    name); ``params[b] = [kn, ks, etan, etas, mu, kn_w, ks_w, etan_w, etas_w, p_s, dt, alpha,
-    skin]``, ``mu_w[b]`` the four wall friction coefficients; ``info[b]`` is ``run_steps``' ``info``
-    of specimen ``b``. Calls with disjoint ``order`` may run concurrently.
+    ``discs[b]``, ``walls[b]``, ``contacts[b]`` are specimen ``b``'s tuples; ``params[b]`` its row
+    of ``PARAM_ROW``, ``mu_w[b]`` its four wall friction coefficients. Calls with disjoint
+    ``order`` may run concurrently.
     """
     for q in range(order.shape[0]):
         b = order[q]
-        c = params[b]
-        _run_steps_parallel(pos[b], vel[b], omega[b], radius[b], inv_mass[b], inv_inertia[b], wall_pos[b],
-                            wall_vel[b], wall_axis, wall_side, pair_i[b], pair_j[b], pair_fs[b], pair_fn[b],
-                            pair_ft[b], n_pairs[b],
-                            wall_fs[b], wall_fn[b], wall_ft[b], pos_ref[b],
-                            c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], mu_w[b], c[9],
-                            c[10], c[11], c[12], n_steps[b], force_rebuild[b],
-                            force[b], torque[b], wall_load[b], wall_shear[b], wall_contacts[b], wall_load_mean[b],
-                            info[b], 1)
+        run_steps(discs[b], walls[b], contacts[b], params_of(params[b], mu_w[b]), n_steps[b], force_rebuild[b],
+                  info[b], 1)
 
 
 # A request smaller than this many particle-steps per thread runs faster on one thread: waking a
-# pooled thread and waiting for it costs 0.1-0.3 ms on the 2-core VM of docs/benchmarks.md, where
-# 8 x 150 discs x 20 steps (24 000 particle-steps) ran at 0.75x of one after another on 2 threads,
-# 2 x 800 x 20 (32 000) at 0.99x, 8 x 300 x 20 (48 000) at 1.08x and 4 x 800 x 20 at 1.15x.
+# pooled thread and waiting for it costs more than the steps it takes over (docs/benchmarks.md,
+# "Batched kernel": the vector env's 8 x 150 discs x 20 steps ran slower on 2 threads than one
+# after another, 4 x 800 x 20 faster).
 MIN_WORK_PER_THREAD = 25_000
 
 
@@ -116,8 +112,6 @@ class _Pool:
 _pool = _Pool()
 
 
-_sim_arrays = operator.attrgetter(*SIM_FIELDS)
-_contact_arrays = operator.attrgetter(*CONTACT_FIELDS)
 
 
 class _Lists:
@@ -135,14 +129,14 @@ class _Lists:
 
     @staticmethod
     def _arrays(sims) -> tuple:
-        return tuple(itertools.chain.from_iterable(_sim_arrays(s) + _contact_arrays(s.contacts) for s in sims))
+        return tuple(itertools.chain.from_iterable(discs_of(s) + walls_of(s) + contacts_of(s.contacts) for s in sims))
 
     def get(self, sims):
+        """``(discs, walls, contacts)``: typed lists of the simulations' tuples."""
         if not self.holds(sims):
-            arrays = self._arrays(sims)
-            k = len(SIM_FIELDS) + len(CONTACT_FIELDS)
-            self.lists = tuple(typed.List(arrays[f::k]) for f in range(k))
-            self.arrays = arrays
+            self.lists = (typed.List([discs_of(s) for s in sims]), typed.List([walls_of(s) for s in sims]),
+                          typed.List([contacts_of(s.contacts) for s in sims]))
+            self.arrays = self._arrays(sims)
         return self.lists
 
 
@@ -160,12 +154,8 @@ def batchable(sims) -> bool:
     if _cache.holds(sims):  # these very arrays were checked when the lists were built
         return True
     for s in sims:
-        for f in SIM_FIELDS:
-            if not getattr(s, f).flags.c_contiguous:
-                return False
-        for f in CONTACT_FIELDS:
-            if not getattr(s.contacts, f).flags.c_contiguous:
-                return False
+        if not all(a.flags.c_contiguous for a in discs_of(s) + walls_of(s) + contacts_of(s.contacts)):
+            return False
     return True
 
 
@@ -186,16 +176,16 @@ def step_batch(sims, steps) -> list:
             return errors
         group = [sims[k] for k in live]
         n_steps = remaining[live]
-        params = np.empty((len(group), 13))
+        params = np.empty((len(group), len(PARAM_ROW)))
         mu_w = np.empty((len(group), 4))
         for b, s in enumerate(group):
             *c, mu = s.material.contact_params()
             params[b, :9] = c
             params[b, 9:] = s.p_s, s.dt, s.local_damping, s.skin
             mu_w[b] = mu
-        rebuild = np.array([bool(s._needs_build) for s in group])
+        rebuild = np.array([bool(s.needs_build) for s in group])
         info = np.zeros((len(group), 4), dtype=np.int64)
-        args = (*_cache.get(group), WALL_AXIS, WALL_SIDE, params, mu_w, n_steps, rebuild)
+        args = (*_cache.get(group), params, mu_w, n_steps, rebuild)
         work = tuple(int(n) * s.n for n, s in zip(n_steps, group, strict=True))
         orders = groups_by_work(work, thread_count(sum(work), len(group)))
         pending = [_pool.get(len(orders) - 1).submit(run_steps_batch, *args, order, info) for order in orders[1:]]

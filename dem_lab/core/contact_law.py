@@ -9,19 +9,26 @@ Sign conventions (documented once, used by every kernel):
 * ``n`` is the unit normal from body i to body j, ``t = (-n_y, n_x)``.
 * overlap ``delta = r_i + r_j - |x_j - x_i|`` (> 0 in contact).
 * relative tangential velocity at the contact point
-  ``v_t = (v_j - v_i) . t - (omega_i r_i + omega_j r_j)`` (DESIGN.md section 3; the other sign
-  injects energy).
+  ``v_t = (v_j - v_i) . t - (omega_i r_i + omega_j r_j)`` (docs/physics.md; the other sign
+  injects energy, which ``tests/test_conservation.py`` catches).
 * the force on i is ``F_i = -(N - P_s) n + T t`` and ``F_j = -F_i``; the torque on i is
   ``r_i T`` and on j is ``r_j T`` (Eq. 5: ``P_s`` adds no moment).
 
 Adhesion acts only while the discs overlap (``delta > 0``); a contact that opens loses its
 capillary force and its tangential history. The paper leaves rupture open; this is our
 choice (no rupture distance), documented in docs/physics.md.
+
+:func:`pair_contact` is the contact of two discs, inlined into every kernel that evaluates a
+pair (:func:`pair_forces` here, the border pairs of ``parallel``), so a pair gives the same bits
+in every kernel. Its parameters come as one tuple ``law = (kn, ks, etan, etas, mu, p_s)``
+(slab values, ``Material.contact_params``, and ``P_s`` in N).
 """
 
 from __future__ import annotations
 
 import math
+
+import numpy as np
 
 from .jit import kernel
 
@@ -52,3 +59,58 @@ def tangential_force(spring_old, v_t, ks, etas, limit, dt):
         spring = math.copysign(limit, total)
         return spring, spring, True
     return total, spring, False
+
+
+@kernel(inline="always")
+def pair_contact(pos, vel, omega, radius, i, j, spring_old, law, dt):
+    """Contact of discs ``i`` and ``j`` (unsigned indices) from their state (seed Eq. 5, 7-8).
+
+    Returns ``(touching, fx, fy, T, spring, N)``: the force ``(fx, fy)`` on ``i`` (``-(fx, fy)``
+    on ``j``), the tangential force ``T`` (torque ``r T`` on each disc), the new tangential
+    history and the normal force without ``P_s``; all zero for an open pair. Every kernel
+    computes a pair through this one function, so a pair evaluated twice (by the two threads
+    owning its discs, ``parallel``) gives the same bits. Signs: module docstring.
+    """
+    kn, ks, etan, etas, mu, p_s = law
+    dx = pos[j, 0] - pos[i, 0]
+    dy = pos[j, 1] - pos[i, 1]
+    dist2 = dx * dx + dy * dy
+    reach = radius[i] + radius[j]
+    if dist2 >= reach * reach:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0
+    dist = math.sqrt(dist2)
+    nx = dx / dist
+    ny = dy / dist
+    dvx = vel[j, 0] - vel[i, 0]
+    dvy = vel[j, 1] - vel[i, 1]
+    v_n = dvx * nx + dvy * ny
+    v_t = -dvx * ny + dvy * nx - (omega[i] * radius[i] + omega[j] * radius[j])
+    n_force = normal_force(reach - dist, -v_n, kn, etan)
+    t_force, spring, _ = tangential_force(spring_old, v_t, ks, etas, mu * (n_force + p_s), dt)
+    net_n = n_force - p_s
+    return True, -net_n * nx - t_force * ny, -net_n * ny + t_force * nx, t_force, spring, n_force
+
+
+@kernel
+def pair_forces(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs, law, dt, force, torque):
+    """Accumulate the forces of the pairs ``0 .. n_pairs`` (seed Eq. 5, 7-8; :func:`pair_contact`).
+
+    Updates the tangential history ``pair_fs`` and stores the normal force ``N`` (``pair_fn``,
+    without ``P_s``) and the tangential force ``T`` (``pair_ft``) of every pair; open pairs get
+    zeros.
+    """
+    for k in range(n_pairs):
+        # unsigned: a signed index costs a negative-index fix-up at each of the ~20 array reads
+        i = np.uint64(pair_i[k])
+        j = np.uint64(pair_j[k])
+        touching, fx, fy, t_force, spring, n_force = pair_contact(pos, vel, omega, radius, i, j, pair_fs[k], law, dt)
+        pair_fs[k] = spring
+        pair_fn[k] = n_force
+        pair_ft[k] = t_force
+        if touching:
+            force[i, 0] += fx
+            force[i, 1] += fy
+            force[j, 0] -= fx
+            force[j, 1] -= fy
+            torque[i] += radius[i] * t_force
+            torque[j] += radius[j] * t_force

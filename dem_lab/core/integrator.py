@@ -12,10 +12,10 @@ re-evaluated. Per step ``n``:
 ``F_k <- F_k - alpha |F_k| sign(v_k)`` per degree of freedom (Yade ``NewtonIntegrator``);
 ``alpha = 0`` is the paper's model (contact dashpots only).
 
-The kernel :func:`run_steps` runs many steps inside one compiled call, rebuilding the Verlet
-list when a disc has moved more than ``skin / 2``. It never raises: it reports through
-``info = [steps_done, status, detail, rebuilds]`` with ``status`` one of the ``STATUS_*``
-codes so that Python can grow the contact table, or raise an error naming the step and disc.
+:func:`advance_disc` is that update for one disc, inlined into every kernel that moves discs;
+:func:`advance_range` adds the wall contacts of a range of discs to their pair forces and
+advances them (the serial step kernel calls it on all discs, the parallel one on each thread's
+range). The step loop itself is ``stepping.run_steps``.
 """
 
 from __future__ import annotations
@@ -24,240 +24,102 @@ import math
 
 import numpy as np
 
-from .contact_law import normal_force, tangential_force
 from .jit import kernel
-from .neighbours import build_pairs, match_pairs
-from .walls import wall_overlap
-
-STATUS_OK = 0
-STATUS_OVERFLOW = 1   # detail = number of pairs the Verlet list needs
-STATUS_NONFINITE = 2  # detail = index of the first disc with a non-finite state
-STATUS_ESCAPED = 3    # detail = index of the first disc whose centre left the walls
+from .walls import wall_contact
 
 
 @kernel(inline="always")
-def pair_contact(pos, vel, omega, radius, i, j, spring_old, kn, ks, etan, etas, mu, p_s, dt):
-    """Contact of discs ``i`` and ``j`` (unsigned indices) from their state (seed Eq. 5, 7-8).
-
-    Returns ``(touching, fx, fy, T, spring, N)``: the force ``(fx, fy)`` on ``i`` (``-(fx, fy)``
-    on ``j``), the tangential force ``T`` (torque ``r T`` on each disc), the new tangential
-    history and the normal force without ``P_s``; all zero for an open pair. Every kernel
-    computes a pair through this one function, so a pair evaluated twice (by the two threads
-    owning its discs, ``parallel``) gives the same bits. See ``contact_law`` for the signs.
-    """
-    dx = pos[j, 0] - pos[i, 0]
-    dy = pos[j, 1] - pos[i, 1]
-    dist2 = dx * dx + dy * dy
-    reach = radius[i] + radius[j]
-    if dist2 >= reach * reach:
-        return False, 0.0, 0.0, 0.0, 0.0, 0.0
-    dist = math.sqrt(dist2)
-    nx = dx / dist
-    ny = dy / dist
-    dvx = vel[j, 0] - vel[i, 0]
-    dvy = vel[j, 1] - vel[i, 1]
-    v_n = dvx * nx + dvy * ny
-    v_t = -dvx * ny + dvy * nx - (omega[i] * radius[i] + omega[j] * radius[j])
-    n_force = normal_force(reach - dist, -v_n, kn, etan)
-    t_force, spring, _ = tangential_force(spring_old, v_t, ks, etas, mu * (n_force + p_s), dt)
-    net_n = n_force - p_s
-    return True, -net_n * nx - t_force * ny, -net_n * ny + t_force * nx, t_force, spring, n_force
+def advance_disc(pos, vel, omega, inv_mass, inv_inertia, p, fx, fy, m, alpha, dt):
+    """One leap-frog step of disc ``p`` under force ``(fx, fy)`` and torque ``m``, each degree of
+    freedom with Cundall's damping ``F - alpha |F| sign(v)`` (module docstring); writes and
+    returns its new ``(x, y, vx, vy, omega)``."""
+    vx = vel[p, 0]
+    vy = vel[p, 1]
+    w = omega[p]
+    if alpha > 0.0 and vx != 0.0:
+        fx -= alpha * abs(fx) * math.copysign(1.0, vx)
+    if alpha > 0.0 and vy != 0.0:
+        fy -= alpha * abs(fy) * math.copysign(1.0, vy)
+    if alpha > 0.0 and w != 0.0:
+        m -= alpha * abs(m) * math.copysign(1.0, w)
+    vx += fx * inv_mass[p] * dt
+    vy += fy * inv_mass[p] * dt
+    w += m * inv_inertia[p] * dt
+    x = pos[p, 0] + vx * dt
+    y = pos[p, 1] + vy * dt
+    vel[p, 0] = vx
+    vel[p, 1] = vy
+    omega[p] = w
+    pos[p, 0] = x
+    pos[p, 1] = y
+    return x, y, vx, vy, w
 
 
 @kernel
-def pair_forces(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs,
-                kn, ks, etan, etas, mu, p_s, dt, force, torque):
-    """Accumulate particle-particle forces of the Verlet pairs (seed Eq. 5, 7-8; :func:`pair_contact`).
+def advance_range(discs, walls, contacts, wall_law, cand, touch, touch_list, dt, alpha, box, lo, hi):
+    """Add the wall contacts of discs ``lo .. hi`` to their pair forces and advance them.
 
-    Updates the tangential history ``pair_fs`` and stores the normal force ``N`` (``pair_fn``,
-    without ``P_s``) and the tangential force ``T`` (``pair_ft``) of every pair; open pairs get
-    zeros. See ``contact_law`` for the sign conventions.
+    Only the candidate walls ``cand[p]`` (bit ``w``) of each disc are tested
+    (``walls.wall_contact``, parameters ``wall_law``); bit ``w`` of ``touch[p]`` records a contact.
+    ``box = [x_lo, x_hi, y_lo, y_hi]`` bounds the centres inside the moved walls.
+
+    Returns the largest squared displacement since ``pos_ref``, the first disc with a non-finite
+    state, the first disc whose centre left the box (``n`` when none) and the number of discs
+    touching a wall, listed in order in ``touch_list[lo ..]``.
     """
-    for k in range(n_pairs):
-        # unsigned: a signed index costs a negative-index fix-up at each of the ~20 array reads
-        i = np.uint64(pair_i[k])
-        j = np.uint64(pair_j[k])
-        touching, fx, fy, t_force, spring, n_force = pair_contact(pos, vel, omega, radius, i, j, pair_fs[k],
-                                                                 kn, ks, etan, etas, mu, p_s, dt)
-        pair_fs[k] = spring
-        pair_fn[k] = n_force
-        pair_ft[k] = t_force
-        if touching:
-            force[i, 0] += fx
-            force[i, 1] += fy
-            force[j, 0] -= fx
-            force[j, 1] -= fy
-            torque[i] += radius[i] * t_force
-            torque[j] += radius[j] * t_force
-
-
-@kernel
-def wall_forces(pos, vel, omega, radius, wall_pos, wall_vel, wall_axis, wall_side,
-                wall_fs, wall_fn, wall_ft, kn, ks, etan, etas, mu, dt,
-                force, torque, wall_load, wall_shear, wall_contacts):
-    """Accumulate disc-wall forces; wall ``w`` behaves as a body of infinite mass.
-
-    ``mu`` is an array of the four walls' friction coefficients (lateral walls may differ from
-    the platens, see ``Material.phi_lateral_deg``).
-
-    ``wall_load[w]`` is the sum of normal forces the discs push on wall ``w`` (N, compression
-    positive), ``wall_shear[w]`` the sum of tangential forces, ``wall_contacts[w]`` the count.
-    """
+    pos, vel, omega, radius, inv_mass, inv_inertia, pos_ref, force, torque = discs
+    wall_pos, wall_vel, wall_axis, wall_side = walls[0], walls[1], walls[2], walls[3]
+    wall_fs, wall_fn, wall_ft = contacts[6], contacts[7], contacts[8]
+    x_lo, x_hi, y_lo, y_hi = box[0], box[1], box[2], box[3]
     n = pos.shape[0]
-    for i in range(n):
-        for w in range(4):
-            ax = wall_axis[w]
-            side = wall_side[w]
-            overlap = wall_overlap(pos[i, ax], radius[i], wall_pos[w], side)
-            if overlap <= 0.0:
-                wall_fs[i, w] = 0.0
-                wall_fn[i, w] = 0.0
-                wall_ft[i, w] = 0.0
-                continue
-            # unit normal from the disc towards the wall
-            nx = -side if ax == 0 else 0.0
-            ny = -side if ax == 1 else 0.0
-            dvx = (wall_vel[w] if ax == 0 else 0.0) - vel[i, 0]
-            dvy = (wall_vel[w] if ax == 1 else 0.0) - vel[i, 1]
-            v_n = dvx * nx + dvy * ny
-            v_t = -dvx * ny + dvy * nx - omega[i] * radius[i]
-            n_force = normal_force(overlap, -v_n, kn, etan)
-            t_force, spring, _ = tangential_force(wall_fs[i, w], v_t, ks, etas, mu[w] * n_force, dt)
-            wall_fs[i, w] = spring
-            wall_fn[i, w] = n_force
-            wall_ft[i, w] = t_force
-            force[i, 0] += -n_force * nx - t_force * ny
-            force[i, 1] += -n_force * ny + t_force * nx
-            torque[i] += radius[i] * t_force
-            wall_load[w] += n_force
-            wall_shear[w] += t_force
-            wall_contacts[w] += 1
-
-
-@kernel
-def _rebuild(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs, pos_ref, info):
-    """Rebuild the Verlet list in place, carrying each surviving pair's tangential history and
-    last forces; return the new count. The kernels' bookkeeping goes with it: ``pos_ref`` is
-    reset to ``pos`` and the rebuild counted in ``info[3]``; if the capacity is too small nothing
-    changes, ``info`` reports ``STATUS_OVERFLOW`` with the count needed, and ``-needed`` is
-    returned."""
-    n = pos.shape[0]
-    cap = pair_i.shape[0]
-    new_i = np.empty(cap, dtype=np.int64)
-    new_j = np.empty(cap, dtype=np.int64)
-    count = build_pairs(pos, radius, skin, pos[:, 0].min(), pos[:, 1].min(), pos[:, 0].max(),
-                        pos[:, 1].max(), new_i, new_j)
-    if count > cap:
-        info[1] = STATUS_OVERFLOW
-        info[2] = count
-        return -count
-    idx = match_pairs(pair_i, pair_j, n_pairs, new_i, new_j, count, n)
-    for values in (pair_fs, pair_fn, pair_ft):
-        carried = np.zeros(count)
-        for b in range(count):
-            if idx[b] >= 0:
-                carried[b] = values[idx[b]]
-        values[:count] = carried
-    pair_i[:count] = new_i[:count]
-    pair_j[:count] = new_j[:count]
-    pos_ref[:, :] = pos
-    info[3] += 1
-    return count
-
-
-@kernel
-def _stop(info, n_pairs_io, n_pairs, steps_done, status, detail):
-    """Record an early end of a step kernel: ``info = [steps_done, status, detail, ...]`` and the
-    pair count the list holds."""
-    info[0] = steps_done
-    info[1] = status
-    info[2] = detail
-    n_pairs_io[0] = n_pairs
-
-
-@kernel
-def run_steps(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel,
-              wall_axis, wall_side, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs_io,
-              wall_fs, wall_fn, wall_ft, pos_ref,
-              kn, ks, etan, etas, mu, kn_w, ks_w, etan_w, etas_w, mu_w, p_s,
-              dt, alpha, skin, n_steps, force_rebuild,
-              force, torque, wall_load, wall_shear, wall_contacts, wall_load_mean, info):
-    """Advance ``n_steps`` leap-frog steps (see module docstring); state arrays change in place.
-
-    Parameters are scalars in SI for the slab (``Material.contact_params``). After return,
-    ``force``/``torque`` hold the undamped contact forces of the last step, ``wall_load`` etc.
-    the last step's wall sums, ``wall_load_mean`` the wall loads averaged over the steps of this
-    call (the servo reads it: one step's load on a wall with few contacts is noisy), and
-    ``info = [steps_done, status, detail, rebuilds]``.
-    """
-    n = pos.shape[0]
-    n_pairs = n_pairs_io[0]
-    half_skin2 = 0.25 * skin * skin
-    need_rebuild = force_rebuild
-    info[0] = 0
-    info[1] = STATUS_OK
-    info[2] = 0
-    info[3] = 0
-    load_sum = np.zeros(4)
-    for step in range(n_steps):
-        if need_rebuild:
-            count = _rebuild(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs, pos_ref, info)
-            if count < 0:
-                n_pairs_io[0] = n_pairs
-                return
-            n_pairs = count
-            need_rebuild = False
-        force[:, :] = 0.0
-        torque[:] = 0.0
-        wall_load[:] = 0.0
-        wall_shear[:] = 0.0
-        wall_contacts[:] = 0
-        pair_forces(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs,
-                    kn, ks, etan, etas, mu, p_s, dt, force, torque)
-        wall_forces(pos, vel, omega, radius, wall_pos, wall_vel, wall_axis, wall_side,
-                    wall_fs, wall_fn, wall_ft, kn_w, ks_w, etan_w, etas_w, mu_w, dt,
-                    force, torque, wall_load, wall_shear, wall_contacts)
-        for w in range(4):
-            load_sum[w] += wall_load[w]
-            wall_load_mean[w] = load_sum[w] / (step + 1)
-        max_d2 = 0.0
-        for i in range(n):
-            for a in range(2):
-                f = force[i, a]
-                if alpha > 0.0 and vel[i, a] != 0.0:
-                    f -= alpha * abs(f) * math.copysign(1.0, vel[i, a])
-                vel[i, a] += f * inv_mass[i] * dt
-                pos[i, a] += vel[i, a] * dt
-            m = torque[i]
-            if alpha > 0.0 and omega[i] != 0.0:
-                m -= alpha * abs(m) * math.copysign(1.0, omega[i])
-            omega[i] += m * inv_inertia[i] * dt
-            if not (math.isfinite(pos[i, 0]) and math.isfinite(pos[i, 1])
-                    and math.isfinite(vel[i, 0]) and math.isfinite(vel[i, 1])
-                    and math.isfinite(omega[i])):
-                _stop(info, n_pairs_io, n_pairs, step + 1, STATUS_NONFINITE, i)
-                return
-            ddx = pos[i, 0] - pos_ref[i, 0]
-            ddy = pos[i, 1] - pos_ref[i, 1]
-            d2 = ddx * ddx + ddy * ddy
-            if d2 > max_d2:
-                max_d2 = d2
-        for w in range(4):
-            wall_pos[w] += wall_vel[w] * dt
-        for i in range(n):
+    d2_max = 0.0
+    bad = n
+    esc = n
+    n_touch = 0
+    for pp in range(lo, hi):
+        p = np.uint64(pp)  # unsigned: see contact_law.pair_forces
+        r = radius[p]
+        fx = force[p, 0]
+        fy = force[p, 1]
+        m = torque[p]
+        mask = cand[p]
+        if mask:
+            now = 0
             for w in range(4):
-                if wall_side[w] * (pos[i, wall_axis[w]] - wall_pos[w]) < 0.0:
-                    _stop(info, n_pairs_io, n_pairs, step + 1, STATUS_ESCAPED, i)
-                    return
-        if max_d2 > half_skin2:
-            need_rebuild = True
-        info[0] = step + 1
-    n_pairs_io[0] = n_pairs
-    if need_rebuild:
-        # leave a valid list behind so measurements after the call see every contact
-        count = _rebuild(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs, pos_ref, info)
-        if count >= 0:
-            n_pairs_io[0] = count
+                if not mask & (1 << w):
+                    continue
+                touching, wx, wy, t_force, spring, n_force = wall_contact(pos, vel, omega, r, p, w, wall_pos,
+                                                                          wall_vel, wall_axis, wall_side,
+                                                                          wall_fs[p, w], wall_law, dt)
+                wall_fs[p, w] = spring
+                wall_fn[p, w] = n_force
+                wall_ft[p, w] = t_force
+                if touching:
+                    fx += wx
+                    fy += wy
+                    m += r * t_force
+                    now |= 1 << w
+            touch[p] = now
+            if now:
+                touch_list[lo + n_touch] = pp
+                n_touch += 1
+            force[p, 0] = fx
+            force[p, 1] = fy
+            torque[p] = m
+        x, y, vx, vy, w_p = advance_disc(pos, vel, omega, inv_mass, inv_inertia, p, fx, fy, m, alpha, dt)
+        # one test for five values: a NaN or infinity in any makes the sum non-finite (so does a
+        # sum of finite values that overflows: that state has blown up too); the flags of
+        # core.jit keep the compiler from folding it
+        if bad == n and not math.isfinite(x + y + vx + vy + w_p):
+            bad = pp
+        ddx = x - pos_ref[p, 0]
+        ddy = y - pos_ref[p, 1]
+        d2 = ddx * ddx + ddy * ddy
+        if d2 > d2_max:
+            d2_max = d2
+        if esc == n and (x < x_lo or x > x_hi or y < y_lo or y > y_hi):
+            esc = pp
+    return d2_max, bad, esc, n_touch
 
 
 def single_contact_dt_limit(k: float, eta: float, m_eff: float) -> float:

@@ -1,8 +1,8 @@
 """Compilation options shared by every step kernel of the core.
 
 ``kernel`` is ``numba.njit`` with the options below, so all kernels that must agree bit for bit
-(the serial reference ``integrator.run_steps``, the parallel kernel on one thread, the batched
-kernel) are compiled alike:
+(the step kernel ``stepping.run_steps`` on any number of disc ranges, the batched kernel, the
+plain reference of the tests) are compiled alike:
 
 * ``cache=True``: compiled once, reused by later processes;
 * ``error_model="numpy"``: no Python-style zero-division checks (a zero distance is excluded by
@@ -16,9 +16,9 @@ kernel) are compiled alike:
 Numba's cache is keyed on the source file of each kernel, not on this module: after changing
 the options here, clear the cache (``__pycache__/*.nbi``, ``*.nbc``) or the old code is loaded.
 
-Measured on the paper specimen (docs/benchmarks.md, "Kernel"): these options add ~9 % to the
-step rate; results change at round-off level only (last-bit differences grow chaotically over
-many steps, as any change of summation order does).
+These options raise the step rate (docs/benchmarks.md, "Kernel"); results change at round-off
+level only (last-bit differences grow chaotically over many steps, as any change of summation
+order does).
 """
 
 from __future__ import annotations

@@ -94,7 +94,7 @@ def contact_network(pos, radius, pair_i, pair_j, pair_fn, pair_ft, n_pairs, wall
             side = wall_side[w]
             nx = -side if ax == 0 else 0.0
             ny = -side if ax == 1 else 0.0
-            overlap = radius[i] - side * (pos[i, ax] - wall_pos[w])
+            overlap = wall_overlap(pos[i, ax], radius[i], wall_pos[w], side)
             arm = radius[i] - 0.5 * overlap
             t = wall_ft[i, w]
             fx = -fn * nx - t * ny

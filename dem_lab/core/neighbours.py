@@ -3,9 +3,9 @@
 The Verlet list holds every pair ``i < j`` with ``|x_j - x_i| < r_i + r_j + skin``, sorted by
 ``(i, j)``. It stays valid until some disc has moved more than ``skin / 2`` since the build.
 Tangential spring history lives in the list and is carried across rebuilds by a merge on the
-sorted pair keys (:func:`transfer_history`). The list has a fixed capacity; a build that needs
-more reports the count it needs and leaves the old list untouched, so Python can grow the
-arrays and retry (as JAX MD's ``NeighborList`` does).
+sorted pair keys (:func:`match_pairs`, :func:`carry_history`, both in :func:`rebuild_verlet`).
+The list has a fixed capacity; a build that needs more reports the count it needs and leaves the
+old list untouched, so Python can grow the arrays and retry (as JAX MD's ``NeighborList`` does).
 """
 
 from __future__ import annotations
@@ -104,11 +104,37 @@ def match_pairs(old_i, old_j, n_old, new_i, new_j, n_new, n_particles):
 
 
 @kernel
-def transfer_history(old_i, old_j, old_fs, n_old, new_i, new_j, new_fs, n_new, n_particles):
-    """Copy the tangential spring force of pairs present in both sorted lists; zero the rest."""
-    idx = match_pairs(old_i, old_j, n_old, new_i, new_j, n_new, n_particles)
-    for b in range(n_new):
-        new_fs[b] = old_fs[idx[b]] if idx[b] >= 0 else 0.0
+def carry_history(values, idx, count):
+    """``values[b] = values[idx[b]]`` for the ``count`` new pairs (0 where ``idx[b] < 0``: a new pair)."""
+    carried = np.zeros(count)
+    for b in range(count):
+        if idx[b] >= 0:
+            carried[b] = values[idx[b]]
+    values[:count] = carried
+
+
+@kernel
+def rebuild_verlet(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs, pos_ref):
+    """Rebuild the Verlet list in place, carrying each surviving pair's tangential history and last
+    forces, and reset the displacement reference ``pos_ref`` to ``pos``; return the new count.
+
+    If the capacity is too small nothing changes and ``-needed`` is returned.
+    """
+    n = pos.shape[0]
+    cap = pair_i.shape[0]
+    new_i = np.empty(cap, dtype=np.int64)
+    new_j = np.empty(cap, dtype=np.int64)
+    count = build_pairs(pos, radius, skin, pos[:, 0].min(), pos[:, 1].min(), pos[:, 0].max(),
+                        pos[:, 1].max(), new_i, new_j)
+    if count > cap:
+        return -count
+    idx = match_pairs(pair_i, pair_j, n_pairs, new_i, new_j, count, n)
+    for values in (pair_fs, pair_fn, pair_ft):
+        carry_history(values, idx, count)
+    pair_i[:count] = new_i[:count]
+    pair_j[:count] = new_j[:count]
+    pos_ref[:, :] = pos
+    return count
 
 
 def spatial_order(pos, radius) -> np.ndarray:
@@ -116,9 +142,9 @@ def spatial_order(pos, radius) -> np.ndarray:
     within a row: ``pos[order]`` puts neighbours close in memory.
 
     The Verlet list is sorted by ``(i, j)``, so in this numbering consecutive pairs read nearby
-    memory and each thread's block of pairs touches mostly its own discs. On the paper specimen
-    a step is 6-8 % faster on one thread and 1.2x faster on two than in random numbering
-    (docs/benchmarks.md); ``Specimen.generate`` numbers its discs so.
+    memory and each thread's block of pairs touches mostly its own discs, which makes a step
+    faster on one thread and more so on two than in random numbering (docs/benchmarks.md);
+    ``Specimen.generate`` numbers its discs so.
     """
     pos = np.asarray(pos, dtype=np.float64)
     row = np.floor((pos[:, 1] - pos[:, 1].min()) / (2.0 * float(np.max(radius)))).astype(np.int64)

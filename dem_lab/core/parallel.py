@@ -1,63 +1,113 @@
-"""Multi-threaded leap-frog kernel (``prange``): one parallel pass per step, no shared writes.
+"""Multi-threaded steps (``prange``): disc ranges, one parallel pass per step, no shared writes.
 
-:func:`run_steps_parallel` has the signature of the serial reference
-:func:`~dem_lab.core.integrator.run_steps` and the same physics (seed section 3.1, Eq. 5, 7-8;
-see ``integrator`` and ``contact_law``). On ``T`` threads the discs are cut into ``T`` ranges of
-consecutive indices (:func:`partition`, at every Verlet rebuild; with the spatial numbering of
-the specimens a range is a band of the specimen) and thread ``t`` owns range ``t``: it alone
-writes the force, torque, wall contacts and new state of its discs, and the history of the
-pairs whose first disc ``i`` it owns. Each step is one parallel pass; thread ``t``
+The step kernel ``stepping.run_steps`` cut into ``T`` ranges (``n_ranges``) runs each step as one
+parallel pass (:func:`step_ranges`) with the same physics as on one range (seed section 3.1,
+Eq. 5, 7-8). The discs are cut into ``T`` ranges of consecutive indices (:func:`partition`, at
+every Verlet rebuild; with the spatial numbering of the specimens a range is a band of the
+specimen) and thread ``t`` owns range ``t``: it alone writes the force, torque, wall contacts and
+new state of its discs, and the history of the pairs whose first disc ``i`` it owns. Thread ``t``
 
 1. zeroes the force and torque of its discs;
 2. evaluates its *incoming* pairs (first disc in an earlier range, second disc its own) and adds
    their reaction to its discs only: a pair across two ranges is evaluated by both owners
-   (through the one :func:`~dem_lab.core.integrator.pair_contact`, so with the same bits), which
-   costs the few pairs along the range borders instead of a second pass over the discs;
+   (through the one ``contact_law.pair_contact``, so with the same bits), which costs the few
+   pairs along the range borders instead of a second pass over the discs;
 3. evaluates its own pairs (the ``(i, j)``-sorted list's pairs with ``i`` in its range), storing
    their history, normal and tangential force, and adds each to ``i`` and, when it owns it, ``j``;
-4. adds the wall contacts of its discs (history owned by the disc) and integrates them.
+4. adds the wall contacts of its discs and advances them (``integrator.advance_range``).
 
 A thread reads the discs and pair histories of other ranges only for the pairs across a
-border, and then from a snapshot of them (``old_*``: the ~100 discs of those pairs and their
-histories, copied before each pass): what a thread reads is never written in the same pass.
-The wall sums (``wall_load`` ...) are added serially in disc order after the pass.
+border, and then from a snapshot of them (``old``: the discs of those pairs and their
+histories, copied before each pass by :func:`snapshot`): what a thread reads is never written in
+the same pass. The wall sums are added serially in disc order after the pass.
 
-Results: every disc's forces are summed in the serial kernel's order (its incoming pairs come
-before its own pairs in the sorted list), so results on any thread count are bit-identical to
-the serial kernel and to ``run_steps``; and to each other run to run. The Verlet rebuild is the
-serial one (``integrator._rebuild``).
+Results: every disc's forces are summed in the one-range order (its incoming pairs come before
+its own pairs in the sorted list), so results on any number of ranges and threads are
+bit-identical to one range, and to each other run to run.
 
-Disc-wall contacts are evaluated only for candidates: discs whose centre at the last Verlet
-build (``pos_ref``) lay within ``2 skin`` of the wall, refreshed at every rebuild and whenever a
-wall has moved more than ``skin / 2`` since; as discs move at most ``skin / 2`` between builds,
-no other disc can touch a wall, so this equals evaluating every disc-wall pair.
-
-:func:`run_steps_serial` is the same kernel on one range (its pair and disc loops called directly,
-no snapshot), in place and with no thread pool: the
-kernel of ``Simulation(threads=None)`` and of the batched kernel. It does the serial
-reference's work in the reference's order, minus the wall tests of discs far from every wall,
-with the escape test folded into the update loop: bit-identical to ``run_steps`` and faster.
-
+Threads and threading layers
+----------------------------
 Thread counts are set with :func:`threads`, a context manager over ``numba.set_num_threads``.
-The kernel synchronises its threads once per step, so it needs free cores: with other busy
+The pass synchronises its threads once per step, so it needs free cores: with other busy
 processes on the machine (and Linux's per-session CPU shares, ``sched_autogroup``) the extra
 threads get no extra CPU and every step waits for a descheduled thread; it then runs far
 slower than on one thread (docs/benchmarks.md). Use it on otherwise idle cores.
+
+It also needs a threading layer that starts a pass quickly. Numba picks TBB whenever ``libtbb``
+is installed, and on TBB (and on Numba's own ``workqueue``) this kernel runs no faster on two
+threads than on one, where OpenMP scales (docs/benchmarks.md, "Threading layer"). So importing
+``dem_lab.core`` puts ``omp`` first in Numba's layer priority unless the user chose a layer
+(``NUMBA_THREADING_LAYER`` or ``NUMBA_THREADING_LAYER_PRIORITY``), and :func:`parallel_layer`
+tells whether the layer Numba loaded is one the kernel scales on (``SCALING_LAYERS``); when it
+is not, ``Simulation(threads=n)`` steps on the calling thread and says so once (a
+``RuntimeWarning``). The batched kernel (``core.batch``) runs on its own OS threads and does not
+depend on the layer.
 """
 
 from __future__ import annotations
 
 import contextlib
-import math
+import os
+import warnings
 
 import numba
 import numpy as np
 from numba import prange
 
-from .contact_law import normal_force, tangential_force
-from .integrator import STATUS_ESCAPED, STATUS_NONFINITE, STATUS_OK, _rebuild, _stop, pair_contact, pair_forces
+from .contact_law import pair_contact, pair_forces
+from .integrator import advance_range
 from .jit import kernel
-from .walls import wall_overlap
+
+#: layers on which the parallel step kernel measured faster on two threads than on one
+SCALING_LAYERS = ("omp",)
+#: the order in which Numba tries layers unless the user set one
+LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
+
+
+def _prefer_omp() -> None:
+    if "NUMBA_THREADING_LAYER" in os.environ or "NUMBA_THREADING_LAYER_PRIORITY" in os.environ:
+        return
+    if str(numba.config.THREADING_LAYER).lower() == "default":
+        numba.config.THREADING_LAYER_PRIORITY = list(LAYER_PRIORITY)
+
+
+_prefer_omp()
+
+
+@kernel(parallel=True)
+def _start_layer(n):
+    total = 0
+    for k in prange(n):
+        total += k
+    return total
+
+
+def threading_layer() -> str:
+    """The threading layer Numba has loaded in this process (``omp``, ``tbb`` or ``workqueue``),
+    loading it by a tiny parallel loop when nothing has run in parallel yet."""
+    try:
+        return numba.threading_layer()
+    except ValueError:  # no parallel function has run: start the layer
+        _start_layer(2)
+        return numba.threading_layer()
+
+
+_warned = []
+
+
+def parallel_layer() -> bool:
+    """True when the loaded threading layer is one the parallel step kernel scales on
+    (``SCALING_LAYERS``); otherwise warn once per process and return False."""
+    layer = threading_layer()
+    if layer in SCALING_LAYERS:
+        return True
+    if not _warned:
+        _warned.append(layer)
+        warnings.warn(f"Numba threading layer {layer!r}: dem-lab's parallel step kernel runs no faster on it than "
+                      "on one thread, so Simulation(threads=n) steps on the calling thread (results are the same); "
+                      "for threads, let Numba use OpenMP (NUMBA_THREADING_LAYER=omp, needs libgomp) - "
+                      "docs/benchmarks.md, 'Threading layer'", RuntimeWarning, stacklevel=3)
+    return False
 
 
 @contextlib.contextmanager
@@ -148,157 +198,64 @@ def partition(pair_i, pair_j, n_pairs, n_discs, disc_lo, pair_lo, pair_cut, inc_
 
 
 @kernel
-def wall_candidates(pos_ref, radius, wall_pos, wall_axis, wall_side, reach, touch, cand):
-    """Bit ``w`` of ``cand[p]``: disc ``p`` at ``pos_ref`` is within ``reach`` (m) of wall ``w``, or it
-    touched the wall at the last step (bit ``w`` of ``touch[p]``)."""
-    cand[:] = touch
-    for w in range(4):
-        ax = wall_axis[w]
-        side = wall_side[w]
-        at = wall_pos[w]
-        bit = 1 << w
-        for p in range(pos_ref.shape[0]):
-            if -wall_overlap(pos_ref[p, ax], radius[p], at, side) < reach:
-                cand[p] |= bit
+def new_plan(n_discs, capacity, n_ranges):
+    """Empty arrays of a cut into ``n_ranges`` ranges (:func:`partition`):
+    ``(disc_lo, pair_lo, pair_cut, inc_start, inc_idx, halo)``."""
+    many = n_ranges > 1
+    return (np.zeros(n_ranges + 1, dtype=np.int64), np.zeros(n_ranges + 1, dtype=np.int64),
+            np.zeros(n_ranges, dtype=np.int64), np.zeros(n_ranges + 1, dtype=np.int64),
+            np.empty(capacity if many else 0, dtype=np.int64), np.empty(n_discs if many else 0, dtype=np.int64))
 
 
 @kernel
-def disc_range(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel,
-               wall_axis, wall_side, cand, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn, ks, etan, etas,
-               mu, dt, alpha, x_lo, x_hi, y_lo, y_hi, force, torque, lo, hi):
-    """Add the wall contacts of discs ``lo .. hi`` to their pair forces ``force``/``torque`` and
-    integrate them.
-
-    Wall contacts of the candidate walls ``cand[p]`` as :func:`~dem_lab.core.integrator.wall_forces`
-    (seed section 3.1: platen spring-dashpot with Coulomb slip, ``mu`` per wall, no ``P_s``; bit
-    ``w`` of ``touch[p]`` records overlap > 0). The leap-frog update ``v += dt F / m``,
-    ``x += dt v`` (and ``omega`` with the torque), with Cundall damping ``alpha``, is the serial one.
-
-    Returns the largest squared displacement since ``pos_ref``, the first disc with a non-finite
-    state, the first disc whose centre left the box ``x_lo <= x <= x_hi, y_lo <= y <= y_hi`` of
-    the moved walls (``n`` when none) and the number of discs touching a wall, listed in order
-    in ``touch_list[lo ..]``.
-    """
-    n = pos.shape[0]
-    d2_max = 0.0
-    bad = n
-    esc = n
-    n_touch = 0
-    for pp in range(lo, hi):
-        p = np.uint64(pp)  # unsigned: see range_pair_forces
-        r = radius[p]
-        fx = force[p, 0]
-        fy = force[p, 1]
-        m = torque[p]
-        mask = cand[p]
-        if mask:
-            now = 0
-            for w in range(4):
-                if not mask & (1 << w):
-                    continue
-                ax = wall_axis[w]
-                side = wall_side[w]
-                overlap = wall_overlap(pos[p, ax], r, wall_pos[w], side)
-                if overlap <= 0.0:
-                    wall_fs[p, w] = 0.0
-                    wall_fn[p, w] = 0.0
-                    wall_ft[p, w] = 0.0
-                    continue
-                nx = -side if ax == 0 else 0.0
-                ny = -side if ax == 1 else 0.0
-                dvx = (wall_vel[w] if ax == 0 else 0.0) - vel[p, 0]
-                dvy = (wall_vel[w] if ax == 1 else 0.0) - vel[p, 1]
-                v_n = dvx * nx + dvy * ny
-                v_t = -dvx * ny + dvy * nx - omega[p] * r
-                n_force = normal_force(overlap, -v_n, kn, etan)
-                t_force, spring, _ = tangential_force(wall_fs[p, w], v_t, ks, etas, mu[w] * n_force, dt)
-                wall_fs[p, w] = spring
-                wall_fn[p, w] = n_force
-                wall_ft[p, w] = t_force
-                fx += -n_force * nx - t_force * ny
-                fy += -n_force * ny + t_force * nx
-                m += r * t_force
-                now |= 1 << w
-            touch[p] = now
-            if now:
-                touch_list[lo + n_touch] = pp
-                n_touch += 1
-            force[p, 0] = fx
-            force[p, 1] = fy
-            torque[p] = m
-        vx = vel[p, 0]
-        vy = vel[p, 1]
-        w_p = omega[p]
-        if alpha > 0.0 and vx != 0.0:
-            fx -= alpha * abs(fx) * math.copysign(1.0, vx)
-        if alpha > 0.0 and vy != 0.0:
-            fy -= alpha * abs(fy) * math.copysign(1.0, vy)
-        if alpha > 0.0 and w_p != 0.0:
-            m -= alpha * abs(m) * math.copysign(1.0, w_p)
-        vx += fx * inv_mass[p] * dt
-        vy += fy * inv_mass[p] * dt
-        w_p += m * inv_inertia[p] * dt
-        x = pos[p, 0] + vx * dt
-        y = pos[p, 1] + vy * dt
-        vel[p, 0] = vx
-        vel[p, 1] = vy
-        omega[p] = w_p
-        pos[p, 0] = x
-        pos[p, 1] = y
-        # one test for five values: a NaN or infinity in any makes the sum non-finite (so does a
-        # sum of finite values that overflows: that state has blown up too); the flags of
-        # core.jit keep the compiler from folding it
-        if bad == n and not math.isfinite(x + y + vx + vy + w_p):
-            bad = pp
-        ddx = x - pos_ref[p, 0]
-        ddy = y - pos_ref[p, 1]
-        d2 = ddx * ddx + ddy * ddy
-        if d2 > d2_max:
-            d2_max = d2
-        if esc == n and (x < x_lo or x > x_hi or y < y_lo or y > y_hi):
-            esc = pp
-    return d2_max, bad, esc, n_touch
+def cut(plan, pair_i, pair_j, n_pairs, n_discs):
+    """:func:`partition` into ``plan`` (from :func:`new_plan`); returns the number of halo discs."""
+    disc_lo, pair_lo, pair_cut, inc_start, inc_idx, halo = plan
+    return partition(pair_i, pair_j, n_pairs, n_discs, disc_lo, pair_lo, pair_cut, inc_start, inc_idx, halo)
 
 
 @kernel
-def range_pair_forces(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, radius, pair_i, pair_j,
-                      pair_fn, pair_ft, lo, cut, hi, top, inc_idx, inc_lo, inc_hi, kn, ks, etan, etas, mu, p_s, dt,
-                      force, torque):
-    """Pair forces (seed Eq. 5, 7-8) on the discs of a range ending at disc ``top``: the reactions
-    of its incoming pairs ``inc_idx[inc_lo .. inc_hi]`` on their second disc, then its own pairs
-    ``lo .. hi`` on both discs (the second only below ``top``), updating their history
-    ``pair_fs`` and storing their ``N``, ``T`` in ``pair_fn``, ``pair_ft``. Pairs across ranges
-    are evaluated from the snapshot ``old_*`` (module docstring); the pairs ``lo .. cut`` all lie
-    inside the range and go through the serial ``pair_forces``."""
-    # unsigned indices throughout (see integrator.pair_forces): a loop that does not start at a
+def range_pair_forces(discs, contacts, old, plan, t, law, dt):
+    """Pair forces (seed Eq. 5, 7-8) on the discs of range ``t`` (module docstring): the reactions
+    of its incoming pairs on their second disc, then its own pairs on both discs (the second only
+    when it lies in the range), updating their history and storing their ``N``, ``T``. Pairs
+    across ranges are evaluated from the snapshot ``old = (pos, vel, omega, pair_fs)``; the
+    range's first pairs up to ``pair_cut[t]`` all lie inside it and go through the one-range
+    ``contact_law.pair_forces``."""
+    pos, vel, omega, radius = discs[0], discs[1], discs[2], discs[3]
+    force, torque = discs[7], discs[8]
+    pair_i, pair_j, pair_fs, pair_fn, pair_ft = contacts[0], contacts[1], contacts[2], contacts[3], contacts[4]
+    old_pos, old_vel, old_omega, old_fs = old
+    disc_lo, pair_lo, pair_cut, inc_start, inc_idx = plan[0], plan[1], plan[2], plan[3], plan[4]
+    lo, cut_at, hi, top = pair_lo[t], pair_cut[t], pair_lo[t + 1], disc_lo[t + 1]
+    # unsigned indices throughout (see contact_law.pair_forces): a loop that does not start at a
     # literal 0 leaves its signed index unproven non-negative
-    for q in range(inc_lo, inc_hi):
+    for q in range(inc_start[t], inc_start[t + 1]):
         k = np.uint64(inc_idx[np.uint64(q)])
         i = np.uint64(pair_i[k])
         j = np.uint64(pair_j[k])
-        touching, fx, fy, t_force, _, _ = pair_contact(old_pos, old_vel, old_omega, radius, i, j, old_fs[k],
-                                                       kn, ks, etan, etas, mu, p_s, dt)
+        touching, fx, fy, t_force, _, _ = pair_contact(old_pos, old_vel, old_omega, radius, i, j, old_fs[k], law, dt)
         if touching:
             force[j, 0] -= fx
             force[j, 1] -= fy
             torque[j] += radius[j] * t_force
-    pair_forces(pos, vel, omega, radius, pair_i[lo:cut], pair_j[lo:cut], pair_fs[lo:cut], pair_fn[lo:cut],
-                pair_ft[lo:cut], cut - lo, kn, ks, etan, etas, mu, p_s, dt, force, torque)
+    pair_forces(pos, vel, omega, radius, pair_i[lo:cut_at], pair_j[lo:cut_at], pair_fs[lo:cut_at],
+                pair_fn[lo:cut_at], pair_ft[lo:cut_at], cut_at - lo, law, dt, force, torque)
     utop = np.uint64(top)
     # the range's last pairs, some reaching beyond it: pair_forces' loop body plus the choice of
-    # arrays, kept apart from pair_forces so that the serial loop carries no such branch (5-8 %)
-    for kk in range(cut, hi):
+    # arrays, kept apart from pair_forces so that the one-range loop carries no such branch
+    for kk in range(cut_at, hi):
         k = np.uint64(kk)
         i = np.uint64(pair_i[k])
         j = np.uint64(pair_j[k])
         inside = j < utop
-        # one inlined call on the chosen arrays (two calls, one per branch, ran 4x slower)
+        # one inlined call on the chosen arrays (two calls, one per branch, were several times slower)
         at_pos = pos if inside else old_pos
         at_vel = vel if inside else old_vel
         at_omega = omega if inside else old_omega
         spring_old = pair_fs[k] if inside else old_fs[k]
         touching, fx, fy, t_force, spring, n_force = pair_contact(at_pos, at_vel, at_omega, radius, i, j, spring_old,
-                                                                 kn, ks, etan, etas, mu, p_s, dt)
+                                                                 law, dt)
         pair_fs[k] = spring
         pair_fn[k] = n_force
         pair_ft[k] = t_force
@@ -313,9 +270,22 @@ def range_pair_forces(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old
 
 
 @kernel
-def snapshot(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, halo, n_halo, cross, n_cross):
-    """Copy the state of the discs ``halo[:n_halo]`` and the history of the pairs ``cross[:n_cross]``
-    (those across ranges) into ``old_*``, which the threads read while they update the live arrays."""
+def new_snapshot(discs, contacts, n_ranges):
+    """The arrays of a snapshot ``(pos, vel, omega, pair_fs)``: copies for several ranges (only their
+    halo entries are used), the live arrays themselves for one range (nothing is read across)."""
+    pos, vel, omega, pair_fs = discs[0], discs[1], discs[2], contacts[2]
+    if n_ranges > 1:
+        return np.empty_like(pos), np.empty_like(vel), np.empty_like(omega), np.empty_like(pair_fs)
+    return pos, vel, omega, pair_fs
+
+
+@kernel
+def snapshot(discs, contacts, old, plan, n_halo):
+    """Copy the state of the halo discs and the history of the pairs across ranges into ``old``,
+    which the threads read while they update the live arrays."""
+    pos, vel, omega, pair_fs = discs[0], discs[1], discs[2], contacts[2]
+    old_pos, old_vel, old_omega, old_fs = old
+    inc_start, cross, halo = plan[3], plan[4], plan[5]
     for q in range(n_halo):
         p = halo[q]
         old_pos[p, 0] = pos[p, 0]
@@ -323,199 +293,32 @@ def snapshot(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, halo
         old_vel[p, 0] = vel[p, 0]
         old_vel[p, 1] = vel[p, 1]
         old_omega[p] = omega[p]
-    for q in range(n_cross):
+    for q in range(inc_start[inc_start.shape[0] - 1]):
         old_fs[cross[q]] = pair_fs[cross[q]]
 
 
 @kernel
-def step_range(t, pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, radius, inv_mass, inv_inertia,
-               wall_pos, wall_vel, wall_axis, wall_side, cand, pair_i, pair_j, pair_fn, pair_ft, disc_lo, pair_lo,
-               pair_cut, inc_start, inc_idx, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn, ks, etan, etas,
-               mu, p_s, kn_w, ks_w, etan_w, etas_w, mu_w, dt, alpha, x_lo, x_hi, y_lo, y_hi, force, torque,
-               blk_d2, blk_bad, blk_esc, blk_touch):
-    """One step of disc range ``t`` (module docstring): zero its forces, add its pair forces
-    (:func:`range_pair_forces`), then its wall contacts and integrate it (:func:`disc_range`,
-    results into ``blk_*[t]``). The serial kernel does the same on its one range, without the
-    range bookkeeping (``_run_steps_parallel``)."""
-    a = disc_lo[t]
-    b = disc_lo[t + 1]
+def step_range(t, discs, walls, contacts, old, plan, near, params, box, blk):
+    """One step of disc range ``t``: zero its forces, add its pair forces (:func:`range_pair_forces`),
+    then its wall contacts, and advance it (``integrator.advance_range``, results into ``blk[.][t]``)."""
+    force, torque = discs[7], discs[8]
+    cand, touch, touch_list = near
+    pair_law, wall_law, dt, alpha = params[0], params[1], params[2], params[3]
+    a = plan[0][t]
+    b = plan[0][t + 1]
     force[a:b, :] = 0.0
     torque[a:b] = 0.0
-    range_pair_forces(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, radius, pair_i, pair_j,
-                      pair_fn, pair_ft, pair_lo[t], pair_cut[t], pair_lo[t + 1], b, inc_idx, inc_start[t],
-                      inc_start[t + 1], kn, ks, etan, etas, mu, p_s, dt, force, torque)
-    blk_d2[t], blk_bad[t], blk_esc[t], blk_touch[t] = disc_range(
-        pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel, wall_axis, wall_side, cand,
-        wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn_w, ks_w, etan_w, etas_w, mu_w, dt, alpha,
-        x_lo, x_hi, y_lo, y_hi, force, torque, a, b)
+    range_pair_forces(discs, contacts, old, plan, t, pair_law, dt)
+    blk[0][t], blk[1][t], blk[2][t], blk[3][t] = advance_range(discs, walls, contacts, wall_law, cand, touch,
+                                                               touch_list, dt, alpha, box, a, b)
 
 
 @kernel(parallel=True)
-def step_ranges(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, radius, inv_mass, inv_inertia,
-                wall_pos, wall_vel, wall_axis, wall_side, cand, pair_i, pair_j, pair_fn, pair_ft, disc_lo, pair_lo,
-                pair_cut, inc_start, inc_idx, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn, ks, etan, etas,
-                mu, p_s, kn_w, ks_w, etan_w, etas_w, mu_w, dt, alpha, x_lo, x_hi, y_lo, y_hi, force, torque,
-                blk_d2, blk_bad, blk_esc, blk_touch):
+def step_ranges(discs, walls, contacts, old, plan, near, params, box, blk):
     """:func:`step_range` of every disc range in parallel, range ``t`` on its own thread."""
-    for t in prange(disc_lo.shape[0] - 1):
-        step_range(t, pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, radius, inv_mass, inv_inertia,
-                   wall_pos, wall_vel, wall_axis, wall_side, cand, pair_i, pair_j, pair_fn, pair_ft, disc_lo, pair_lo,
-                   pair_cut, inc_start, inc_idx, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn, ks, etan,
-                   etas, mu, p_s, kn_w, ks_w, etan_w, etas_w, mu_w, dt, alpha, x_lo, x_hi, y_lo, y_hi, force, torque,
-                   blk_d2, blk_bad, blk_esc, blk_touch)
-
-
-@kernel
-def wall_sums(wall_fn, wall_ft, touch, touch_list, disc_lo, blk_touch, wall_load, wall_shear, wall_contacts):
-    """``wall_load[w]``, ``wall_shear[w]``, ``wall_contacts[w]`` over the touching disc-wall pairs
-    listed by :func:`disc_range` for each range, in disc order (the serial kernel's summation order)."""
-    wall_load[:] = 0.0
-    wall_shear[:] = 0.0
-    wall_contacts[:] = 0
-    for t in range(blk_touch.shape[0]):
-        for q in range(disc_lo[t], disc_lo[t] + blk_touch[t]):
-            p = touch_list[q]
-            for w in range(4):
-                if touch[p] & (1 << w):
-                    wall_load[w] += wall_fn[p, w]
-                    wall_shear[w] += wall_ft[p, w]
-                    wall_contacts[w] += 1
-
-
-def run_steps_serial(*args):
-    """Advance ``n_steps`` leap-frog steps on the calling thread (module docstring); arguments,
-    outputs and ``info`` as :func:`~dem_lab.core.integrator.run_steps`, results bit-identical."""
-    _run_steps_parallel(*args, 1)
-
-
-def run_steps_parallel(*args):
-    """Advance ``n_steps`` leap-frog steps on the current Numba threads (module docstring).
-
-    Arguments, outputs and ``info = [steps_done, status, detail, rebuilds]`` as
-    :func:`~dem_lab.core.integrator.run_steps`, results bit-identical to it. On a non-finite
-    state the other discs of that step are still advanced (the serial kernel stops at the failing
-    disc); the reported step and disc are the same.
-    """
-    _run_steps_parallel(*args, numba.get_num_threads())
-
-
-@kernel
-def _run_steps_parallel(pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel,
-                        wall_axis, wall_side, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs_io,
-                        wall_fs, wall_fn, wall_ft, pos_ref,
-                        kn, ks, etan, etas, mu, kn_w, ks_w, etan_w, etas_w, mu_w, p_s,
-                        dt, alpha, skin, n_steps, force_rebuild,
-                        force, torque, wall_load, wall_shear, wall_contacts, wall_load_mean, info, n_blocks):
-    """:func:`run_steps_parallel` with the discs cut into ``n_blocks`` ranges (one per thread)."""
-    n = pos.shape[0]
-    n_pairs = n_pairs_io[0]
-    half_skin2 = 0.25 * skin * skin
-    touch = np.empty(n, dtype=np.int64)  # discs with a disc-wall history, so that it is cleared
-    for p in range(n):
-        bits = 0
-        for w in range(4):  # no branch: 21 us instead of 31-37 us per call on the paper specimen
-            held = (wall_fs[p, w] != 0.0) | (wall_fn[p, w] != 0.0) | (wall_ft[p, w] != 0.0)
-            bits |= np.int64(held) << w
-        touch[p] = bits
-    cand = np.zeros(n, dtype=np.int64)
-    wall_ref = wall_pos.copy()
-    touch_list = np.zeros(n, dtype=np.int64)
-    blk_d2 = np.zeros(n_blocks)
-    blk_bad = np.zeros(n_blocks, dtype=np.int64)
-    blk_esc = np.zeros(n_blocks, dtype=np.int64)
-    blk_touch = np.zeros(n_blocks, dtype=np.int64)
-    disc_lo = np.zeros(n_blocks + 1, dtype=np.int64)
-    pair_lo = np.zeros(n_blocks + 1, dtype=np.int64)
-    pair_cut = np.zeros(n_blocks, dtype=np.int64)
-    inc_start = np.zeros(n_blocks + 1, dtype=np.int64)
-    inc_idx = np.empty(pair_i.shape[0] if n_blocks > 1 else 0, dtype=np.int64)
-    halo = np.empty(n if n_blocks > 1 else 0, dtype=np.int64)
-    n_halo = partition(pair_i, pair_j, n_pairs, n, disc_lo, pair_lo, pair_cut, inc_start, inc_idx, halo)
-    if n_blocks > 1:  # the snapshot of the state across ranges (only its halo entries are used)
-        old_pos, old_vel, old_omega, old_fs = np.empty_like(pos), np.empty_like(vel), np.empty_like(omega), \
-            np.empty_like(pair_fs)
-    else:  # nothing is read across ranges
-        old_pos, old_vel, old_omega, old_fs = pos, vel, omega, pair_fs
-    wall_new = np.empty(4)
-    box = np.empty(4)  # [x_lo, x_hi, y_lo, y_hi] of the moved walls
-    load_sum = np.zeros(4)
-    need_rebuild = force_rebuild
-    need_cand = True
-    info[0] = 0
-    info[1] = STATUS_OK
-    info[2] = 0
-    info[3] = 0
-    for step in range(n_steps):
-        if need_rebuild:
-            count = _rebuild(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs, pos_ref, info)
-            if count < 0:
-                n_pairs_io[0] = n_pairs
-                return
-            n_pairs = count
-            need_rebuild = False
-            need_cand = True
-            n_halo = partition(pair_i, pair_j, n_pairs, n, disc_lo, pair_lo, pair_cut, inc_start, inc_idx, halo)
-        if need_cand:
-            wall_candidates(pos_ref, radius, wall_pos, wall_axis, wall_side, 2.0 * skin, touch, cand)
-            wall_ref[:] = wall_pos
-            need_cand = False
-        box[0] = -np.inf
-        box[1] = np.inf
-        box[2] = -np.inf
-        box[3] = np.inf
-        for w in range(4):
-            wall_new[w] = wall_pos[w] + wall_vel[w] * dt
-            b = 2 * wall_axis[w]
-            if wall_side[w] > 0.0:
-                box[b] = max(box[b], wall_new[w])
-            else:
-                box[b + 1] = min(box[b + 1], wall_new[w])
-        if n_blocks == 1:
-            # step_range(0, ...) without the range bookkeeping (slices, empty border loops): that
-            # costs a fixed ~0.6 us a step, 12 % of a step of the envs' 150-disc specimens
-            force[:, :] = 0.0
-            torque[:] = 0.0
-            pair_forces(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs,
-                        kn, ks, etan, etas, mu, p_s, dt, force, torque)
-            blk_d2[0], blk_bad[0], blk_esc[0], blk_touch[0] = disc_range(
-                pos, vel, omega, radius, inv_mass, inv_inertia, wall_pos, wall_vel, wall_axis, wall_side, cand,
-                wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref, kn_w, ks_w, etan_w, etas_w, mu_w, dt, alpha,
-                box[0], box[1], box[2], box[3], force, torque, 0, n)
-        else:
-            snapshot(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, halo, n_halo, inc_idx,
-                     inc_start[n_blocks])
-            step_ranges(pos, vel, omega, pair_fs, old_pos, old_vel, old_omega, old_fs, radius, inv_mass, inv_inertia,
-                        wall_pos, wall_vel, wall_axis, wall_side, cand, pair_i, pair_j, pair_fn, pair_ft, disc_lo,
-                        pair_lo, pair_cut, inc_start, inc_idx, wall_fs, wall_fn, wall_ft, touch, touch_list, pos_ref,
-                        kn, ks, etan, etas, mu, p_s, kn_w, ks_w, etan_w, etas_w, mu_w, dt, alpha,
-                        box[0], box[1], box[2], box[3], force, torque, blk_d2, blk_bad, blk_esc, blk_touch)
-        wall_sums(wall_fn, wall_ft, touch, touch_list, disc_lo, blk_touch, wall_load, wall_shear, wall_contacts)
-        for w in range(4):
-            load_sum[w] += wall_load[w]
-            wall_load_mean[w] = load_sum[w] / (step + 1)
-        bad = n
-        esc = n
-        max_d2 = 0.0
-        for b in range(n_blocks):
-            bad = min(bad, blk_bad[b])
-            esc = min(esc, blk_esc[b])
-            max_d2 = max(max_d2, blk_d2[b])
-        if bad < n:
-            _stop(info, n_pairs_io, n_pairs, step + 1, STATUS_NONFINITE, bad)
-            return
-        wall_pos[:] = wall_new
-        if esc < n:
-            _stop(info, n_pairs_io, n_pairs, step + 1, STATUS_ESCAPED, esc)
-            return
-        if max_d2 > half_skin2:
-            need_rebuild = True
-        for w in range(4):
-            if abs(wall_pos[w] - wall_ref[w]) > 0.5 * skin:
-                need_cand = True
-        info[0] = step + 1
-    n_pairs_io[0] = n_pairs
-    if need_rebuild:
-        # leave a valid list behind so measurements after the call see every contact
-        count = _rebuild(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs, pos_ref, info)
-        if count >= 0:
-            n_pairs_io[0] = count
+    # a parallel loop takes arrays, scalars and tuples of arrays, not tuples of scalars: the laws
+    # go in as scalars and are packed again inside
+    (kn, ks, etan, etas, mu, p_s), (kn_w, ks_w, etan_w, etas_w, mu_w), dt, alpha, skin = params
+    for t in prange(plan[0].shape[0] - 1):
+        step_range(t, discs, walls, contacts, old, plan, near,
+                   ((kn, ks, etan, etas, mu, p_s), (kn_w, ks_w, etan_w, etas_w, mu_w), dt, alpha, skin), box, blk)

@@ -1,21 +1,40 @@
 """A running DEM simulation: state arrays, material, time step and the stepping loop.
 
-This is the Python face of the core: it validates input, unpacks the frozen configuration to
-scalars for :func:`~dem_lab.core.integrator.run_steps`, grows the contact table when the
-kernel reports an overflow, and turns kernel status codes into errors that name the step and
-the disc. It knows nothing of stresses targets or stages (that is ``dem_lab.cell``).
+This is the Python face of the core: it validates input, hands its arrays and the frozen
+configuration (unpacked to scalars) to the step kernel :func:`~dem_lab.core.stepping.run_steps`,
+grows the contact table when the kernel reports an overflow, and turns kernel status codes into
+errors that name the step and the disc. :meth:`Simulation.state_dict` and
+:meth:`Simulation.from_state` are its whole state, for saving and restoring. It knows nothing of
+stress targets or stages (that is ``dem_lab.cell``).
 """
 
 from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
-from . import integrator, parallel
+from . import integrator, parallel, stepping
 from .material import Material
-from .state import ContactTable, check_discs, check_inside, disc_mass
+from .state import ContactTable, check_discs, check_inside, contacts_of, disc_mass, discs_of, walls_of
 from .walls import WALL_AXIS, WALL_SIDE, check_walls
+
+#: arrays of ``state_dict`` besides the contact table's, and its scalars
+STATE_ARRAYS = ("pos", "vel", "omega", "radius", "pos_ref", "force", "torque", "wall_pos", "wall_vel", "wall_load",
+                "wall_shear", "wall_load_mean", "wall_contacts")
+STATE_SCALARS = ("step_count", "time", "rebuilds", "dt", "p_s", "skin", "local_damping", "mass_scale",
+                 "needs_build")
+
+
+def serial_kernel(discs, walls, contacts, params, n_steps, force_rebuild, info):
+    """``stepping.run_steps`` on one disc range, on the calling thread."""
+    stepping.run_steps(discs, walls, contacts, params, n_steps, force_rebuild, info, 1)
+
+
+def parallel_kernel(discs, walls, contacts, params, n_steps, force_rebuild, info):
+    """``stepping.run_steps`` with one disc range per current Numba thread."""
+    stepping.run_steps(discs, walls, contacts, params, n_steps, force_rebuild, info, numba.get_num_threads())
 
 
 class SimulationError(RuntimeError):
@@ -65,10 +84,10 @@ class Simulation:
     mass_scale : density scaling factor (>= 1 raises the critical step; quasi-static use only).
     skin : Verlet skin (m); default 0.2 x the smallest radius.
     vel, omega : initial velocities (m/s) and spins (rad/s); default zero.
-    threads : ``None`` (default) steps on the calling thread with ``parallel.run_steps_serial``
-        (bit-identical to the reference kernel ``integrator.run_steps``); an integer uses
-        ``parallel.run_steps_parallel`` on that many Numba threads (bit-identical to the
-        serial kernel on any thread count).
+    threads : ``None`` (default) steps on the calling thread (:func:`serial_kernel`); an integer
+        uses that many Numba threads (:func:`parallel_kernel`, bit-identical to the serial kernel
+        on any thread count) when Numba's threading layer is one the kernel scales on, and the
+        calling thread otherwise (``parallel.parallel_layer``, which warns once).
     """
 
     def __init__(self, pos, radius, wall_pos, material: Material | None = None, dt: float = 2e-7,
@@ -108,7 +127,10 @@ class Simulation:
             raise ValueError(f"skin = {skin!r} m: must be finite and > 0")
         self.contacts = contacts or ContactTable(n)
         self.pos_ref = self.pos.copy()
-        self._needs_build = contacts is None
+        #: the Verlet list must be built before the next step (no list yet, or the table grew)
+        self.needs_build = contacts is None
+        self.wall_axis = WALL_AXIS
+        self.wall_side = WALL_SIDE
         self.force = np.zeros((n, 2))
         self.torque = np.zeros(n)
         self.wall_load = np.zeros(4)
@@ -119,7 +141,6 @@ class Simulation:
         self.step_count = 0
         self.time = 0.0
         self.rebuilds = 0
-        self._params = None
         self.threads = threads
 
     # -- parameters that the cell changes between runs -------------------------------------
@@ -163,32 +184,49 @@ class Simulation:
     @threads.setter
     def threads(self, value: int | None) -> None:
         self._threads = None if value is None else parallel.check_threads(value)
+        self._kernel = None  # chosen at the first run (the threading layer is loaded then)
 
     @property
     def n(self) -> int:
         return self.radius.size
 
+    @property
+    def threading_layer(self) -> str:
+        """What the step kernel runs on: ``"serial"`` (the calling thread) or Numba's threading layer."""
+        return "serial" if self.kernel() is serial_kernel else parallel.threading_layer()
+
     # -- stepping ------------------------------------------------------------------------
+    def kernel(self):
+        """The step kernel of :meth:`run`: :func:`serial_kernel`, or :func:`parallel_kernel` when
+        ``threads`` > 1 and the threading layer scales (``parallel.parallel_layer``)."""
+        if self._kernel is None:
+            use = self._threads is not None and self._threads > 1 and parallel.parallel_layer()
+            self._kernel = parallel_kernel if use else serial_kernel
+        return self._kernel
+
     def run(self, n_steps: int) -> int:
         """Advance ``n_steps`` steps with the current wall velocities; return steps done."""
+        kernel = self._kernel or self.kernel()
+        if kernel is serial_kernel:
+            return self.run_with(kernel, n_steps)
+        with parallel.threads(self._threads):
+            return self.run_with(kernel, n_steps)
+
+    def run_with(self, kernel, n_steps: int) -> int:
+        """:meth:`run` with another step kernel of :func:`serial_kernel`'s signature (a reference
+        kernel, for instance); return steps done."""
         done = 0
-        kernel = parallel.run_steps_serial if self._threads is None else parallel.run_steps_parallel
         while done < n_steps:
-            with parallel.threads(self._threads):
-                kernel(*self.kernel_args(int(n_steps - done)))
+            kernel(*self.kernel_args(int(n_steps - done)), self._info)
             done += self.account(*(int(v) for v in self._info))
         return done
 
     def kernel_args(self, n_steps: int) -> tuple:
-        """Arguments of ``integrator.run_steps`` for ``n_steps`` steps of this simulation."""
-        c = self.contacts
-        return (self.pos, self.vel, self.omega, self.radius, self.inv_mass, self.inv_inertia,
-                self.wall_pos, self.wall_vel, WALL_AXIS, WALL_SIDE,
-                c.pair_i, c.pair_j, c.pair_fs, c.pair_fn, c.pair_ft, c.n_pairs,
-                c.wall_fs, c.wall_fn, c.wall_ft, self.pos_ref,
-                *self.material.contact_params(), self._p_s, self._dt, self._alpha, self.skin, n_steps,
-                self._needs_build, self.force, self.torque, self.wall_load, self.wall_shear,
-                self.wall_contacts, self.wall_load_mean, self._info)
+        """``(discs, walls, contacts, params, n_steps, force_rebuild)`` of ``stepping.run_steps`` for
+        ``n_steps`` steps of this simulation."""
+        c = self.material.contact_params()
+        params = ((*c[:5], self._p_s), c[5:], self._dt, self._alpha, self.skin)
+        return discs_of(self), walls_of(self), contacts_of(self.contacts), params, n_steps, self.needs_build
 
     def account(self, steps: int, status: int, detail: int, rebuilds: int) -> int:
         """Book a kernel call's ``info``; return the steps done.
@@ -199,15 +237,15 @@ class Simulation:
         self.step_count += steps
         self.time += steps * self._dt
         self.rebuilds += rebuilds
-        self._needs_build = False
-        if status == integrator.STATUS_OVERFLOW:
+        self.needs_build = False
+        if status == stepping.STATUS_OVERFLOW:
             self.contacts.grow(detail)
-            self._needs_build = True
-        elif status == integrator.STATUS_NONFINITE:
+            self.needs_build = True
+        elif status == stepping.STATUS_NONFINITE:
             raise SimulationError(
                 f"non-finite state of disc {detail} at step {self.step_count} "
                 f"(t = {self.time:.6g} s, dt = {self._dt:.3g} s)", self.step_count, detail)
-        elif status == integrator.STATUS_ESCAPED:
+        elif status == stepping.STATUS_ESCAPED:
             raise SimulationError(
                 f"disc {detail} left the cell at step {self.step_count} "
                 f"(position {self.pos[detail].tolist()} m, walls {self.wall_pos.tolist()} m)",
@@ -227,3 +265,30 @@ class Simulation:
     def kinetic_energy(self) -> float:
         """Translational plus rotational kinetic energy (J) of the slab."""
         return float(0.5 * np.sum(self.mass[:, None] * self.vel**2) + 0.5 * np.sum(self.inertia * self.omega**2))
+
+    # -- the whole state, for saving and restoring ------------------------------------------------
+    def state_dict(self) -> dict:
+        """Copies of everything :meth:`from_state` needs to continue bit-identically: the arrays of
+        ``STATE_ARRAYS``, the stored part of the contact table (``ContactTable.arrays``) and the
+        scalars of ``STATE_SCALARS``. The material is not part of it, nor ``threads`` (a performance
+        setting)."""
+        out = {name: getattr(self, name).copy() for name in STATE_ARRAYS}
+        out.update(self.contacts.arrays())
+        out.update({name: getattr(self, name) for name in STATE_SCALARS})
+        return out
+
+    @classmethod
+    def from_state(cls, state: dict, material: Material | None = None, threads: int | None = None) -> Simulation:
+        """The simulation :meth:`state_dict` describes, with ``material`` (Table I by default)."""
+        n = len(state["radius"])
+        table = ContactTable.from_arrays(n, state)
+        sim = cls(state["pos"], state["radius"], state["wall_pos"], material, dt=float(state["dt"]),
+                  p_s=float(state["p_s"]), local_damping=float(state["local_damping"]),
+                  mass_scale=float(state["mass_scale"]), skin=float(state["skin"]), vel=state["vel"],
+                  omega=state["omega"], contacts=table, threads=threads)
+        for name in ("pos_ref", "force", "torque", "wall_vel", "wall_load", "wall_shear", "wall_load_mean",
+                     "wall_contacts"):
+            getattr(sim, name)[:] = state[name]
+        sim.needs_build = bool(state["needs_build"])
+        sim.step_count, sim.time, sim.rebuilds = int(state["step_count"]), float(state["time"]), int(state["rebuilds"])
+        return sim

@@ -5,15 +5,32 @@ half-step value), spin ``omega (N,)`` rad/s, radius ``radius (N,)`` m. Walls:
 ``wall_pos (4,)`` m and ``wall_vel (4,)`` m/s. Contact table: Verlet pairs ``pair_i``,
 ``pair_j`` with tangential spring history ``pair_fs`` (N) and last normal/tangential forces,
 capacity-limited (see ``neighbours``); per disc-wall history ``wall_fs (N, 4)``.
+
+The step kernel (``stepping.run_steps``) takes these arrays as three tuples whose fields are
+named here once: ``DISC_FIELDS`` and ``WALL_FIELDS`` (attributes of a ``Simulation``) and
+``CONTACT_FIELDS`` (attributes of its :class:`ContactTable`).
 """
 
 from __future__ import annotations
 
 import math
+import operator
 
 import numpy as np
 
 from .walls import WALL_AXIS, WALL_SIDE, check_walls
+
+DISC_FIELDS = ("pos", "vel", "omega", "radius", "inv_mass", "inv_inertia", "pos_ref", "force", "torque")
+WALL_FIELDS = ("wall_pos", "wall_vel", "wall_axis", "wall_side", "wall_load", "wall_shear", "wall_contacts",
+               "wall_load_mean")
+CONTACT_FIELDS = ("pair_i", "pair_j", "pair_fs", "pair_fn", "pair_ft", "n_pairs", "wall_fs", "wall_fn", "wall_ft")
+PAIR_FIELDS = ("pair_i", "pair_j", "pair_fs", "pair_fn", "pair_ft")
+WALL_HISTORY_FIELDS = ("wall_fs", "wall_fn", "wall_ft")
+
+#: ``discs_of(sim)``, ``walls_of(sim)``, ``contacts_of(sim.contacts)``: the kernel's tuples of these fields
+discs_of = operator.attrgetter(*DISC_FIELDS)
+walls_of = operator.attrgetter(*WALL_FIELDS)
+contacts_of = operator.attrgetter(*CONTACT_FIELDS)
 
 
 def check_discs(pos, radius) -> tuple[np.ndarray, np.ndarray]:
@@ -79,7 +96,7 @@ class ContactTable:
     def grow(self, needed: int) -> None:
         """Enlarge capacity to at least ``1.25 * needed``, keeping the stored pairs."""
         new_cap = max(int(1.25 * needed) + 16, self.capacity)
-        for name in ("pair_i", "pair_j", "pair_fs", "pair_fn", "pair_ft"):
+        for name in PAIR_FIELDS:
             old = getattr(self, name)
             new = np.zeros(new_cap, dtype=old.dtype)
             new[: old.size] = old
@@ -88,20 +105,17 @@ class ContactTable:
     def arrays(self) -> dict:
         """The stored part of the table, for saving."""
         k = int(self.n_pairs[0])
-        return {
-            "pair_i": self.pair_i[:k].copy(), "pair_j": self.pair_j[:k].copy(),
-            "pair_fs": self.pair_fs[:k].copy(), "pair_fn": self.pair_fn[:k].copy(),
-            "pair_ft": self.pair_ft[:k].copy(), "wall_fs": self.wall_fs.copy(),
-            "wall_fn": self.wall_fn.copy(), "wall_ft": self.wall_ft.copy(),
-        }
+        out = {name: getattr(self, name)[:k].copy() for name in PAIR_FIELDS}
+        out.update({name: getattr(self, name).copy() for name in WALL_HISTORY_FIELDS})
+        return out
 
     @classmethod
     def from_arrays(cls, n_particles: int, arrays: dict) -> ContactTable:
         k = len(arrays["pair_i"])
         table = cls(n_particles, capacity=max(16, int(1.25 * k) + 16, 4 * n_particles))
-        for name in ("pair_i", "pair_j", "pair_fs", "pair_fn", "pair_ft"):
+        for name in PAIR_FIELDS:
             getattr(table, name)[:k] = arrays[name]
-        for name in ("wall_fs", "wall_fn", "wall_ft"):
+        for name in WALL_HISTORY_FIELDS:
             getattr(table, name)[:] = arrays[name]
         table.n_pairs[0] = k
         return table
