@@ -3,7 +3,7 @@
 Each test is independent (its own specimen from the library, its own cell) and is a pure
 function of its task, so the three ways of running give identical result files. A test
 checkpoints through ``TriaxialCell(autosave=...)`` into ``DIR/checkpoints/<test_id>.nc`` after
-every stage (``set_suction`` / ``set_adhesion`` do not autosave, so the runner saves after them);
+every stage (the cell autosaves after each, ``set_suction`` and ``set_adhesion`` included);
 ``TriaxialCell.restore`` continues bit-identically, so an interrupted programme resumed with
 ``dem-lab resume DIR`` gives the same files as an uninterrupted one. A checkpoint that does not
 end on a closed stage (written by a failing stage) is discarded and the test restarts.
@@ -14,8 +14,8 @@ Ctrl-C or SIGTERM stops the workers, marks the running tests ``pending`` and lea
 finished file and checkpoint on disk.
 
 Worker processes load the Numba kernels from the on-disk cache, which the scheduling process
-warms once before the pool starts (DESIGN.md section 4); they ignore SIGINT, the scheduler
-stops them.
+warms once before the pool starts (each process compiling the kernels anew would cost more than
+a small test); they ignore SIGINT, the scheduler stops them.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ from .manifest import Manifest, now
 from .programme import Programme
 
 CHECKPOINTS = "checkpoints"
-NO_AUTOSAVE = ("set_suction", "set_adhesion")   # stages of TriaxialCell that do not write autosave
+BOND_STAGES = ("set_suction", "set_adhesion")   # stages of TriaxialCell that set the bond
 
 
 class WorkersLost(RuntimeError):
@@ -53,6 +53,8 @@ def run_test(task: dict, emit=None) -> dict:
     """Run (or continue from its checkpoint) one test; returns a summary, never raises for a
     failing test (``status`` is ``done`` or ``failed`` with the error). ``emit`` receives
     progress messages ``("start", id, first_stage, n)``, ``("stage", id, k, n, label)``."""
+    from dem_lab.cell.persistence import write_atomic
+
     emit = emit or (lambda msg: None)
     tid, stages = task["test_id"], task["stages"]
     out = Path(task["out"])
@@ -67,8 +69,6 @@ def run_test(task: dict, emit=None) -> dict:
             getattr(cell, kind)(**kwargs)
             if cell.stage_index != k:
                 raise RuntimeError(f"the cell counted stage {cell.stage_index} where the programme is at stage {k}")
-            if kind in NO_AUTOSAVE:
-                cell.save(ckpt)
         k = len(stages)
         ds = cell.results
         ds.attrs.update(result_attrs(ds, task))
@@ -132,7 +132,7 @@ def result_attrs(ds, task: dict) -> dict:
         else f"duration {a['stage_duration']:g} s"
     initial = a.get("initial_P_s")
     if initial is None:
-        bonded = np.flatnonzero(np.isin(stage, NO_AUTOSAVE))
+        bonded = np.flatnonzero(np.isin(stage, BOND_STAGES))
         initial = float(ds["P_s"].values[bonded[0]]) if bonded.size else 0.0
     out["initial_P_s"] = float(initial)
     wet = np.flatnonzero(stage == "wet")
@@ -144,17 +144,6 @@ def result_attrs(ds, task: dict) -> dict:
             r = a.get("wet_stress_ratio")
             out["wet_stress_ratio"] = float(r if r is not None else ds["stress_ratio"].values[before])
     return out
-
-
-def write_atomic(ds, path: Path) -> None:
-    """netCDF4 file via a temporary file in the same directory and ``os.replace``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    try:
-        ds.to_netcdf(tmp, engine="netcdf4")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def warm_up() -> None:

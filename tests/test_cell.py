@@ -18,6 +18,7 @@ from dem_lab import Fidelity, Specimen, StageError, SuctionModel, TriaxialCell
 from dem_lab.cell import bonding_stress
 from dem_lab.cell.batch import drive_batch
 from dem_lab.core import PAPER_R_M
+from dem_lab.core import threading_layer as core_threading_layer
 
 TOL = 0.01  # the stress tolerance the tests run the cell at
 
@@ -175,7 +176,11 @@ def test_results_round_trip_and_restore_continues_bit_identically_also_on_thread
         c.hold(stress_ratio=1.3, path="constant_p")
         c.wet(increments=2)
     np.testing.assert_array_equal(cell.sim.pos, restored.sim.pos)
-    xr.testing.assert_identical(cell.results, restored.results)
+    # the attrs say what the kernel ran on (the only attr a performance setting changes)
+    assert cell.results.attrs["threading_layer"] == "serial"
+    assert restored.results.attrs["threading_layer"] == restored.sim.threading_layer
+    assert restored.sim.threading_layer in ("serial", core_threading_layer())
+    xr.testing.assert_identical(cell.results, restored.results.assign_attrs(threading_layer="serial"))
 
 
 def test_batched_driver_equals_cells_run_one_by_one(specimen):

@@ -151,14 +151,14 @@ def _release(spec, fidelity, p):
     cell = make_cell(spec, fidelity)
     cell.set_adhesion(20.0)
     cell.compress(p)
-    e0 = cell._void_ratio()
+    e0 = cell.measure.void_ratio()
     cell.wet(increments=1)
-    e1 = cell._void_ratio()
+    e1 = cell.measure.void_ratio()
     assert_all_finite(cell.results)
     assert_inside(cell.sim)
     assert unbalanced_ratio(cell.sim) <= fidelity.unbalanced_tol
     cell.compress(p)  # hold the same stress again: the collapse must already be over
-    e2 = cell._void_ratio()
+    e2 = cell.measure.void_ratio()
     return e0 - e1, abs(e2 - e1)
 
 

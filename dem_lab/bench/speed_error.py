@@ -194,7 +194,7 @@ def errors(row: dict, ref: dict) -> dict:
 
 
 def record_cost(spec: Specimen, bins=(18, 180), repeats: int = 50) -> dict:
-    """Seconds of one record (``TriaxialCell._record``: fabric, rho and Love-Weber sums) against one
+    """Seconds of one record (``recording.Recorder.record``: fabric, rho and Love-Weber sums) against one
     DEM step, on ``spec`` compressed to 50 kPa at ``Fidelity.quick()``."""
     cell = make_cell(spec, Fidelity.quick())
     cell.compress(50.0)
@@ -208,7 +208,7 @@ def record_cost(spec: Specimen, bins=(18, 180), repeats: int = 50) -> dict:
         cell.records.rows.clear()
         t0 = time.perf_counter()
         for _ in range(repeats):
-            cell._record()
+            cell.recorder.record("compress", cell.stage_index, cell.suction)
         out[f"record_seconds_bins{b}"] = (time.perf_counter() - t0) / repeats
         out[f"record_in_steps_bins{b}"] = out[f"record_seconds_bins{b}"] / step_s
     return out

@@ -79,3 +79,64 @@ def set_axis_speed(wall_vel, axis, inward_speed):
     lo, hi = (LEFT, RIGHT) if axis == 0 else (BOTTOM, TOP)
     wall_vel[lo] = inward_speed
     wall_vel[hi] = -inward_speed
+
+
+class WallServo:
+    """The servo of a cell's four walls (module docstring), one update per servo interval.
+
+    A stress-controlled axis gets the PI speed of :func:`servo_speed` with the wall dashpots of
+    its current contacts, capped by the inertial-number rate at the confinement the specimen
+    carries (:func:`max_strain_rate`), and smoothed: ``SMOOTHING`` of the new command plus the
+    rest of the old speed (Yade's ``stressDamping``: it removes the alternating mode that the
+    wall dashpots feed back into the force). Under strain-rate control the axial walls move at
+    the rate, and the lateral servo gets a feed-forward: an isochoric specimen would extend
+    laterally at the axial rate, so the servo corrects only for dilatancy and the path; its cap
+    is at least four times the axial rate, so the lateral walls can follow dilation.
+
+    The servo owns its integral terms (lateral, axial); :meth:`reset` clears them at each stage.
+    """
+
+    def __init__(self, fidelity, material, d_mean: float):
+        self.fidelity = fidelity
+        self.material = material
+        self.d_mean = d_mean
+        self.reset()
+
+    def reset(self) -> None:
+        self.v_integral = [0.0, 0.0]  # m/s: lateral, axial
+
+    def update(self, sim, sigma1: float, sigma3: float, sigma1_target: float, axial_rate, lateral) -> None:
+        """Set ``sim.wall_vel`` from the reading ``(sigma1, sigma3)`` (kPa).
+
+        ``sigma1_target`` (kPa) is the axial target when ``axial_rate`` is None (stress control),
+        else the axial walls strain at ``axial_rate`` (1/s). ``lateral`` is ``("sigma3", value)``
+        (hold ``sigma3``, kPa) or ``("p", value)`` (hold ``p``: ``sigma3* = 2 p - sigma1``).
+        """
+        f, m = self.fidelity, self.material
+        interval_time = f.servo_interval * sim.dt
+        rho = sim.mass_scale * m.density
+        w = sim.wall_pos
+        width, height = w[RIGHT] - w[LEFT], w[TOP] - w[BOTTOM]
+        kind, value = lateral
+        s3_target = max(2.0 * value - sigma1, 1e-3) if kind == "p" else value
+        p_ref = 1e3 * min(0.5 * (sigma1 + sigma3), 0.5 * (sigma1_target + s3_target))
+        rate_cap = max_strain_rate(f.inertial_number, p_ref, rho, self.d_mean)
+        t = m.thickness
+        c_w = m.etan_pw * t
+        nc = sim.wall_contacts
+        lateral_cap = rate_cap if axial_rate is None else max(rate_cap, 4.0 * axial_rate)
+        v3, self.v_integral[0] = servo_speed(
+            s3_target * 1e3, sigma3 * 1e3, height, width, t, m.kn_pp, c_w * max(1, min(nc[LEFT], nc[RIGHT])),
+            f.servo_gain, interval_time, lateral_cap * width / 2, self.v_integral[0], f.servo_integral_gain)
+        if axial_rate is not None:
+            v3 -= axial_rate * width / 2
+        v3 = SMOOTHING * v3 + (1.0 - SMOOTHING) * sim.wall_vel[LEFT]
+        set_axis_speed(sim.wall_vel, 0, v3)
+        if axial_rate is None:
+            v1, self.v_integral[1] = servo_speed(
+                sigma1_target * 1e3, sigma1 * 1e3, width, height, t, m.kn_pp, c_w * max(1, min(nc[BOTTOM], nc[TOP])),
+                f.servo_gain, interval_time, rate_cap * height / 2, self.v_integral[1], f.servo_integral_gain)
+            v1 = SMOOTHING * v1 + (1.0 - SMOOTHING) * sim.wall_vel[BOTTOM]
+        else:
+            v1 = axial_rate * height / 2
+        set_axis_speed(sim.wall_vel, 1, v1)

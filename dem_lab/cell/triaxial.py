@@ -25,6 +25,11 @@ grows with the square root of the density. Every record says what ended its stag
 (``end_reason``: ``set``, ``equilibrium``, ``duration``, ``strain``, ``step_limit``,
 ``failed``).
 
+The cell's other jobs each have their room: the wall servo (``servo.WallServo``), the
+equilibrium test (``equilibrium``), the measurements (``measurements.CellMeasurements``), the
+records (``recording.Recorder``, into ``records.RecordBuffer``) and save/restore
+(``persistence``, on ``Simulation.state_dict`` / ``Simulation.from_state``).
+
 ``P_s`` and suction (``suction_P_s_mode`` in attrs): ``P_s`` is computed from the suction and the
 current void ratio when the suction is set or changed (each wetting increment) and then stays
 fixed while the specimen deforms ("fixed"). With ``track_void_ratio=True`` it is recomputed from
@@ -34,41 +39,25 @@ the current ``e`` at every servo update ("tracks_e").
 from __future__ import annotations
 
 import functools
-import json
 import math
-import os
 import sys
 from pathlib import Path
 
-import numpy as np
 import xarray as xr
 from tqdm.auto import tqdm
 
-from .. import __version__
 from ..core import Material, Simulation, SimulationError
 from ..core.material import DEFAULT_THICKNESS
-from ..core.measure import (
-    contact_network,
-    fabric_anisotropy,
-    mechanical_coordination,
-    unbalanced_force_sum,
-    wall_overlap_sums,
-)
-from ..core.state import ContactTable
-from ..core.walls import BOTTOM, LEFT, RIGHT, TOP, WALL_AXIS, WALL_SIDE
 from ..specimen import Specimen
-from . import servo
+from . import equilibrium, persistence, servo
 from .fidelity import Fidelity
+from .measurements import CellMeasurements, Geometry
+from .recording import THICKNESS_CONVENTION, Recorder, result_attrs
 from .records import RecordBuffer
 from .suction import SuctionModel, bonding_stress
 
 PATHS = ("constant_p", "constant_sigma3")
-THICKNESS_CONVENTION = (
-    "2D slab of out-of-plane thickness material_thickness (m): contact stiffness and damping = "
-    "Table I value (per unit length) x thickness; disc mass = density pi r^2 thickness; P_s in N per "
-    "contact; stress = wall force / (wall length x thickness). Default thickness pi R_m makes the 2D "
-    "mean-field bonding stress equal seed Eq. 4 at coordination 4."
-)
+__all__ = ["EQUILIBRIUM", "PATHS", "STAGES", "THICKNESS_CONVENTION", "StageError", "TriaxialCell"]
 
 
 STAGES = ("set_suction", "set_adhesion", "compress", "load", "hold", "wet", "shear")
@@ -150,16 +139,18 @@ class TriaxialCell:
         (module docstring); each stage's ``duration`` overrides it.
     threads : Numba threads of the step kernel (``Simulation.threads``); ``None`` (default) steps on
         the calling thread. Results are bit-identical on any count; extra threads pay only on
-        free cores (docs/benchmarks.md: 1.5x on 2 cores for the paper specimen).
+        free cores and with OpenMP as Numba's threading layer (docs/benchmarks.md).
+    sim : a simulation of this specimen to continue (:meth:`restore` passes the saved one);
+        default a new one at the fidelity's time step.
     """
 
     def __init__(self, specimen: Specimen, material: Material | None = None, fidelity: Fidelity | None = None,
                  suction_model: SuctionModel | None = None, track_void_ratio: bool = False,
                  autosave=None, progress: bool | None = None, threads: int | None = None,
-                 stage_duration: float | None = None, _sim: Simulation | None = None):
+                 stage_duration: float | None = None, sim: Simulation | None = None):
         self.specimen = specimen
         self.material = material or Material(thickness=DEFAULT_THICKNESS)
-        self.fidelity = fidelity or Fidelity.paper()
+        f = self._fidelity = fidelity or Fidelity.paper()
         self.suction_model = suction_model or SuctionModel()
         self.track_void_ratio = bool(track_void_ratio)
         self.autosave = Path(autosave) if autosave else None
@@ -167,25 +158,42 @@ class TriaxialCell:
         if stage_duration == EQUILIBRIUM:
             stage_duration = None
         self.stage_duration = check_duration("stage_duration", stage_duration)
-        f = self.fidelity
-        if _sim is None:
-            _sim = Simulation(specimen.pos, specimen.radius, specimen.wall_pos, self.material, dt=1e-12,
-                              local_damping=f.local_damping, mass_scale=f.mass_scale)
-            _sim.dt = f.dt if f.dt is not None else f.dt_fraction * _sim.dt_critical
-            _check_network_dt(_sim)
-        _sim.threads = threads
-        self.sim = _sim
-        w = np.asarray(specimen.wall_pos, dtype=float)
-        self.width0 = float(w[RIGHT] - w[LEFT])
-        self.height0 = float(w[TOP] - w[BOTTOM])
-        self.solid_area = float(np.sum(np.pi * self.sim.radius**2))
-        self.d_mean = float(2.0 * np.mean(self.sim.radius))
+        if sim is None:
+            sim = Simulation(specimen.pos, specimen.radius, specimen.wall_pos, self.material, dt=1e-12,
+                             local_damping=f.local_damping, mass_scale=f.mass_scale)
+            sim.dt = f.dt if f.dt is not None else f.dt_fraction * sim.dt_critical
+            _check_network_dt(sim)
+        sim.threads = threads
+        self.sim = sim
+        self.geometry = Geometry.of(specimen.wall_pos, sim.radius)
         self.r_m = specimen.mean_radius
         self.suction = math.nan
         self.target = {"sigma1": 0.0, "sigma3": 0.0}  # kPa, the stress state the cell holds
         self.stage_index = -1
+        self.measure = CellMeasurements(sim, self.material, self.geometry, f.n_angle_bins)
+        self.servo = servo.WallServo(f, self.material, self.geometry.d_mean)
         self.records = RecordBuffer(f.n_angle_bins)
-        self._elastic_now = (-1, 0.0, 0.0)  # (step, sigma1, sigma3 kPa) of the servo loop's last reading
+        self._reading = (-1, 0.0, 0.0)  # (step, sigma1, sigma3 kPa) of the servo loop's last reading
+
+    @property
+    def fidelity(self) -> Fidelity:
+        """The numerical settings; a new value reaches the servo and the measurements."""
+        return self._fidelity
+
+    @fidelity.setter
+    def fidelity(self, value: Fidelity) -> None:
+        self._fidelity = value
+        self.servo.fidelity = value
+        self.measure.n_angle_bins = value.n_angle_bins
+
+    @property
+    def records(self) -> RecordBuffer:
+        """The records and snapshots so far (``records.RecordBuffer``)."""
+        return self.recorder.records
+
+    @records.setter
+    def records(self, value: RecordBuffer) -> None:
+        self.recorder = Recorder(self.measure, value)
 
     # ================================================================== user API: stages
     def set_suction(self, suction: float) -> float:
@@ -281,7 +289,7 @@ class TriaxialCell:
         suction_mode = math.isfinite(self.suction)
         start = self.suction if suction_mode else self.sim.p_s
         self._begin("wet")
-        self._snapshot("start:wet")
+        self.recorder.snapshot("start:wet")
         if rate is not None:
             t0 = self.sim.time
 
@@ -317,15 +325,16 @@ class TriaxialCell:
         p_hold = _check_stress("p", p) if p is not None else 0.5 * (self.target["sigma1"] + self.target["sigma3"])
         s3_hold = _check_stress("sigma3", sigma3) if sigma3 is not None else self.target["sigma3"]
         rate = strain_rate or servo.max_strain_rate(self.fidelity.inertial_number, p_hold * 1e3,
-                                                    self.sim.mass_scale * self.material.density, self.d_mean)
+                                                    self.sim.mass_scale * self.material.density,
+                                                    self.geometry.d_mean)
         self._begin("shear")
-        eps_end = self._strains()[0] + axial_strain
+        eps_end = self.measure.strains()[0] + axial_strain
         lateral = ("p", p_hold) if path == "constant_p" else ("sigma3", s3_hold)
         yield from self._run(f"shear on {path} to axial strain +{axial_strain:g}", axial_rate=rate,
-                             lateral=lateral, stop=lambda: "strain" if self._strains()[0] >= eps_end else None,
+                             lateral=lateral, stop=lambda: "strain" if self.measure.strains()[0] >= eps_end else None,
                              progress_total=axial_strain,
-                             progress_value=lambda: axial_strain - (eps_end - self._strains()[0]))
-        s1, s3 = self._wall_stresses_kpa()
+                             progress_value=lambda: axial_strain - (eps_end - self.measure.strains()[0]))
+        s1, s3 = self.measure.wall_stresses()
         self.target = {"sigma1": s1, "sigma3": s3}
         self._end("strain")
 
@@ -361,100 +370,20 @@ class TriaxialCell:
     @property
     def results(self) -> xr.Dataset:
         """Every record so far as an ``xarray.Dataset`` (docs/results.md)."""
-        return self.records.dataset(self.sim.radius, self._attrs())
+        return self.records.dataset(self.sim.radius, result_attrs(self))
 
     def save(self, path) -> None:
-        """Write results plus the full state (atomic); :meth:`restore` continues bit-identically."""
-        ds = self.results
-        sim, c = self.sim, self.sim.contacts
-        state = c.arrays()
-        ds["state_pos"] = (("particle", "xy"), sim.pos.copy())
-        ds["state_vel"] = (("particle", "xy"), sim.vel.copy())
-        ds["state_omega"] = ("particle", sim.omega.copy())
-        ds["state_pos_ref"] = (("particle", "xy"), sim.pos_ref.copy())
-        ds["state_force"] = (("particle", "xy"), sim.force.copy())
-        ds["state_torque"] = ("particle", sim.torque.copy())
-        for name in ("wall_fs", "wall_fn", "wall_ft"):
-            ds["state_" + name] = (("particle", "wall"), state[name])
-        for name in ("pair_i", "pair_j", "pair_fs", "pair_fn", "pair_ft"):
-            ds["state_" + name] = ("pair", state[name])
-        for name in ("wall_pos", "wall_vel", "wall_load", "wall_shear", "wall_load_mean"):
-            ds["state_" + name] = ("wall", getattr(sim, name).copy())
-        ds["state_wall_contacts"] = ("wall", sim.wall_contacts.copy())
-        for v in ds.data_vars:
-            if v.startswith("state_"):
-                ds[v].attrs = {"long_name": "saved simulation state (restart)", "units": "SI"}
-        ds.attrs["state_json"] = json.dumps({
-            "step_count": sim.step_count, "time": sim.time, "rebuilds": sim.rebuilds, "dt": sim.dt,
-            "p_s": sim.p_s, "suction": self.suction, "target": self.target, "stage_index": self.stage_index,
-            "needs_build": bool(sim.needs_build), "skin": sim.skin,
-        })
-        _write_atomic(ds, Path(path))
+        """Write results plus the full state (atomic); :meth:`restore` continues bit-identically
+        (``persistence``)."""
+        persistence.save_cell(self, path)
 
     @classmethod
     def restore(cls, path, autosave=None, progress: bool | None = None, threads: int | None = None) -> TriaxialCell:
         """Rebuild a cell saved by :meth:`save`; it continues exactly as the original would (on any
         ``threads``: a performance setting, not saved)."""
-        with xr.open_dataset(path, engine="netcdf4") as ds:
-            ds = ds.load()
-        if "state_json" not in ds.attrs:
-            raise ValueError(f"{path}: not a saved cell (no state_json attribute); "
-                             "results-only files cannot be restored")
-        st = json.loads(ds.attrs["state_json"])
-        attrs = ds.attrs
-        material = Material.from_attrs(attrs)
-        fidelity = Fidelity.from_attrs(attrs)
-        spec = Specimen(ds["state_pos"].values, ds["radius"].values,
-                        np.array(json.loads(attrs["cell_initial_wall_pos"])),
-                        json.loads(attrs["specimen_json"]))
-        n = spec.n
-        table = ContactTable.from_arrays(n, {k: ds["state_" + k].values for k in
-                                            ("pair_i", "pair_j", "pair_fs", "pair_fn", "pair_ft",
-                                             "wall_fs", "wall_fn", "wall_ft")})
-        sim = Simulation(ds["state_pos"].values, ds["radius"].values, ds["state_wall_pos"].values, material,
-                         dt=st["dt"], p_s=st["p_s"], local_damping=fidelity.local_damping,
-                         mass_scale=fidelity.mass_scale, skin=st["skin"], vel=ds["state_vel"].values,
-                         omega=ds["state_omega"].values, contacts=table)
-        sim.pos_ref[:] = ds["state_pos_ref"].values
-        sim.force[:] = ds["state_force"].values
-        sim.torque[:] = ds["state_torque"].values
-        for name in ("wall_vel", "wall_load", "wall_shear", "wall_load_mean"):
-            getattr(sim, name)[:] = ds["state_" + name].values
-        sim.wall_contacts[:] = ds["state_wall_contacts"].values
-        sim.needs_build = st["needs_build"]
-        sim.step_count, sim.time, sim.rebuilds = st["step_count"], st["time"], st["rebuilds"]
-        model = SuctionModel(float(attrs["suction_a"]), float(attrs["suction_b"]))
-        duration = float(attrs.get("stage_duration", math.nan))
-        cell = cls(spec, material, fidelity, model, bool(attrs["suction_track_void_ratio"]),
-                   autosave=autosave, progress=progress, threads=threads,
-                   stage_duration=None if math.isnan(duration) else duration, _sim=sim)
-        cell.suction = st["suction"]
-        cell.target = st["target"]
-        cell.stage_index = st["stage_index"]
-        cell.records = RecordBuffer.from_dataset(ds)
-        return cell
+        return persistence.restore_cell(cls, path, autosave=autosave, progress=progress, threads=threads)
 
     # ================================================================== internals
-    def _attrs(self) -> dict:
-        attrs = {
-            "title": "dem-lab virtual triaxial cell results", "dem_lab_version": __version__,
-            "seed": int(self.specimen.info.get("seed", -1)), "thickness_convention": THICKNESS_CONVENTION,
-            "R_m": self.r_m, "R_m_units": "m", "dt": self.sim.dt, "dt_critical": self.sim.dt_critical,
-            "suction_a": self.suction_model.a, "suction_b": self.suction_model.b, "suction_b_units": "1/kPa",
-            "suction_model": "sigma_0(s) = s / (a + b s) (kPa); P_s = pi^2 R_m^2 (1 + e) sigma_0 / 2 (seed Eq. 4)",
-            "suction_P_s_mode": "tracks_e" if self.track_void_ratio else "fixed",
-            "suction_track_void_ratio": int(self.track_void_ratio),
-            "stage_duration": math.nan if self.stage_duration is None else self.stage_duration,
-            "stage_duration_units": "s of physical time (NaN: stages end at equilibrium)",
-            "cell_initial_wall_pos": json.dumps([float(v) for v in self.specimen.wall_pos]),
-            "specimen_json": json.dumps(self.specimen.info),
-            "axes": "axial = vertical y (sigma1, eps1); lateral = horizontal x (sigma3, eps3); compression positive",
-        }
-        attrs.update(self.material.to_attrs())
-        attrs.update(self.fidelity.to_attrs())
-        attrs.update({f"specimen_{k}": v for k, v in self.specimen.info.items()})
-        return attrs
-
     def _need_stress_state(self, stage: str) -> None:
         if self.target["sigma1"] <= 0.0 or self.target["sigma3"] <= 0.0:
             raise ValueError(f"{stage}: no stress state to hold yet (target sigma1 = {self.target['sigma1']} kPa, "
@@ -471,7 +400,7 @@ class TriaxialCell:
 
     def _apply_suction(self, s: float) -> None:
         self.suction = s
-        self.sim.p_s = self.suction_model.adhesive_force(s, self.r_m, self._void_ratio())
+        self.sim.p_s = self.suction_model.adhesive_force(s, self.r_m, self.measure.void_ratio())
 
     def _set_release_level(self, suction_mode: bool, level: float) -> None:
         if suction_mode:
@@ -482,11 +411,11 @@ class TriaxialCell:
     def _begin(self, kind: str) -> None:
         self.stage_index += 1
         self._stage = kind
-        self._v_int = [0.0, 0.0]  # servo integral terms (lateral, axial), m/s
+        self.servo.reset()
 
     def _end(self, reason: str, snapshot_label: str | None = None) -> None:
         self._record(end=True, reason=reason)
-        self._snapshot(snapshot_label or f"end:{self._stage}")
+        self.recorder.snapshot(snapshot_label or f"end:{self._stage}")
         self._autosave()
 
     def _hold_time(self, duration) -> float | None:
@@ -534,8 +463,6 @@ class TriaxialCell:
         next and the driver (:meth:`_drive`, or a batched driver) runs them on ``self.sim``.
         ``stop()`` returns the end reason (or None to go on); the loop returns it."""
         f, sim = self.fidelity, self.sim
-        interval_time = f.servo_interval * sim.dt
-        rho = sim.mass_scale * self.material.density
         steps0 = sim.step_count
         reason = None
         next_record = steps0 + f.record_interval
@@ -543,8 +470,8 @@ class TriaxialCell:
                    unit="strain" if progress_total else "step")
         try:
             while True:
-                s1, s3 = self._elastic_wall_stresses_kpa()
-                self._elastic_now = (sim.step_count, s1, s3)  # for stop() at this same step
+                s1, s3 = self.measure.elastic_wall_stresses()
+                self._reading = (sim.step_count, s1, s3)  # for stop() at this same step
                 if sim.step_count > steps0:
                     reason = stop()
                     if reason:
@@ -558,11 +485,11 @@ class TriaxialCell:
                         f"stage {self.stage_index} ({self._stage}: {what}) did not reach its target within "
                         f"{f.max_stage_steps} steps: target sigma1 = {self.target['sigma1']:.4g} kPa, "
                         f"sigma3 = {self.target['sigma3']:.4g} kPa; reached sigma1 = {s1:.4g} kPa, "
-                        f"sigma3 = {s3:.4g} kPa, unbalanced force = {self._unbalanced():.3g} "
+                        f"sigma3 = {s3:.4g} kPa, unbalanced force = {self.measure.unbalanced():.3g} "
                         f"(tolerances: stress {f.stress_tol:g}, unbalanced {f.unbalanced_tol:g})")
                 if self.track_void_ratio and math.isfinite(self.suction):
                     self._apply_suction(self.suction)
-                self._set_wall_speeds(s1, s3, axial_rate, lateral, interval_time, rho)
+                self.servo.update(sim, s1, s3, self.target["sigma1"], axial_rate, lateral)
                 try:
                     yield f.servo_interval
                 except SimulationError as exc:
@@ -584,171 +511,22 @@ class TriaxialCell:
         sim.wall_vel[:] = 0.0
         return reason
 
-    def _set_wall_speeds(self, s1, s3, axial_rate, lateral, interval_time, rho) -> None:
-        sim, f = self.sim, self.fidelity
-        w = sim.wall_pos
-        width, height = w[RIGHT] - w[LEFT], w[TOP] - w[BOTTOM]
-        kind, value = lateral
-        s3_target = max(2.0 * value - s1, 1e-3) if kind == "p" else value
-        s1_target = self.target["sigma1"]
-        p_ref = 1e3 * min(0.5 * (s1 + s3), 0.5 * (s1_target + s3_target))
-        rate_cap = servo.max_strain_rate(f.inertial_number, p_ref, rho, self.d_mean)
-        t = self.material.thickness
-        modulus = self.material.kn_pp
-        c_w = self.material.etan_pw * t
-        nc = sim.wall_contacts
-        # laterally the walls must be free to follow dilation faster than the axial rate
-        lateral_cap = rate_cap if axial_rate is None else max(rate_cap, 4.0 * axial_rate)
-        v3, self._v_int[0] = servo.servo_speed(
-            s3_target * 1e3, s3 * 1e3, height, width, t, modulus, c_w * max(1, min(nc[LEFT], nc[RIGHT])),
-            f.servo_gain, interval_time, lateral_cap * width / 2, self._v_int[0], f.servo_integral_gain)
-        # smoothing (Yade's stressDamping): half the new command, half the old speed; it removes the
-        # alternating mode that the wall dashpots feed back into the force
-        if axial_rate is not None:
-            # feed-forward: an isochoric specimen would extend laterally at the axial rate; the
-            # servo then corrects only for dilatancy and the path
-            v3 -= axial_rate * width / 2
-        v3 = servo.SMOOTHING * v3 + (1.0 - servo.SMOOTHING) * sim.wall_vel[LEFT]
-        servo.set_axis_speed(sim.wall_vel, 0, v3)
-        if axial_rate is None:
-            v1, self._v_int[1] = servo.servo_speed(
-                s1_target * 1e3, s1 * 1e3, width, height, t, modulus, c_w * max(1, min(nc[BOTTOM], nc[TOP])),
-                f.servo_gain, interval_time, rate_cap * height / 2, self._v_int[1], f.servo_integral_gain)
-            v1 = servo.SMOOTHING * v1 + (1.0 - servo.SMOOTHING) * sim.wall_vel[BOTTOM]
-        else:
-            v1 = axial_rate * height / 2
-        servo.set_axis_speed(sim.wall_vel, 1, v1)
-
     def _stresses_at_target(self) -> bool:
-        """The elastic wall stresses (the servo's reading) within ``stress_tol`` of the target."""
-        step, s1, s3 = self._elastic_now
+        """The servo's reading (elastic wall stresses) within ``stress_tol`` of the target."""
+        step, s1, s3 = self._reading
         if step != self.sim.step_count:
-            s1, s3 = self._elastic_wall_stresses_kpa()
-        tol = self.fidelity.stress_tol
-        return (abs(s1 - self.target["sigma1"]) <= tol * self.target["sigma1"]
-                and abs(s3 - self.target["sigma3"]) <= tol * self.target["sigma3"])
+            s1, s3 = self.measure.elastic_wall_stresses()
+        return equilibrium.stresses_at_target(s1, s3, self.target, self.fidelity.stress_tol)
 
     def _at_equilibrium(self) -> bool:
-        if not self._stresses_at_target():
-            return False
-        tol = self.fidelity.stress_tol
-        if self._unbalanced() > self.fidelity.unbalanced_tol:
-            return False
-        # quasi-static: the axial contact (Love-Weber) stress must agree with the axial walls, i.e.
-        # no inertial stress is left. Only the axial component: with frictionless lateral walls it
-        # equals the wall stress exactly at rest, while platen friction (end restraint) makes the
-        # mean lateral stress differ from the lateral walls' even at rest.
-        c1, _ = self._contact_stresses_kpa()
-        return abs(c1 - self._wall_stresses_kpa(instantaneous=True)[0]) <= tol * self.target["sigma1"]
-
-    # -- measurements ---------------------------------------------------------------------
-    def _elastic_wall_stresses_kpa(self):
-        """``(sigma1, sigma3)`` (kPa) from the wall contact springs alone, ``sum k'_N delta``.
-
-        The servo reads this: a disc hitting a wall gives a dashpot force spike (``eta' v`` is
-        ~100x the force a kPa-level stress puts on a disc) that would make the wall retreat;
-        at rest the dashpot forces vanish and this equals the wall stress.
-        """
-        sim = self.sim
-        overlaps = wall_overlap_sums(sim.pos, sim.radius, sim.wall_pos, WALL_AXIS, WALL_SIDE)
-        load = self.material.kn_pw * self.material.thickness * overlaps
-        s1, s3 = servo.wall_stresses(load, sim.wall_pos, self.material.thickness)
-        return s1 / 1e3, s3 / 1e3
-
-    def _wall_stresses_kpa(self, instantaneous: bool = False):
-        """``(sigma1, sigma3)`` (kPa) from the wall loads averaged over the last servo interval
-        (or of the last step, to compare with the contact stress of that step)."""
-        load = self.sim.wall_load if instantaneous else self.sim.wall_load_mean
-        s1, s3 = servo.wall_stresses(load, self.sim.wall_pos, self.material.thickness)
-        return s1 / 1e3, s3 / 1e3
-
-    def _network(self):
-        sim, c = self.sim, self.sim.contacts
-        return contact_network(sim.pos, sim.radius, c.pair_i, c.pair_j, c.pair_fn, c.pair_ft, int(c.n_pairs[0]),
-                               c.wall_fn, c.wall_ft, WALL_AXIS, WALL_SIDE, sim.wall_pos, sim.p_s,
-                               self.material.mu_pp, self.fidelity.n_angle_bins)
-
-    def _contact_stresses_kpa(self, lw=None):
-        """``(sigma1, sigma3)`` in kPa from the Love-Weber average (``core.measure``)."""
-        if lw is None:
-            lw = self._network()[5]
-        w = self.sim.wall_pos
-        area_t = (w[RIGHT] - w[LEFT]) * (w[TOP] - w[BOTTOM]) * self.material.thickness
-        return -lw[3] / area_t / 1e3, -lw[0] / area_t / 1e3
-
-    def _strains(self):
-        w = self.sim.wall_pos
-        eps1 = (self.height0 - (w[TOP] - w[BOTTOM])) / self.height0
-        eps3 = (self.width0 - (w[RIGHT] - w[LEFT])) / self.width0
-        return eps1, eps3
-
-    def _void_ratio(self) -> float:
-        w = self.sim.wall_pos
-        return (w[RIGHT] - w[LEFT]) * (w[TOP] - w[BOTTOM]) / self.solid_area - 1.0
-
-    def _unbalanced(self) -> float:
-        c = self.sim.contacts
-        k = int(c.n_pairs[0])
-        fn = c.pair_fn[:k]
-        n_touching = int(np.count_nonzero(fn))  # N >= 0: non-zero means touching
-        if n_touching == 0:
-            return math.inf
-        return unbalanced_force_sum(self.sim.force) / self.sim.n / (float(fn.sum()) / n_touching)
+        step, s1, s3 = self._reading
+        if step != self.sim.step_count:
+            s1, s3 = self.measure.elastic_wall_stresses()
+        return equilibrium.at_equilibrium(self.measure, s1, s3, self.target, self.fidelity)
 
     def _record(self, end: bool = False, reason: str = "") -> None:
-        """Append a record; ``end`` closes the stage and gives every record of it ``reason``."""
-        sim = self.sim
-        hist, rho_sum, rho_cnt, per_disc, fabric, lw, n_pp, _, rho_total, rho_n = self._network()
-        w = sim.wall_pos
-        width, height = w[RIGHT] - w[LEFT], w[TOP] - w[BOTTOM]
-        c1, c3 = self._contact_stresses_kpa(lw)
-        s1, s3 = self._wall_stresses_kpa()
-        eps1, eps3 = self._strains()
-        p = 0.5 * (s1 + s3)
-        v = sim.wall_vel
-        rate = max(abs(v[BOTTOM] - v[TOP]) / height, abs(v[LEFT] - v[RIGHT]) / width)
-        rho = sim.mass_scale * self.material.density
-        inertial = rate * self.d_mean * math.sqrt(rho / (p * 1e3)) if p > 0 else math.nan
-        with np.errstate(invalid="ignore", divide="ignore"):
-            rho_by_angle = np.where(rho_cnt > 0, rho_sum / np.maximum(rho_cnt, 1), np.nan)
-        self.records.append({
-            "time": sim.time, "step": sim.step_count, "stage": self._stage, "stage_index": self.stage_index,
-            "end_of_stage": int(end), "sigma1": s1, "sigma3": s3,
-            "sigma1_contact": c1, "sigma3_contact": c3,
-            "p": p, "q": s1 - s3, "stress_ratio": s1 / s3 if s3 > 0 else math.nan,
-            "eps1": eps1, "eps3": eps3, "epsv": eps1 + eps3, "e": self._void_ratio(), "P_s": sim.p_s,
-            "suction": self.suction, "coordination": 2.0 * n_pp / sim.n,
-            "coordination_mech": mechanical_coordination(per_disc),
-            "fabric_anisotropy": fabric_anisotropy(fabric), "unbalanced_force": self._unbalanced(),
-            "inertial_number": inertial, "kinetic_energy": sim.kinetic_energy(),
-            "rho_mean": rho_total / rho_n if rho_n else math.nan, "max_overlap": self._max_overlap(),
-            "contact_normals": hist, "rho_by_angle": rho_by_angle, "end_reason": "",
-        })
-        if end:
-            self.records.close_stage(self.stage_index, reason)
-
-    def _max_overlap(self) -> float:
-        sim, c = self.sim, self.sim.contacts
-        act = sim.active_pairs()
-        if act.size == 0:
-            return 0.0
-        i, j = c.pair_i[act], c.pair_j[act]
-        dist = np.linalg.norm(sim.pos[j] - sim.pos[i], axis=1)
-        return float(np.max((sim.radius[i] + sim.radius[j] - dist) / np.minimum(sim.radius[i], sim.radius[j])))
-
-    def _snapshot(self, label: str) -> None:
-        sim, c = self.sim, self.sim.contacts
-        act = sim.active_pairs()
-        self.records.snapshot(label, sim.pos, sim.wall_pos, c.pair_i[act].copy(), c.pair_j[act].copy(),
-                              c.pair_fn[act] + sim.p_s)
+        self.recorder.record(self._stage, self.stage_index, self.suction, end, reason)
 
     def bonding_stress(self) -> float:
         """Seed Eq. 4 bonding stress (kPa) of the current ``P_s`` at the current void ratio."""
-        return bonding_stress(self.sim.p_s, self.r_m, self._void_ratio())
-
-
-def _write_atomic(ds: xr.Dataset, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
-    ds.to_netcdf(tmp, engine="netcdf4")
-    os.replace(tmp, path)
+        return bonding_stress(self.sim.p_s, self.r_m, self.measure.void_ratio())

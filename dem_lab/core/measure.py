@@ -18,6 +18,7 @@ record times, never inside the time-step loop.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -25,17 +26,34 @@ from .jit import kernel
 from .walls import wall_overlap
 
 
+class NetworkSums(NamedTuple):
+    """The raw sums of one pass over the contacts (:func:`network_sums`)."""
+
+    normals: np.ndarray      #: contact normals histogram ``M(theta)``, shape (n_bins,)
+    rho_sum: np.ndarray      #: sum of the stability index rho per orientation bin
+    rho_count: np.ndarray    #: contacts with ``f_n > 0`` per orientation bin
+    per_disc: np.ndarray     #: contacts of each disc, walls included, shape (N,)
+    fabric: np.ndarray       #: ``[sum nx nx, sum nx ny, sum ny ny]``
+    love_weber: np.ndarray   #: Love-Weber sums ``[xx, xy, yx, yy]`` (N m, tension positive)
+    n_pp: int                #: particle-particle contacts
+    n_sum: float             #: sum of their normal forces ``N`` (N, without ``P_s``)
+    rho_total: float         #: sum of rho over all contacts with ``f_n > 0``
+    rho_n: int               #: their number
+
+
+def network_sums(sim, mu: float, n_bins: int) -> NetworkSums:
+    """:func:`contact_network` over the contacts of a ``Simulation`` (particle friction ``mu``)."""
+    c = sim.contacts
+    return NetworkSums(*contact_network(sim.pos, sim.radius, c.pair_i, c.pair_j, c.pair_fn, c.pair_ft,
+                                        int(c.n_pairs[0]), c.wall_fn, c.wall_ft, sim.wall_axis, sim.wall_side,
+                                        sim.wall_pos, sim.p_s, mu, n_bins))
+
+
 @kernel
 def contact_network(pos, radius, pair_i, pair_j, pair_fn, pair_ft, n_pairs, wall_fn, wall_ft,
                     wall_axis, wall_side, wall_pos, p_s, mu, n_bins):
-    """One pass over contacts; returns the raw sums the cell turns into a record.
-
-    Returns ``(hist, rho_sum, rho_cnt, per_disc, fabric, lw, n_pp, n_sum, rho_total, rho_n)``:
-    normals histogram (n_bins,), rho sums and counts per bin, contacts per disc including
-    walls (N,), fabric sums ``[nxnx, nxny, nyny]``, Love-Weber sums ``[xx, xy, yx, yy]`` (N m,
-    tension positive), number of particle-particle contacts, sum of their normal forces ``N``,
-    and the overall rho sum and count.
-    """
+    """One pass over contacts; returns the raw sums the cell turns into a record, in the order of
+    the fields of :class:`NetworkSums` (which :func:`network_sums` wraps them in)."""
     n = pos.shape[0]
     hist = np.zeros(n_bins)
     rho_sum = np.zeros(n_bins)
@@ -135,7 +153,7 @@ def wall_overlap_sums(pos, radius, wall_pos, wall_axis, wall_side):
     """Per wall, the sum over discs of the positive overlaps (``walls.wall_overlap``, m).
 
     Times the platen stiffness ``k'_N t`` it is the load the wall contact springs alone carry
-    (the cell's servo reads it, ``TriaxialCell._elastic_wall_stresses_kpa``).
+    (the cell's servo reads it, ``cell.measurements.CellMeasurements.elastic_wall_stresses``).
     """
     out = np.zeros(4)
     for i in range(pos.shape[0]):

@@ -1,0 +1,89 @@
+"""Saving and restoring a cell: its results plus the whole simulation state in one netCDF file.
+
+A saved cell is its results Dataset (docs/results.md) with the simulation's state
+(``Simulation.state_dict``, the core's own account of what a restart needs) added as ``state_*``
+variables and the cell's own state (suction, stress target, stage count) in the ``state_json``
+attribute. :func:`restore_cell` rebuilds the simulation with ``Simulation.from_state``, so a
+restored cell continues bit-identically. Files are written atomically (:func:`write_atomic`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from ..core import Material, Simulation
+from ..core.state import PAIR_FIELDS, WALL_HISTORY_FIELDS
+from ..specimen import Specimen
+from .fidelity import Fidelity
+from .records import RecordBuffer
+from .suction import SuctionModel
+
+# dimensions of each state array in the file (every array of Simulation.state_dict but the radius,
+# which the results hold)
+_DIMS = {"pos": ("particle", "xy"), "vel": ("particle", "xy"), "omega": ("particle",),
+         "pos_ref": ("particle", "xy"), "force": ("particle", "xy"), "torque": ("particle",),
+         **{name: ("particle", "wall") for name in WALL_HISTORY_FIELDS}, **{name: ("pair",) for name in PAIR_FIELDS},
+         **{name: ("wall",) for name in ("wall_pos", "wall_vel", "wall_load", "wall_shear", "wall_load_mean",
+                                         "wall_contacts")}}
+# state_json keys of the simulation (local_damping and mass_scale come from the fidelity) and of the cell
+_SIM_KEYS = ("step_count", "time", "rebuilds", "dt", "p_s", "needs_build", "skin")
+_CELL_KEYS = ("suction", "target", "stage_index")
+
+
+def write_atomic(ds: xr.Dataset, path) -> None:
+    """Write ``ds`` as netCDF4 through a temporary file in the same directory and ``os.replace``;
+    the temporary file is removed whatever happens."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    try:
+        ds.to_netcdf(tmp, engine="netcdf4")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def save_cell(cell, path) -> None:
+    """Write ``cell.results`` plus the full state to ``path`` (atomic)."""
+    ds = cell.results
+    state = cell.sim.state_dict()
+    for name, dims in _DIMS.items():
+        ds["state_" + name] = (dims, state[name], {"long_name": "saved simulation state (restart)", "units": "SI"})
+    saved = {k: (bool(state[k]) if k == "needs_build" else state[k]) for k in _SIM_KEYS}
+    saved.update({k: getattr(cell, k) for k in _CELL_KEYS})
+    ds.attrs["state_json"] = json.dumps(saved)
+    write_atomic(ds, path)
+
+
+def restore_cell(cls, path, autosave=None, progress: bool | None = None, threads: int | None = None):
+    """The cell of class ``cls`` saved in ``path`` by :func:`save_cell`, continuing exactly as the
+    original would (on any ``threads``: a performance setting, not saved)."""
+    with xr.open_dataset(path, engine="netcdf4") as ds:
+        ds = ds.load()
+    if "state_json" not in ds.attrs:
+        raise ValueError(f"{path}: not a saved cell (no state_json attribute); "
+                         "results-only files cannot be restored")
+    st = json.loads(ds.attrs["state_json"])
+    attrs = ds.attrs
+    material = Material.from_attrs(attrs)
+    fidelity = Fidelity.from_attrs(attrs)
+    state = {name: ds["state_" + name].values for name in _DIMS}
+    state["radius"] = ds["radius"].values
+    state.update({k: st[k] for k in _SIM_KEYS})
+    state.update(local_damping=fidelity.local_damping, mass_scale=fidelity.mass_scale)
+    sim = Simulation.from_state(state, material)
+    spec = Specimen(state["pos"], state["radius"], np.array(json.loads(attrs["cell_initial_wall_pos"])),
+                    json.loads(attrs["specimen_json"]))
+    model = SuctionModel(float(attrs["suction_a"]), float(attrs["suction_b"]))
+    duration = float(attrs.get("stage_duration", math.nan))
+    cell = cls(spec, material, fidelity, model, bool(attrs["suction_track_void_ratio"]), autosave=autosave,
+               progress=progress, threads=threads, stage_duration=None if math.isnan(duration) else duration, sim=sim)
+    cell.suction, cell.target, cell.stage_index = (st[k] for k in _CELL_KEYS)
+    cell.records = RecordBuffer.from_dataset(ds)
+    return cell
