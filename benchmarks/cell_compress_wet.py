@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import time
 from pathlib import Path
 
 from dem_lab import Fidelity, Specimen, TriaxialCell
+from dem_lab.bench.machine import machine_info
 
 
 def run(preset: str, n: int, seed: int) -> dict:
@@ -43,8 +43,7 @@ def main() -> None:
     for r in rows:
         print(f"{r['preset']:>6}: compress {r['compress_steps']} steps {r['compress_seconds']:.1f} s, "
               f"wet {r['wet_steps']} steps {r['wet_seconds']:.1f} s, de = {r['collapse_de']:.4f}")
-    result = {"date": time.strftime("%Y-%m-%d"), "machine": platform.processor() or platform.machine(),
-              "rows": rows}
+    result = {"machine": machine_info(), "rows": rows}
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(result, indent=2))

@@ -18,19 +18,15 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import datetime
 import importlib
 import json
-import platform
 import statistics
 import time
 from pathlib import Path
 
-import numba
-
 from dem_lab import Fidelity, Specimen, TriaxialCell
 from dem_lab.bench.batch import _load_core
-from dem_lab.bench.kernel import cpu_model
+from dem_lab.bench.machine import machine_info
 from dem_lab.core import simulation
 
 
@@ -77,9 +73,7 @@ def main() -> None:
             print(f"{name:>20}: {r['steps']} steps, {r['us_per_step']:.1f} us/step, e = {r['e_final']:.6f}",
                   flush=True)
     med = {k: statistics.median(r["us_per_step"] for r in v) for k, v in runs.items()}
-    out = {"date_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-           "machine": {"cpu": cpu_model(), "cores": numba.config.NUMBA_NUM_THREADS, "python": platform.python_version(),
-                       "numba": numba.__version__, "threading_layer": numba.threading_layer()},
+    out = {"machine": machine_info(),
            "discs": spec.n, "p_kpa": args.p, "p_s_N": args.p_s, "fidelity": "quick", "runs": runs,
            "median_us_per_step": med,
            f"speedup_{t}_over_serial": med["serial"] / med[f"parallel_{t}"],

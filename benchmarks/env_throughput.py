@@ -22,22 +22,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import subprocess
 import time
 
 import gymnasium as gym
-import numba
 import numpy as np
 from dem_lab.envs.baselines import ScriptedPolicy  # importing dem_lab registers the env
 
-
-def _cpu_model() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-        return next(line.split(":", 1)[1].strip() for line in out.splitlines() if line.startswith("Model name"))
-    except (OSError, subprocess.CalledProcessError, StopIteration):
-        return platform.processor() or "unknown"
+from dem_lab.bench.machine import machine_info
 
 
 def _policy(name, env, rng):
@@ -101,8 +92,7 @@ def main(argv=None):
     kw = {"task": args.task}
     if args.n is not None:
         kw["n"] = args.n
-    res = {"date": time.strftime("%Y-%m-%d %H:%M"), "cpu": _cpu_model(), "numba_threads": numba.get_num_threads(),
-           "load_average_before": [round(v, 2) for v in os.getloadavg()], "env_kwargs": kw}
+    res = {**machine_info(), "env_kwargs": kw}
     for policy in ("random", "scripted") if args.policy == "both" else (args.policy,):
         r = res[policy] = {"single": single(policy, args.steps, args.seed, **kw),
                            "vector": vector(policy, args.num_envs, args.vector_steps, args.seed, **kw)}

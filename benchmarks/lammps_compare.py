@@ -49,12 +49,12 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
 from dem_lab.bench import kernel
+from dem_lab.bench.machine import machine_info
 
 
 def lammps_executable() -> str | None:
@@ -178,8 +178,7 @@ def main(argv=None) -> int:
     lmp = lammps_executable()
     sim = kernel.reference_state(n=args.n)
     result = {"particles": sim.n, "steps": args.steps, "repeat": args.repeat, "dt_s": sim.dt,
-              "contacts": len(sim.active_pairs()), "cpu": kernel.cpu_model(), "lammps": lmp,
-              "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+              "contacts": len(sim.active_pairs()), "lammps": lmp, **machine_info()}
     kernel.first_call_seconds()
     ours = kernel.time_steps(kernel.reference_state(n=args.n), args.steps, args.repeat)
     result["ours_seconds"] = ours

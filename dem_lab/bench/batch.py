@@ -35,11 +35,9 @@ written on is a 2-core VM shared with other work, and a parallel kernel needs fr
 
 from __future__ import annotations
 
-import datetime
 import importlib.util
 import json
 import os
-import platform
 import statistics
 import sys
 import time
@@ -48,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from . import kernel as kernel_bench
+from .machine import machine_info
 from .reference_loops import ComputeLoop, MemoryLoop
 
 INWARD = np.array([1.0, -1.0, 1.0, -1.0])
@@ -265,19 +264,12 @@ def bench_batch(count=8, n=800, chunk=20, steps=2000, repeat=5, threads=2) -> di
 
 def run(steps=2000, repeat=5, threads=2, before=None, count=8, n=800, chunk=20, batch_steps=2000,
         parts=("threads", "batch"), verbose=False, turn=None) -> dict:
-    import numba
 
-    out = {"benchmark": "batch", "cpu": kernel_bench.cpu_model(), "cpus": os.cpu_count(),
-           "numba_threading_layer": None, "python": platform.python_version(), "numba": numba.__version__,
-           "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")}
+    out = {"benchmark": "batch", **machine_info()}
     if "threads" in parts:
         out["threads"] = bench_threads(steps, repeat, threads, before, chunk, verbose, turn)
     if "batch" in parts:
         out["batch"] = bench_batch(count, n, chunk, batch_steps, repeat, threads)
-    try:
-        out["numba_threading_layer"] = numba.threading_layer()
-    except ValueError:
-        pass
     return out
 
 

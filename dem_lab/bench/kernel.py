@@ -22,10 +22,8 @@ and, with ``--cold``, in a subprocess with an empty ``NUMBA_CACHE_DIR`` (a true 
 
 from __future__ import annotations
 
-import datetime
 import json
 import os
-import platform
 import resource
 import statistics
 import subprocess
@@ -35,6 +33,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from .machine import machine_info
 
 PREP_PROTOCOL = "bench-kernel-v2"
 DEFAULT_N = 5443
@@ -164,16 +164,6 @@ def time_steps(sim, steps: int, repeat: int = 3) -> list[float]:
     return out
 
 
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def run(n: int = DEFAULT_N, steps: int = 2000, threads: int | None = None, repeat: int = 3, seed: int = 0,
         p_s: float = DEFAULT_P_S, stress: float = DEFAULT_STRESS, cold: bool = False, verbose: bool = False) -> dict:
     """Run the kernel benchmark; return the result dict (see ``main``)."""
@@ -209,9 +199,7 @@ def run(n: int = DEFAULT_N, steps: int = 2000, threads: int | None = None, repea
         "verlet_pairs": int(sim.contacts.n_pairs[0]), "rebuilds_while_timed": int(sim.rebuilds - rebuilds0),
         "state_bytes_per_particle": state_bytes(sim) / sim.n,
         "peak_rss_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-        "cpu": cpu_model(), "cpus": os.cpu_count(), "python": platform.python_version(),
-        "numba": numba.__version__, "numpy": np.__version__,
-        "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "kernel_threading_layer": sim.threading_layer, **machine_info(),
     }
     if cold:
         out["compile_seconds_cold"] = cold_compile_seconds()

@@ -46,7 +46,6 @@ import datetime
 import json
 import math
 import os
-import platform
 import sys
 import time
 from dataclasses import asdict, replace
@@ -216,10 +215,9 @@ def record_cost(spec: Specimen, bins=(18, 180), repeats: int = 50) -> dict:
 
 # ------------------------------------------------------------------------------------ sweep
 def machine() -> dict:
-    from .kernel import cpu_model
+    from .machine import machine_info
 
-    return {"cpu": cpu_model(), "cpus": os.cpu_count(), "python": platform.python_version(),
-            "load_average_start": os.getloadavg()}
+    return machine_info()
 
 
 def sweep(n: int = 400, seed: int = 0, knobs=None, sizes=(200, 400, 800, 1600, 3200, 5443), size_seeds: int = 3,

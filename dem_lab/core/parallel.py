@@ -106,7 +106,7 @@ def parallel_layer() -> bool:
         warnings.warn(f"Numba threading layer {layer!r}: dem-lab's parallel step kernel runs no faster on it than "
                       "on one thread, so Simulation(threads=n) steps on the calling thread (results are the same); "
                       "for threads, let Numba use OpenMP (NUMBA_THREADING_LAYER=omp, needs libgomp) - "
-                      "docs/benchmarks.md, 'Threading layer'", RuntimeWarning, stacklevel=3)
+                      "docs/benchmarks.md, 'Threading layer'", RuntimeWarning, stacklevel=4)
     return False
 
 
