@@ -15,8 +15,8 @@ Generation protocol (version ``PROTOCOL``), reproducible from ``(n, seed)``:
 3. centres are drawn uniformly in the box (same generator);
 4. overlaps are removed by a frictionless Jacobi relaxation (``core.packing``) until the largest
    overlap is below ``1e-4`` of the smallest radius. No stress is applied: the specimen is a
-   random, not yet loaded assembly (DESIGN.md section 3: how the specimen is made decides whether
-   anything collapses). A draw that does not relax (small specimens can jam against the walls)
+   random, not yet loaded assembly (docs/physics.md, "Specimen": how the specimen is made decides
+   whether anything collapses). A draw that does not relax (small specimens can jam against the walls)
    is replaced by new centres from the same generator, up to ``attempts`` draws in all;
 5. the discs are numbered in spatial order (``core.neighbours.spatial_order``: rows of height
    ``2 r_max`` bottom to top, ``x`` within a row), so that neighbours are close in memory; the

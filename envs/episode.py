@@ -56,8 +56,8 @@ def initial_cell(config, n: int, seed: int, sigma1: float, sigma3: float, suctio
     """A fresh copy of the cell at the initial state: bonded first, then loaded.
 
     Suction (hence ``P_s``) is applied to the specimen as generated, before the first compression:
-    only then does an open, bonded structure form that can collapse on wetting (DESIGN.md section 3,
-    seed section 3.2).
+    only then does an open, bonded structure form that can collapse on wetting (docs/physics.md,
+    "Specimen"; seed section 3.2).
     """
     key = (n, seed, sigma1, sigma3, suction, config.cell_fidelity(reset=True), config.cell_fidelity())
     blob = _INITIAL.get(key)

@@ -4,7 +4,7 @@ Action: ``Box(-1, 1, (3,), float32)`` scaled by the per-step maxima of the confi
 
 * ``action_mode="sigma"``: ``(d sigma1, d sigma3, d s) = a * (max_dsigma, max_dsigma, max_dsuction)``;
 * ``action_mode="pq"``: ``(d p, d q, d s)`` likewise, with ``p = (sigma1 + sigma3) / 2`` and
-  ``q = sigma1 - sigma3`` (2D biaxial convention, DESIGN.md section 3).
+  ``q = sigma1 - sigma3`` (2D biaxial convention, docs/physics.md).
 
 The increments add to the net stresses the cell currently holds (``TriaxialCell.target``, kPa)
 and to the current suction (kPa). Commanded stresses are kept in ``[stress_min, stress_max]``

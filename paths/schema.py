@@ -16,7 +16,11 @@ import math
 import re
 from dataclasses import dataclass
 
-PATHS = ("constant_p", "constant_sigma3")
+from dem_lab.bounds import describe, within
+from dem_lab.cell.fidelity import Fidelity
+from dem_lab.cell.triaxial import PATHS
+from dem_lab.core.material import Material
+
 TEST_PATHS = ("isotropic",) + PATHS
 SCALES = ("quick", "paper")
 PRESETS = ("quick", "paper")
@@ -68,27 +72,8 @@ def _is_number(v) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool)
 
 
-def _in_range(v: float, check: str) -> bool:
-    if not math.isfinite(v):
-        return False
-    if not check:
-        return True
-    if check[0] in "([":
-        lo, hi = (float(x) for x in check[1:-1].split(","))
-        ok_lo = v >= lo if check[0] == "[" else v > lo
-        ok_hi = v <= hi if check[-1] == "]" else v < hi
-        return ok_lo and ok_hi
-    op, x = re.match(r"(>=|<=|>|<)(.*)", check).groups()
-    x = float(x)
-    return {">": v > x, ">=": v >= x, "<": v < x, "<=": v <= x}[op]
-
-
-def _range_text(check: str, unit: str) -> str:
-    u = f" {unit}" if unit and unit != "1" else ""
-    if check[0] in "([":
-        return f"must be in {check}{u}"
-    op, x = re.match(r"(>=|<=|>|<)(.*)", check).groups()
-    return f"must be finite and {op} {x}{u}"
+_in_range = within
+_range_text = describe
 
 
 def check_value(key: Key, value, where: str, problems: Problems):
@@ -188,40 +173,33 @@ SPECIMEN_KEYS = {
     "seed": Key("int", check=">=0"),
     "e0": _num("1", check="(0.15,2)"),
 }
-# Material fields (dem_lab.core.Material, seed Table I, values per unit out-of-plane length)
-_MATERIAL_UNITS = {"kn": ("N/m/m", "N_per_m2"), "ks": ("N/m/m", "N_per_m2"),
-                   "etan": ("N s/m/m", "Ns_per_m2"), "etas": ("N s/m/m", "Ns_per_m2")}
+# Material fields (dem_lab.core.Material, seed Table I, values per unit out-of-plane length); their
+# bounds are Material.BOUNDS
+_MATERIAL_SUFFIX = {"N/m/m": "N_per_m2", "N s/m/m": "Ns_per_m2", "deg": "deg", "kg/m^3": "kg_per_m3", "m": "m"}
 MATERIAL_KEYS = {}
-for _kind, (_unit, _suffix) in _MATERIAL_UNITS.items():
-    for _side in ("pp", "pw"):
-        MATERIAL_KEYS[f"{_kind}_{_side}_{_suffix}"] = _num(_unit, _suffix, check=">=0", field=f"{_kind}_{_side}")
-for _f in ("phi_pp_deg", "phi_pw_deg", "phi_lateral_deg"):
-    MATERIAL_KEYS[_f] = _num("deg", "deg", check="[0,90)", field=_f)
-MATERIAL_KEYS["density_kg_per_m3"] = _num("kg/m^3", "kg_per_m3", check=">0", field="density")
-MATERIAL_KEYS["thickness_m"] = _num("m", "m", check=">0", field="thickness")
+for _field, (_bound, _unit) in Material.BOUNDS.items():
+    _suffix = _MATERIAL_SUFFIX[_unit]
+    _key = _field if _field.endswith("_deg") else f"{_field}_{_suffix}"
+    MATERIAL_KEYS[_key] = _num(_unit, _suffix, check=_bound, field=_field)
 
 SUCTION_KEYS = {
     "a": _num("1", check=">0"),
     "b_per_kPa": _num("1/kPa", "per_kPa", check=">=0"),
     "track_void_ratio": Key("bool"),
 }
-# Fidelity fields (dem_lab.cell.Fidelity); preset quick() or paper(), the rest overrides
+# Fidelity fields (dem_lab.cell.Fidelity); preset quick() or paper(), the rest overrides; their
+# bounds are Fidelity.BOUNDS
+_FB = Fidelity.BOUNDS
 FIDELITY_KEYS = {
     "preset": Key("str", choices=PRESETS),
-    "dt_s": _num("s", "s", check=">0", field="dt"),
-    "dt_fraction": _num("1", check="(0,1]", field="dt_fraction"),
-    "local_damping": _num("1", check="[0,1)", field="local_damping"),
-    "mass_scale": _num("1", check=">0", field="mass_scale"),
-    "inertial_number": _num("1", check=">0", field="inertial_number"),
-    "stress_tol": _num("1", check="(0,1)", field="stress_tol"),
-    "unbalanced_tol": _num("1", check=">0", field="unbalanced_tol"),
-    "servo_gain": _num("1", check="(0,4]", field="servo_gain"),
-    "servo_integral_gain": _num("1", check="[0,1]", field="servo_integral_gain"),
-    "servo_interval_steps": Key("int", "steps", "steps", check=">=1", field="servo_interval"),
-    "record_interval_steps": Key("int", "steps", "steps", check=">=1", field="record_interval"),
-    "max_stage_steps": Key("int", "steps", check=">=1", field="max_stage_steps"),
-    "wet_increments": Key("int", check=">=1", field="wet_increments"),
-    "n_angle_bins": Key("int", check=">=2", field="n_angle_bins"),
+    "dt_s": _num("s", "s", check=_FB["dt"], field="dt"),
+    **{f: _num("1", check=_FB[f], field=f) for f in ("dt_fraction", "local_damping", "mass_scale", "inertial_number",
+                                                      "stress_tol", "unbalanced_tol", "servo_gain",
+                                                      "servo_integral_gain")},
+    "servo_interval_steps": Key("int", "steps", "steps", check=_FB["servo_interval"], field="servo_interval"),
+    "record_interval_steps": Key("int", "steps", "steps", check=_FB["record_interval"], field="record_interval"),
+    "max_stage_steps": Key("int", "steps", check=_FB["max_stage_steps"], field="max_stage_steps"),
+    **{f: Key("int", check=_FB[f], field=f) for f in ("wet_increments", "n_angle_bins")},
 }
 SCALE_TABLES = {"specimen": SPECIMEN_KEYS, "material": MATERIAL_KEYS, "fidelity": FIDELITY_KEYS,
                 "suction_model": SUCTION_KEYS}

@@ -15,6 +15,8 @@ from importlib import resources
 
 import numpy as np
 
+from dem_lab.bonding import bonding_stress as eq4_bonding_stress
+
 from .records import Test, interp_log, same_value
 
 HOLDS, FAILS, NOT_RUN = "holds", "does not hold", "not run"
@@ -324,7 +326,7 @@ def bonding_stress(pool, expected: dict, tol: float) -> Verdict:
         rm = float(t.attrs["R_m"]) if "R_m" in t.attrs else float(np.mean(ds["radius"].values))
         th = float(t.attrs["material_thickness"])
         s2d = z * t.initial_bond / (2 * np.pi * rm * th * (1 + e)) / 1e3
-        eq4 = 2 * t.initial_bond / (np.pi ** 2 * rm ** 2 * (1 + e)) / 1e3
+        eq4 = eq4_bonding_stress(t.initial_bond, rm, e)
         rows.setdefault(key, (s2d, eq4, expected[key]))
     if not rows:
         return _not_run(q, "needs DEM result files with P_s in " + ", ".join(expected) + " N and radius, thickness")

@@ -82,7 +82,7 @@ def test_energy_conserved_frictional_adhering_lattice(make_lattice):
     energy. The excitation energy ``E - E_eq`` (``E_eq = -Z P_s^2 / (2 kn)`` per bond) was
     measured over 40 000 steps: max deviation 4e-4, drift of the mean 1e-5, tangential spring
     energy up to half of it. Bounds: 3e-3 and 3e-4. The wrong sign of the rotational term in
-    ``v_t`` (DESIGN.md section 3) makes this energy grow without bound.
+    ``v_t`` (docs/physics.md) makes this energy grow without bound.
     """
     mat = undamped()
     kn = mat.contact_params()[0]

@@ -287,7 +287,7 @@ def test_long_hold_has_no_energy_blow_up(specimen):
     """300 000 steps (58 ms) with the walls fixed at 100 kPa, starting from a 1 mm/s kick.
 
     Guards the energy balance of the contact law over long runs: the sign of the rotational term
-    in the relative tangential velocity (DESIGN.md section 3) and the Verlet rebuilds before a
+    in the relative tangential velocity (docs/physics.md) and the Verlet rebuilds before a
     disc moves half the skin. The kinetic energy never exceeds its starting value, ends below
     1e-3 of it, and every disc stays inside. Measured with the opposite rotational sign: contacts
     feed energy in and the compression before the hold never settles (unbalanced ratio 0.52 after

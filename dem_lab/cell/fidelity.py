@@ -11,6 +11,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, replace
+from typing import ClassVar
+
+from ..bounds import describe, within
 
 
 @dataclass(frozen=True)
@@ -49,22 +52,22 @@ class Fidelity:
     wet_increments: int = 10
     n_angle_bins: int = 18
 
+    #: allowed range of each field (``dem_lab.bounds``; ``dt`` may also be None)
+    BOUNDS: ClassVar[dict] = {
+        "dt": ">0", "dt_fraction": "(0,1]", "local_damping": "[0,1)", "mass_scale": ">0", "inertial_number": ">0",
+        "stress_tol": "(0,1)", "unbalanced_tol": ">0", "servo_gain": "(0,4]", "servo_integral_gain": "[0,1]",
+        "servo_interval": ">=1", "record_interval": ">=1", "max_stage_steps": ">=1", "wet_increments": ">=1",
+        "n_angle_bins": ">=2",
+    }
+
     def __post_init__(self):
-        checks = {
-            "dt_fraction": 0 < self.dt_fraction <= 1, "local_damping": 0 <= self.local_damping < 1,
-            "mass_scale": self.mass_scale > 0, "inertial_number": self.inertial_number > 0,
-            "stress_tol": 0 < self.stress_tol < 1, "unbalanced_tol": self.unbalanced_tol > 0,
-            "servo_gain": 0 < self.servo_gain <= 4,
-            "servo_integral_gain": 0 <= self.servo_integral_gain <= 1, "servo_interval": self.servo_interval >= 1,
-            "record_interval": self.record_interval >= 1, "max_stage_steps": self.max_stage_steps >= 1,
-            "wet_increments": self.wet_increments >= 1, "n_angle_bins": self.n_angle_bins >= 2,
-        }
-        for name, ok in checks.items():
+        for name, bound in self.BOUNDS.items():
             value = getattr(self, name)
-            if not (math.isfinite(value) and ok):
-                raise ValueError(f"Fidelity.{name} = {value!r} is outside its allowed range")
-        if self.dt is not None and not (math.isfinite(self.dt) and self.dt > 0):
-            raise ValueError(f"Fidelity.dt = {self.dt!r} s: must be finite and > 0 (or None)")
+            if name == "dt" and value is None:
+                continue
+            if not within(value, bound):
+                unit = " s" if name == "dt" else ""
+                raise ValueError(f"Fidelity.{name} = {value!r}{unit} is outside its allowed range: {describe(bound)}")
 
     @classmethod
     def paper(cls, **changes) -> Fidelity:

@@ -20,15 +20,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from ..bonding import adhesive_force, bonding_stress
 
-def bonding_stress(p_s: float, r_m: float, e: float) -> float:
-    """Seed Eq. 4: bonding stress (kPa) of an adhesive force ``p_s`` (N); ``r_m`` in m."""
-    return 2.0 * p_s / (math.pi**2 * r_m**2 * (1.0 + e)) / 1e3
-
-
-def adhesive_force(sigma_s_kpa: float, r_m: float, e: float) -> float:
-    """Seed Eq. 4 inverted: the adhesive force (N) that gives bonding stress ``sigma_s`` (kPa)."""
-    return sigma_s_kpa * 1e3 * math.pi**2 * r_m**2 * (1.0 + e) / 2.0
+__all__ = ["SuctionModel", "adhesive_force", "bonding_stress"]
 
 
 @dataclass(frozen=True)

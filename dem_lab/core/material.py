@@ -25,8 +25,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from typing import ClassVar
 
 import numpy as np
+
+from ..bounds import describe, within
 
 #: Mean particle radius R_m (m) that reproduces the paper's P_s -> sigma_s numbers (Eq. 4):
 #: the arithmetic mean of the two disc radii, (2.5 mm + 4.5 mm) / 2.
@@ -65,21 +68,20 @@ class Material:
     density: float = 2700.0
     thickness: float = DEFAULT_THICKNESS
 
-    def __post_init__(self):
-        for name, value in asdict(self).items():
-            if not math.isfinite(value) or value < 0.0:
-                raise ValueError(f"Material.{name} = {value!r}: must be finite and >= 0")
-        for name in ("kn_pp", "kn_pw", "density", "thickness"):
-            if getattr(self, name) <= 0.0:
-                raise ValueError(f"Material.{name} = {getattr(self, name)!r}: must be > 0")
-        for name in ("phi_pp_deg", "phi_pw_deg", "phi_lateral_deg"):
-            if getattr(self, name) >= 90.0:
-                raise ValueError(f"Material.{name} = {getattr(self, name)!r}: must be in [0, 90) deg")
+    #: allowed range of each field (``dem_lab.bounds``) and its unit
+    BOUNDS: ClassVar[dict] = {
+        **{f"{k}_{side}": (b, u) for side in ("pp", "pw")
+           for k, b, u in (("kn", ">0", "N/m/m"), ("ks", ">=0", "N/m/m"), ("etan", ">=0", "N s/m/m"),
+                           ("etas", ">=0", "N s/m/m"))},
+        **{f"phi_{k}_deg": ("[0, 90)", "deg") for k in ("pp", "pw", "lateral")},
+        "density": (">0", "kg/m^3"), "thickness": (">0", "m"),
+    }
 
-    @classmethod
-    def table1(cls, thickness: float = DEFAULT_THICKNESS) -> Material:
-        """The seed's Table I material with the given out-of-plane thickness (m)."""
-        return cls(thickness=thickness)
+    def __post_init__(self):
+        for name, (bound, unit) in self.BOUNDS.items():
+            value = getattr(self, name)
+            if not within(value, bound):
+                raise ValueError(f"Material.{name} = {value!r}: {describe(bound, unit)}")
 
     @property
     def mu_pp(self) -> float:
