@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 
 from dem_lab import Fidelity, Specimen, TriaxialCell
-from dem_lab.bench.batch import _load_core
+from dem_lab.bench.batch import load_core
 from dem_lab.bench.machine import machine_info
 from dem_lab.core import simulation
 
@@ -63,7 +63,7 @@ def main() -> None:
     variants = {"serial": (None, simulation.parallel), "parallel_1": (1, simulation.parallel),
                 f"parallel_{t}": (t, simulation.parallel)}
     if args.before is not None:
-        _load_core(args.before)
+        load_core(args.before)
         variants[f"before_parallel_{t}"] = (t, importlib.import_module("dem_lab_core_before.parallel"))
     runs = {k: [] for k in variants}
     for _ in range(args.repeat):

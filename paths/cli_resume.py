@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .cli_run import _check_workers, add_common, finish
+from .cli_run import add_common, check_workers, finish
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -29,7 +29,7 @@ def main(args: argparse.Namespace) -> int:
     if not (out / "manifest.json").exists():
         print(f"dem-lab resume: {out}: no manifest.json (not a 'dem-lab run' output directory)", file=sys.stderr)
         return 2
-    problem = _check_workers(args)
+    problem = check_workers(args)
     if problem:
         print(f"dem-lab resume: {problem}", file=sys.stderr)
         return 2

@@ -67,7 +67,7 @@ def finish(manifest, args) -> int:
     return 0 if counts.get("done", 0) == len(status) else 1
 
 
-def _check_workers(args) -> str | None:
+def check_workers(args) -> str | None:
     if args.workers is not None and args.workers < 1:
         return f"--workers {args.workers}: must be >= 1"
     if args.dask is not None:
@@ -98,7 +98,7 @@ def main(args: argparse.Namespace) -> int:
             print(f"  {t.test_id}: figures {t.attrs['figures']}, {t.attrs['path']}, "
                   + " -> ".join(s.label for s in t.stages))
         return 0
-    problem = _check_workers(args)
+    problem = check_workers(args)
     if problem:
         print(f"dem-lab run: {problem}", file=sys.stderr)
         return 2

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import json
 import tomllib
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from dem_lab.cell import Fidelity, SuctionModel
@@ -77,8 +77,8 @@ class Programme:
             "out": str(out), "test_id": test.test_id, "programme": self.name, "scale": self.scale,
             "programme_file": Path(self.file).name,
             "specimen": {"n": self.specimen["n"], "seed": test.seed, "e0": self.specimen["e0"]},
-            "material": {k: getattr(self.material, k) for k in self.material.__dataclass_fields__},
-            "fidelity": {k: getattr(self.fidelity, k) for k in self.fidelity.__dataclass_fields__},
+            "material": asdict(self.material),
+            "fidelity": asdict(self.fidelity),
             "suction_model": {"a": self.suction_model.a, "b": self.suction_model.b},
             "track_void_ratio": self.track_void_ratio,
             "stage_duration": test.attrs["stage_duration"],

@@ -13,6 +13,7 @@ per session and Numba caches them on disk).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -27,7 +28,7 @@ R_LARGE = 4.5e-3  # m, the paper's large disc
 def undamped(material: Material | None = None, **over) -> Material:
     """Table I (or ``material``) with every dashpot switched off."""
     m = material or Material()
-    kw = {f: getattr(m, f) for f in m.__dataclass_fields__}
+    kw = dataclasses.asdict(m)
     kw.update(etan_pp=0.0, etas_pp=0.0, etan_pw=0.0, etas_pw=0.0)
     kw.update(over)
     return Material(**kw)
@@ -36,7 +37,7 @@ def undamped(material: Material | None = None, **over) -> Material:
 def with_params(material: Material | None = None, **over) -> Material:
     """Table I (or ``material``) with some fields replaced."""
     m = material or Material()
-    kw = {f: getattr(m, f) for f in m.__dataclass_fields__}
+    kw = dataclasses.asdict(m)
     kw.update(over)
     return Material(**kw)
 

@@ -72,15 +72,15 @@ def test_with_tbb_installed_dem_lab_still_gets_omp():
     if not (probe["tbb"] and probe["omp"]):
         pytest.skip(f"needs Numba's TBB and OpenMP layers loadable (here: {probe}); pip install tbb")
     plain = _python("""
-import json, numba
+import json, numba, numpy as np
 from numba import njit, prange
 @njit(parallel=True)
-def f(n):
-    s = 0
+def squares(n):
+    out = np.empty(n)
     for i in prange(n):
-        s += i
-    return s
-f(4)
+        out[i] = i * i
+    return out
+squares(4)
 print(json.dumps({"layer": numba.threading_layer()}))""", LD_LIBRARY_PATH=ld)
     assert plain["layer"] == "tbb"  # what dem-lab users got before it chose
     ours = _python("import json, dem_lab.core as c; print(json.dumps({'layer': c.threading_layer()}))",

@@ -52,7 +52,7 @@ from .reference_loops import ComputeLoop, MemoryLoop
 INWARD = np.array([1.0, -1.0, 1.0, -1.0])
 
 
-def _load_core(path):
+def load_core(path):
     """Import a copy of ``dem_lab/core`` at ``path`` as a separate package; return it."""
     path = Path(path)
     name = "dem_lab_core_before"
@@ -150,7 +150,7 @@ def bench_threads(steps=2000, repeat=5, threads=2, before=None, chunk=20, verbos
                 clone(ref, threads=threads), "shuffled_serial": clone(shuf),
                 f"shuffled_parallel_{threads}": clone(shuf, threads=threads)}
     if before is not None:
-        variants["serial_before"] = clone(ref, core=_load_core(before))
+        variants["serial_before"] = clone(ref, core=load_core(before))
     for sim in variants.values():
         sim.run(1)  # compile or load from the cache
     variants.update(_reference_loops(variants["serial"], chunk, threads))

@@ -175,7 +175,8 @@ def run(n: int = DEFAULT_N, steps: int = 2000, threads: int | None = None, repea
     t0 = time.perf_counter()
     sim = reference_state(n, seed, p_s, stress, verbose=verbose, threads=threads)
     prep_s = time.perf_counter() - t0
-    parallel = getattr(sim, "threads", None) is not None
+    # the parallel kernel runs when threads > 1 and the threading layer scales (core.parallel)
+    parallel = sim.threading_layer != "serial"
     t0 = time.perf_counter()
     sim.run(1)  # the first call of the kernel this scene uses (a compile for a parallel kernel)
     first_scene_s = time.perf_counter() - t0

@@ -10,7 +10,7 @@ the results; the presets are chosen from it (docs/fidelity.md).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from typing import ClassVar
 
 from ..bounds import describe, within
@@ -99,7 +99,8 @@ class Fidelity:
     @classmethod
     def from_attrs(cls, attrs: dict, prefix: str = "cell_") -> Fidelity:
         kw = {}
-        for name, f in cls.__dataclass_fields__.items():
+        for f in fields(cls):
+            name = f.name
             v = attrs[prefix + name]
             v = v.item() if hasattr(v, "item") else v
             if name == "dt":

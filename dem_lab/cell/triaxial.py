@@ -511,18 +511,17 @@ class TriaxialCell:
         sim.wall_vel[:] = 0.0
         return reason
 
+    def _servo_reading(self):
+        """``(sigma1, sigma3)`` (kPa): the servo loop's reading if taken at this step, else a new one."""
+        step, s1, s3 = self._reading
+        return (s1, s3) if step == self.sim.step_count else self.measure.elastic_wall_stresses()
+
     def _stresses_at_target(self) -> bool:
         """The servo's reading (elastic wall stresses) within ``stress_tol`` of the target."""
-        step, s1, s3 = self._reading
-        if step != self.sim.step_count:
-            s1, s3 = self.measure.elastic_wall_stresses()
-        return equilibrium.stresses_at_target(s1, s3, self.target, self.fidelity.stress_tol)
+        return equilibrium.stresses_at_target(*self._servo_reading(), self.target, self.fidelity.stress_tol)
 
     def _at_equilibrium(self) -> bool:
-        step, s1, s3 = self._reading
-        if step != self.sim.step_count:
-            s1, s3 = self.measure.elastic_wall_stresses()
-        return equilibrium.at_equilibrium(self.measure, s1, s3, self.target, self.fidelity)
+        return equilibrium.at_equilibrium(self.measure, *self._servo_reading(), self.target, self.fidelity)
 
     def _record(self, end: bool = False, reason: str = "") -> None:
         self.recorder.record(self._stage, self.stage_index, self.suction, end, reason)

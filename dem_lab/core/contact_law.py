@@ -108,9 +108,17 @@ def pair_forces(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_
         pair_fn[k] = n_force
         pair_ft[k] = t_force
         if touching:
-            force[i, 0] += fx
-            force[i, 1] += fy
-            force[j, 0] -= fx
-            force[j, 1] -= fy
-            torque[i] += radius[i] * t_force
-            torque[j] += radius[j] * t_force
+            add_pair(force, torque, radius, i, j, fx, fy, t_force, True)
+
+
+@kernel(inline="always")
+def add_pair(force, torque, radius, i, j, fx, fy, t_force, to_j):
+    """Add a pair's force ``(fx, fy)`` and torque ``r T`` to disc ``i`` and, if ``to_j``, the reaction
+    to disc ``j`` (:func:`pair_contact`'s signs)."""
+    force[i, 0] += fx
+    force[i, 1] += fy
+    torque[i] += radius[i] * t_force
+    if to_j:
+        force[j, 0] -= fx
+        force[j, 1] -= fy
+        torque[j] += radius[j] * t_force

@@ -24,7 +24,7 @@ paper's ``P_s = 5, 10, 20 N`` act on the same scale as ``sigma_s = 65, 130, 260 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from typing import ClassVar
 
 import numpy as np
@@ -126,5 +126,5 @@ class Material:
     @classmethod
     def from_attrs(cls, attrs: dict, prefix: str = "material_") -> Material:
         """Inverse of :meth:`to_attrs`."""
-        names = cls.__dataclass_fields__.keys()
+        names = [f.name for f in fields(cls)]
         return cls(**{k: float(attrs[prefix + k]) for k in names})

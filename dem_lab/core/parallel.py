@@ -54,7 +54,7 @@ import numba
 import numpy as np
 from numba import prange
 
-from .contact_law import pair_contact, pair_forces
+from .contact_law import add_pair, pair_contact, pair_forces
 from .integrator import advance_range
 from .jit import kernel
 
@@ -260,13 +260,7 @@ def range_pair_forces(discs, contacts, old, plan, t, law, dt):
         pair_fn[k] = n_force
         pair_ft[k] = t_force
         if touching:
-            force[i, 0] += fx
-            force[i, 1] += fy
-            torque[i] += radius[i] * t_force
-            if inside:
-                force[j, 0] -= fx
-                force[j, 1] -= fy
-                torque[j] += radius[j] * t_force
+            add_pair(force, torque, radius, i, j, fx, fy, t_force, inside)
 
 
 @kernel

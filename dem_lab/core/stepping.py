@@ -24,7 +24,7 @@ Arguments are four tuples of arrays and scalars, each field named once in ``stat
 skin)`` with ``pair_law = (kn, ks, etan, etas, mu, p_s)`` and ``wall_law = (kn, ks, etan, etas,
 mu_w)`` (slab values in SI, ``Material.contact_params``; ``mu_w`` per wall). Plain tuples, not
 named ones: Numba types a plain tuple in C at each call and a named tuple in Python, which
-costs some 10 us a call (docs/benchmarks.md).
+costs far more per call (docs/benchmarks.md, "Current figures").
 
 The kernel never raises: it reports through ``info = [steps_done, status, detail, rebuilds]``
 with ``status`` one of the ``STATUS_*`` codes, so that Python can grow the contact table, or
