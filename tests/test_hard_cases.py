@@ -151,14 +151,14 @@ def _release(spec, fidelity, p):
     cell = make_cell(spec, fidelity)
     cell.set_adhesion(20.0)
     cell.compress(p)
-    e0 = cell._void_ratio()
+    e0 = cell.measure.void_ratio()
     cell.wet(increments=1)
-    e1 = cell._void_ratio()
+    e1 = cell.measure.void_ratio()
     assert_all_finite(cell.results)
     assert_inside(cell.sim)
     assert unbalanced_ratio(cell.sim) <= fidelity.unbalanced_tol
     cell.compress(p)  # hold the same stress again: the collapse must already be over
-    e2 = cell._void_ratio()
+    e2 = cell.measure.void_ratio()
     return e0 - e1, abs(e2 - e1)
 
 
@@ -287,7 +287,7 @@ def test_long_hold_has_no_energy_blow_up(specimen):
     """300 000 steps (58 ms) with the walls fixed at 100 kPa, starting from a 1 mm/s kick.
 
     Guards the energy balance of the contact law over long runs: the sign of the rotational term
-    in the relative tangential velocity (DESIGN.md section 3) and the Verlet rebuilds before a
+    in the relative tangential velocity (docs/physics.md) and the Verlet rebuilds before a
     disc moves half the skin. The kinetic energy never exceeds its starting value, ends below
     1e-3 of it, and every disc stays inside. Measured with the opposite rotational sign: contacts
     feed energy in and the compression before the hold never settles (unbalanced ratio 0.52 after

@@ -2,8 +2,8 @@
 
 **Threads.** The kernel benchmark's reference scene (``kernel.reference_state``: the paper
 specimen, 5443 discs, Table I, ``P_s = 5 N``, compressed to a held 50 kPa, walls fixed). Copies
-of it are stepped by the serial kernel (``Simulation(threads=None)``, ``parallel.run_steps_serial``)
-and by the parallel kernel (``parallel.run_steps_parallel``) on 1 and on ``--threads`` threads,
+of it are stepped by the serial kernel (``Simulation(threads=None)``, ``simulation.serial_kernel``)
+and by the parallel kernel (``simulation.parallel_kernel``) on 1 and on ``--threads`` threads,
 in ``run(--chunk)`` calls (the cell's servo requests), ``--steps`` steps per variant per round,
 ``--repeat`` rounds, medians and the median per-round ratios reported. The variants take turns
 (in a new random order each round) so that load from other processes hits every variant alike;
@@ -35,11 +35,9 @@ written on is a 2-core VM shared with other work, and a parallel kernel needs fr
 
 from __future__ import annotations
 
-import datetime
 import importlib.util
 import json
 import os
-import platform
 import statistics
 import sys
 import time
@@ -48,12 +46,13 @@ from pathlib import Path
 import numpy as np
 
 from . import kernel as kernel_bench
+from .machine import machine_info
 from .reference_loops import ComputeLoop, MemoryLoop
 
 INWARD = np.array([1.0, -1.0, 1.0, -1.0])
 
 
-def _load_core(path):
+def load_core(path):
     """Import a copy of ``dem_lab/core`` at ``path`` as a separate package; return it."""
     path = Path(path)
     name = "dem_lab_core_before"
@@ -151,7 +150,7 @@ def bench_threads(steps=2000, repeat=5, threads=2, before=None, chunk=20, verbos
                 clone(ref, threads=threads), "shuffled_serial": clone(shuf),
                 f"shuffled_parallel_{threads}": clone(shuf, threads=threads)}
     if before is not None:
-        variants["serial_before"] = clone(ref, core=_load_core(before))
+        variants["serial_before"] = clone(ref, core=load_core(before))
     for sim in variants.values():
         sim.run(1)  # compile or load from the cache
     variants.update(_reference_loops(variants["serial"], chunk, threads))
@@ -191,13 +190,12 @@ def bench_threads(steps=2000, repeat=5, threads=2, before=None, chunk=20, verbos
 def _reference_loops(sim, chunk: int, n_threads: int) -> dict:
     """The loops of ``reference_loops`` on 1 and ``n_threads`` threads, their step as long as a
     serial step of ``sim`` now; the memory loop over as many bytes as ``sim``'s state arrays."""
-    from dem_lab.core.batch import CONTACT_FIELDS, SIM_FIELDS
+    from dem_lab.core.state import contacts_of, discs_of, walls_of
 
     t0 = time.perf_counter()
     sim.run(chunk)
     step = (time.perf_counter() - t0) / chunk
-    nbytes = sum(getattr(sim, f).nbytes for f in SIM_FIELDS) + sum(getattr(sim.contacts, f).nbytes
-                                                                 for f in CONTACT_FIELDS)
+    nbytes = sum(a.nbytes for a in discs_of(sim) + walls_of(sim) + contacts_of(sim.contacts))
     out = {}
     for t in (1, n_threads):  # matched() has compiled (or loaded) the loops
         out[f"compute_loop_{t}"] = ComputeLoop.matched(t, step)
@@ -266,19 +264,12 @@ def bench_batch(count=8, n=800, chunk=20, steps=2000, repeat=5, threads=2) -> di
 
 def run(steps=2000, repeat=5, threads=2, before=None, count=8, n=800, chunk=20, batch_steps=2000,
         parts=("threads", "batch"), verbose=False, turn=None) -> dict:
-    import numba
 
-    out = {"benchmark": "batch", "cpu": kernel_bench.cpu_model(), "cpus": os.cpu_count(),
-           "numba_threading_layer": None, "python": platform.python_version(), "numba": numba.__version__,
-           "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")}
+    out = {"benchmark": "batch", **machine_info()}
     if "threads" in parts:
         out["threads"] = bench_threads(steps, repeat, threads, before, chunk, verbose, turn)
     if "batch" in parts:
         out["batch"] = bench_batch(count, n, chunk, batch_steps, repeat, threads)
-    try:
-        out["numba_threading_layer"] = numba.threading_layer()
-    except ValueError:
-        pass
     return out
 
 
