@@ -4,6 +4,13 @@ Each builder takes the DEM tests and the lab tests and returns a matplotlib ``Fi
 :class:`NotRun` naming the inputs it lacked (the report lists it as "not run"). Tests are chosen by
 their ``figures`` attr (``docs/results.md``); within them, by stage, path and wetting state.
 Figures are built on ``matplotlib.figure.Figure`` (no pyplot state, no display needed).
+
+What is drawn (docs/reports.md, "Curves"): points are states (``records.py``): compression curves
+through the settled state closing each stage (markers), the records between them thin; shear curves
+through the records averaged over axial strain windows of ``SHEAR_WINDOW``; wetting segments a
+thick, light stroke of the test's colour under the curve they interrupt. The replicates of a test
+(``replicate_of`` attr) are drawn as their mean with a min-max band; a run without replicates
+draws each test.
 """
 
 from __future__ import annotations
@@ -12,19 +19,25 @@ import numpy as np
 from matplotlib import rc_context
 from matplotlib.collections import EllipseCollection, LineCollection
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
 
-from .records import Test
+from .records import SHEAR_WINDOW, Ensemble, Test, ensembles
 
 PATHS = {"constant_p": "constant p", "constant_sigma3": "constant sigma3"}
-WET_STYLE = {"color": "crimson", "lw": 2.5, "zorder": 5}
+STATE = {"marker": "o", "ms": 3.5, "lw": 1.2, "zorder": 3}     # a curve through states
+PATH_STYLE = {"lw": 0.5, "alpha": 0.4, "zorder": 2}            # the records between states
+WET_STYLE = {"lw": 7, "alpha": 0.3, "solid_capstyle": "round", "zorder": 1.5}   # under the curves
+BAND = {"alpha": 0.2, "lw": 0, "zorder": 1}
+BAND_LABEL = "shaded: min-max over the replicates"
+WINDOW_NOTE = f"records averaged over eps1 windows of {SHEAR_WINDOW:g}"
 
 
 class NotRun(Exception):
     """A figure whose inputs are absent."""
 
 
-def _feeding(tests, fig: str, need=lambda t: True) -> list[Test]:
+def _feeding(tests, fig: str, need=lambda t: True) -> list[Ensemble]:
     out = [t for t in tests if t.figures is not None and fig in t.figures and need(t)]
     if not out:
         raise NotRun(f"no result file lists '{fig}' in its figures attr with the records this figure needs")
@@ -56,19 +69,39 @@ def _ep(ax):
     ax.set_ylabel("void ratio e [1]")
 
 
+def _band(ax, t: Ensemble, x, s: dict, name: str, col):
+    """The min-max band of ``name`` over the replicates of ``t`` (nothing for a single test)."""
+    if t.k > 1:
+        ax.fill_between(x, s[name + "_lo"], s[name + "_hi"], color=col, gid=f"band:{t.base_id}", **BAND)
+        ax.fill_between([], [], [], color="grey", label=BAND_LABEL, **BAND)
+
+
+def _wet_key(ax, col="grey", label="wetting (P_s released): thick light stroke"):
+    ax.add_line(Line2D([], [], color=col, label=label, **WET_STYLE))
+
+
+def _compression(ax, t: Ensemble, col, label, after_wet=False, ls="-"):
+    """Settled states (markers) of ``t``'s compression, the records between them thin (single tests)."""
+    if t.k == 1:
+        ax.plot(*t.compression_curve(after_wet), ls, color=col, gid=f"path:{t.base_id}", **PATH_STYLE)
+    s = t.compression_states(after_wet)
+    _band(ax, t, s["p"], s, "e", col)
+    ax.plot(s["p"], s["e"], ls, color=col, label=label, gid=f"states:{t.base_id}", **STATE)
+
+
 # -- Fig 6 ------------------------------------------------------------------------------------------
 
 def fig6a(dem, lab):
     """Seed Fig 6a: e - ln p compression curves, one per initial P_s (isotropic, no wetting)."""
-    ts = _feeding(dem, "6a", lambda t: t.path == "isotropic" and t.compression_curve()[0].size >= 2)
+    ts = _feeding(dem, "6a", lambda t: t.path == "isotropic" and t.compression_curve(settled=True)[0].size >= 2)
     fig, ax = _new()
     ax = ax[0, 0]
     bonds = [t.initial_bond for t in ts]
     for t in ts:
-        p, e = t.compression_curve()
-        ax.plot(p, e, "-o", ms=2.5, color=_color(bonds, t.initial_bond), label=t.label)
+        _compression(ax, t, _color(bonds, t.initial_bond), t.label)
     _ep(ax)
-    ax.set_title("Fig. 6a: isotropic compression for each initial P_s")
+    ax.set_title("Fig. 6a: isotropic compression for each initial P_s\n"
+                 "markers: settled state at the end of each stage; thin: records between", fontsize=10)
     _legend(ax)
     return fig
 
@@ -85,20 +118,20 @@ def fig6b(dem, lab):
     fig, ax = _new(size=(6.8, 4.8))
     ax = ax[0, 0]
     for s in _saturated(dem)[:1]:
-        ax.plot(*s.compression_curve(), "k--", lw=1, label="P_s = 0 N (saturated, Fig. 6a)")
+        st = s.compression_states()
+        _band(ax, s, st["p"], st, "e", "k")
+        ax.plot(st["p"], st["e"], "k--", lw=1, marker="o", ms=2.5, zorder=3, label="P_s = 0 N (saturated, Fig. 6a)")
     bonds = [t.initial_bond for t in ts]
     for t in ts:
         col = _color(bonds, t.initial_bond)
-        p, e = t.compression_curve()
-        ax.plot(p, e, "-", color=col, lw=1, label=t.label)
-        c = t.collapse(len(t.episodes()) - 1)
-        a = t.collapse(0)
-        ax.plot([a["p"], c["p"]], [t.rec["e"][a["start"]], c["e_after"]], **WET_STYLE,
-                label="wetting (P_s released)")
-        ax.plot([c["p"]], [c["e_after"]], "v", color="crimson", ms=5)
-        pa, ea = t.compression_curve(after_wet=True)
-        if pa.size >= 2:
-            ax.plot(pa, ea, ":", color=col, lw=2, label=f"compressed after wetting at {a['p']:g} kPa")
+        _compression(ax, t, col, t.label)
+        c = t.mean_collapse(len(t.episodes()) - 1)
+        a = t.mean_collapse(0)
+        ax.plot([a["p"], c["p"]], [a["e_before"], c["e_after"]], color=col, gid=f"wet:{t.base_id}", **WET_STYLE)
+        ax.plot([c["p"]], [c["e_after"]], "v", color=col, ms=5, zorder=3)
+        if t.compression_curve(after_wet=True, settled=True)[0].size >= 2:
+            _compression(ax, t, col, f"compressed after wetting at {a['p']:g} kPa", after_wet=True, ls=":")
+    _wet_key(ax, label="wetting at constant p (thick light stroke, test colour; v: after)")
     _ep(ax)
     ax.set_title("Fig. 6b: collapse on wetting at constant mean stress")
     _legend(ax)
@@ -106,38 +139,46 @@ def fig6b(dem, lab):
 
 
 def fig7(dem, lab):
-    """Seed Fig 7: change of e against P_s released, one curve per mean stress (initial P_s = 20 N)."""
+    """Seed Fig 7: change of e against P_s released, one curve per mean stress (initial P_s = 20 N);
+    points are the settled states of the wetting increments."""
     ts = _feeding(dem, "7", lambda t: t.path == "isotropic" and t.wets)
     fig, ax = _new()
     ax = ax[0, 0]
     ps = [t.collapse()["p"] for t in ts]
     for t in ts:
-        c = t.collapse()
-        a, b = c["start"], c["end"]
-        ax.plot(t.bond[a] - t.bond[a:b + 1], t.rec["e"][a] - t.rec["e"][a:b + 1], "-o", ms=3,
-                color=_color(ps, c["p"]), label=f"p = {c['p']:g} kPa ({t.label})")
+        col = _color(ps, t.collapse()["p"])
+        s = t.wetting_states()
+        _band(ax, t, s["released"], s, "de", col)
+        ax.plot(s["released"], s["de"], "-o", ms=3, color=col, gid=f"states:{t.base_id}",
+                label=f"p = {t.mean_collapse()['p']:.3g} kPa ({t.label})")
     ax.set_xlabel("adhesive force released, P_s(start) - P_s [N]")
     ax.set_ylabel("decrease of void ratio, e(start) - e [1]")
-    ax.set_title("Fig. 7: collapse progress as P_s is released")
+    ax.set_title("Fig. 7: collapse progress as P_s is released\n(settled state of each wetting increment)",
+                 fontsize=10)
     _legend(ax)
     return fig
 
 
 # -- Figs 8-10 --------------------------------------------------------------------------------------
 
-def _shear_axes(ax_r, ax_v, t: Test, col, label, strains=("epsv",), ls="-"):
-    """Stress ratio and strains against eps1 from the start of shear; wetting records in red."""
-    c = t.shear_curve()
-    ax_r.plot(c["eps1"], c["stress_ratio"], ls, color=col, lw=1.2, label=label)
+def _shear_axes(ax_r, ax_v, t: Ensemble, col, label, strains=("epsv",), ls="-"):
+    """Stress ratio and strains against eps1 from the start of shear, through the averaged states;
+    wetting states under a thick light stroke of the test's colour."""
+    s = t.shear_states(SHEAR_WINDOW)
+    x = s["eps1"]
+    _band(ax_r, t, x, s, "stress_ratio", col)
+    ax_r.plot(x, s["stress_ratio"], ls, color=col, lw=1.2, zorder=3, label=label, gid=f"states:{t.base_id}")
     for n, (k, style) in enumerate(zip(strains, ("-", "--"), strict=False)):
-        ax_v.plot(c["eps1"], c[k], style if ls == "-" else ls, color=col, lw=1.2, label=label if n == 0 else None)
-    for k in range(len(t.episodes())):
-        w = t.collapse(k)
-        sel = (c["index"] >= w["start"]) & (c["index"] <= w["end"])
-        if sel.any():
-            ax_r.plot(c["eps1"][sel], c["stress_ratio"][sel], **WET_STYLE, label="wetting (P_s released)")
-            for k in strains:
-                ax_v.plot(c["eps1"][sel], c[k][sel], **WET_STYLE)
+        _band(ax_v, t, x, s, k, col)
+        ax_v.plot(x, s[k], style if ls == "-" else ls, color=col, lw=1.2, zorder=3, label=label if n == 0 else None)
+    wet = np.flatnonzero(s["wetting"])
+    for i in wet[wet > 0]:
+        seg = [i - 1, i]
+        ax_r.plot(x[seg], s["stress_ratio"][seg], color=col, gid=f"wet:{t.base_id}", **WET_STYLE)
+        for k in strains:
+            ax_v.plot(x[seg], s[k][seg], color=col, **WET_STYLE)
+    if wet.size:
+        _wet_key(ax_r)
 
 
 def _key(t: Test) -> tuple:
@@ -159,7 +200,7 @@ def _shear_grid(ts, title, refs=(), strains=("epsv",), ylabel="volumetric strain
         ax[1, j].set_ylabel(ylabel)
         ax[1, j].set_xlabel("axial strain eps1 from start of shear [1]")
         _legend(ax[0, j])
-    fig.suptitle(title)
+    fig.suptitle(f"{title}\n({WINDOW_NOTE}; stress-controlled stages end at their settled state)", fontsize=10)
     return fig
 
 
@@ -269,19 +310,34 @@ def _snapshot(ds, record: int, prefer: str) -> int:
     return int(np.argmin(cost))
 
 
-def draw_specimen(ax, ds, k: int, title: str):
+def _contacts(ds, k: int):
+    """Contacts of snapshot ``k`` that carry a normal force: (i, j, f_n [N])."""
+    ci, cj = ds["snap_contact_i"].values[k].astype(int), ds["snap_contact_j"].values[k].astype(int)
+    fn = ds["snap_contact_fn"].values[k].astype(float)
+    ok = (ci >= 0) & (cj >= 0) & np.isfinite(fn) & (fn > 0)
+    return ci[ok], cj[ok], fn[ok]
+
+
+def max_contact_force(ds, snapshots) -> float:
+    """Largest normal force [N] over the given snapshots: the common force scale of their pictures."""
+    return max([float(_contacts(ds, k)[2].max(initial=0.0)) for k in snapshots], default=0.0)
+
+
+def draw_specimen(ax, ds, k: int, title: str, fmax: float | None = None):
     """Discs (``radius``, ``snap_x``, ``snap_y``) and force chains: lines between the centres of
-    contacting discs, width proportional to the normal force ``f_n = N + P_s`` (seed Eq. 7)."""
+    contacting discs, width proportional to the normal force ``f_n = N + P_s`` (seed Eq. 7), the
+    widest line at ``fmax`` [N] (default this snapshot's largest force; pass one value for every
+    panel of a picture so that their forces compare)."""
     x, y, r = ds["snap_x"].values[k], ds["snap_y"].values[k], ds["radius"].values
     ax.add_collection(EllipseCollection(2 * r, 2 * r, 0, units="xy", offsets=np.c_[x, y],
                                         offset_transform=ax.transData, facecolors="#d9d9d9",
                                         edgecolors="#999999", linewidths=0.2))
-    ci, cj = ds["snap_contact_i"].values[k].astype(int), ds["snap_contact_j"].values[k].astype(int)
-    fn = ds["snap_contact_fn"].values[k].astype(float)
-    ok = (ci >= 0) & (cj >= 0) & np.isfinite(fn) & (fn > 0)
-    if ok.any():
-        seg = np.stack([np.c_[x[ci[ok]], y[ci[ok]]], np.c_[x[cj[ok]], y[cj[ok]]]], axis=1)
-        ax.add_collection(LineCollection(seg, linewidths=0.2 + 2.8 * fn[ok] / fn[ok].max(), colors="#8b0000"))
+    ci, cj, fn = _contacts(ds, k)
+    scale = fmax if fmax is not None else float(fn.max(initial=0.0))
+    if fn.size and scale > 0:
+        seg = np.stack([np.c_[x[ci], y[ci]], np.c_[x[cj], y[cj]]], axis=1)
+        ax.add_collection(LineCollection(seg, linewidths=0.2 + 2.8 * fn / scale, colors="#8b0000",
+                                         gid=f"forces:{k}"))
     left, right, bottom, top = ds["snap_wall_pos"].values[k]
     ax.add_patch(Rectangle((left, bottom), right - left, top - bottom, fill=False, lw=1.5, color="k"))
     pad = 0.02 * (right - left)
@@ -290,8 +346,9 @@ def draw_specimen(ax, ds, k: int, title: str):
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    fmax = fn[ok].max() if ok.any() else 0.0
-    ax.set_title(f"{title}\nline width ~ f_n, max {fmax:.3g} N", fontsize=9)
+    here = float(fn.max(initial=0.0))
+    scale_note = "" if fmax is None else f"; widest line = {scale:.3g} N in every panel"
+    ax.set_title(f"{title}\nline width ~ f_n, max here {here:.3g} N{scale_note}", fontsize=9)
 
 
 def _specimen(dem, figs, need, title):
@@ -307,9 +364,11 @@ def _specimen(dem, figs, need, title):
     if k0 == k1:
         raise NotRun(f"{t.test_id} has no separate snapshots at the start and end of its wetting")
     fig, ax = _new(1, 2, size=(10, 5 * aspect + 1.4))
+    fmax = max_contact_force(t.ds, (k0, k1))
     for a, k, when in ((ax[0, 0], k0, "before"), (ax[0, 1], k1, "after")):
         r = int(t.ds["snapshot_record"].values[k])
-        draw_specimen(a, t.ds, k, f"{when} collapse: record {r}, {t.bond_name} = {t.bond[r]:g} {t.bond_unit}")
+        draw_specimen(a, t.ds, k, f"{when} collapse: record {r}, {t.bond_name} = {t.bond[r]:.3g} {t.bond_unit}",
+                      fmax=fmax)
     fig.suptitle(f"{title}: {t.test_id} at p = {c['p']:.3g} kPa, stress ratio {c['ratio']:.3g}")
     return fig
 
@@ -346,14 +405,14 @@ def lab_compression(dem, lab):
     fig, ax = _new(size=(6.8, 4.6))
     ax = ax[0, 0]
     for t in (t for t in dem if t.figures and t.figures & {"6a", "6b"} and t.path == "isotropic"):
-        p, e = t.compression_curve()
+        s = t.compression_states()
         e0 = t.rec["e"][0]
-        ax.plot(p, e / e0, "-", color="grey", lw=0.8, label="DEM compression")
+        ax.plot(s["p"], s["e"] / e0, "-", color="grey", lw=0.8, marker="o", ms=2, label="DEM compression (states)")
         if t.wets:
-            pa, ea = t.compression_curve(after_wet=True)
-            c = t.collapse()
-            ax.plot([c["p"], c["p"]], [t.rec["e"][c["start"]] / e0, c["e_after"] / e0], color="grey", lw=2)
-            ax.plot(pa, ea / e0, ":", color="grey")
+            sa = t.compression_states(after_wet=True)
+            c = t.mean_collapse()
+            ax.plot([c["p"], c["p"]], [c["e_before"] / e0, c["e_after"] / e0], color="grey", lw=2)
+            ax.plot(sa["p"], sa["e"] / e0, ":", color="grey")
     for t in (t for t in lab if t.path == "isotropic"):
         e0 = t.rec["e"][0]
         ax.plot(t.rec["p"], t.rec["e"] / e0, "-o", ms=2, lw=1, color=_lab_color(lab, t), label=_lab_label(t))
@@ -373,7 +432,7 @@ def lab_collapse(dem, lab):
     for group, style in ((dem, dict(marker="s", ms=5)), (lab, dict(marker="o", ms=9, mfc="none"))):
         pts: dict[tuple, list] = {}
         for t in (t for t in group if t.path == "isotropic" and t.wets and (t.figures is None or "6b" in t.figures)):
-            c = t.collapse()
+            c = t.mean_collapse() if isinstance(t, Ensemble) else t.collapse()
             key = (f"DEM, {t.label}" if t.origin == "DEM" else f"{_lab_label(t)}, {t.label}", t.initial_bond)
             pts.setdefault(key, []).append((c["p"], c["de"] / t.rec["e"][0]))
         bonds = [k[1] for k in pts]
@@ -394,8 +453,8 @@ def lab_shear(dem, lab):
     fig, ax = _new(size=(6.8, 4.6))
     ax = ax[0, 0]
     for t in (t for t in dem if t.figures and t.figures & {"8", "9"} and t.shears and t.path == "constant_p"):
-        c = t.shear_curve()
-        ax.plot(c["eps1"], c["q"] / c["p"], color="grey", lw=0.8, label="DEM, constant p")
+        c = t.shear_states()
+        ax.plot(c["eps1"], c["q"] / c["p"], color="grey", lw=0.8, label=f"DEM, constant p ({WINDOW_NOTE})")
     for t in (t for t in lab if t.shears):
         c = t.shear_curve()
         ax.plot(c["eps1"], c["q"] / c["p"], "-o", ms=2, lw=1, color=_lab_color(lab, t), label=_lab_label(t))
@@ -407,13 +466,15 @@ def lab_shear(dem, lab):
 
 
 FIGURES = {
-    "fig6a": (fig6a, "Fig. 6a - compression curves e against ln p for each initial P_s"),
+    "fig6a": (fig6a, "Fig. 6a - compression curves e against ln p for each initial P_s, through the settled "
+                     "state of each stage"),
     "fig6b": (fig6b, "Fig. 6b - e against ln p with the wetting paths (vertical drops) and the curve "
                      "compressed after wetting at low stress"),
     "fig7": (fig7, "Fig. 7 - collapse progress: change of e against P_s released, one curve per mean stress"),
-    "fig8": (fig8, "Fig. 8 - stress ratio and epsv against eps1 with P_s = 0 and 5 N, constant p and sigma3"),
-    "fig9": (fig9, "Fig. 9 - collapse at different stress ratios during shear"),
-    "fig10": (fig10, "Fig. 10 - collapse during shear from different initial P_s"),
+    "fig8": (fig8, "Fig. 8 - stress ratio and epsv against eps1 with P_s = 0 and 5 N, constant p and sigma3 "
+                   f"({WINDOW_NOTE})"),
+    "fig9": (fig9, f"Fig. 9 - collapse at different stress ratios during shear ({WINDOW_NOTE})"),
+    "fig10": (fig10, f"Fig. 10 - collapse during shear from different initial P_s ({WINDOW_NOTE})"),
     "fig11": (fig11, "Fig. 11 - contact normals and rho before/after collapse at constant p"),
     "fig12": (fig12, "Fig. 12 - contact normals and rho before/after collapse during shear"),
     "fig13": (fig13, "Fig. 13 - contact normals after collapse against the un-wetted specimen at the same strain"),
@@ -426,7 +487,9 @@ FIGURES = {
 
 
 def build_figures(dem, lab) -> dict[str, Figure | str]:
-    """Every figure of :data:`FIGURES`: a ``Figure``, or the reason it was not run."""
+    """Every figure of :data:`FIGURES`: a ``Figure``, or the reason it was not run. The DEM tests are
+    drawn per base test (:func:`~dem_lab.reports.records.ensembles`: replicates as their mean)."""
+    dem = ensembles(dem)
     out: dict[str, Figure | str] = {}
     with rc_context({"axes.formatter.useoffset": False}):
         for name, (fn, _) in FIGURES.items():

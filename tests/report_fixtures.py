@@ -82,14 +82,16 @@ class Model:
 
 
 class Records:
-    """Accumulate stages of per-record columns."""
+    """Accumulate stages of per-record columns; each :meth:`add` is one stage (as each target of a
+    programme's compress list is one cell stage), its last record the one that closes it."""
 
     def __init__(self):
-        self.cols = {k: [] for k in ("stage", "p", "R", "eps1", "eps3", "e", "P_s", "eps_shear")}
+        self.cols = {k: [] for k in ("stage", "p", "R", "eps1", "eps3", "e", "P_s", "eps_shear", "first")}
 
     def add(self, kind, n=None, **kw):
         n = n or max(np.size(v) for v in kw.values())
         self.cols["stage"] += [kind] * n
+        self.cols["first"] += [True] + [False] * (n - 1)
         kw = {"R": 1.0, "eps_shear": 0.0} | kw
         for k in ("p", "R", "eps1", "eps3", "e", "P_s", "eps_shear"):
             self.cols[k] += list(np.broadcast_to(np.asarray(kw[k], float), n))
@@ -207,9 +209,9 @@ def dataset(spec: dict, thickness: float = 0.011) -> xr.Dataset:
     s3 = 2 * p / (1 + R)
     s1 = R * s3
     stage = a["stage"].astype(object)
-    change = np.r_[True, a["stage"][1:] != a["stage"][:-1]]
+    change = a["first"].astype(bool)
     stage_index = np.cumsum(change) - 1
-    end = np.r_[a["stage"][1:] != a["stage"][:-1], True].astype(np.int32)
+    end = np.r_[change[1:], True].astype(np.int32)
     wetted = "wet" in set(a["stage"])
     fab = [m.fabric(es, e, ps, wetted) for es, e, ps in zip(a["eps_shear"], a["e"], a["P_s"], strict=True)]
     rec = ("record",)
