@@ -122,7 +122,10 @@ def result_attrs(ds, task: dict) -> dict:
     stage = ds["stage"].values.astype(str)
     out = {"test_id": task["test_id"], "programme": task["programme"], "programme_file": task["programme_file"],
            "scale": task["scale"], "figures": a["figures"], "path": a["path"],
-           "test_json": task["test_json"], "sweep_json": json.dumps(task["sweep"])}
+           "test_json": task["test_json"], "sweep_json": json.dumps(task["sweep"]),
+           "title": f"dem-lab programme {task['programme']}, test {task['test_id']}",
+           "history": f"{now()} dem-lab run {task['programme_file']} --scale {task['scale']}: test "
+                      f"{task['test_id']}\n{ds.attrs.get('history', '')}".rstrip()}
     if a.get("description"):
         out["description"] = a["description"]
     for key in ("replicate", "replicates", "replicate_of"):
@@ -147,11 +150,14 @@ def result_attrs(ds, task: dict) -> dict:
 
 
 def write_atomic(ds, path: Path) -> None:
-    """netCDF4 file via a temporary file in the same directory and ``os.replace``."""
+    """netCDF4 file, compressed (``dem_lab.cell.records.encoding``), via a temporary file in the same
+    directory and ``os.replace``."""
+    from dem_lab.cell.records import encoding
+
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     try:
-        ds.to_netcdf(tmp, engine="netcdf4")
+        ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding(ds))
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)

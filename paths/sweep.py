@@ -15,8 +15,8 @@ inside a longer string is replaced by the value's text (``%g`` for numbers). Wit
 placeholder in ``id`` the values are appended (``ID_P_s_N5_p98``). The grid is the Cartesian
 product in the order the sweep keys are written; the points run as independent tests.
 
-:func:`open_sweep` opens the result files of a programme directory as one dataset along a
-``test`` dimension (``xr.open_mfdataset``), with the sweep values as coordinates ``sweep_<name>`` on ``test``.
+:func:`open_run` opens the result files of a programme directory as one dataset with ``test`` and
+``replicate`` dimensions, the sweep values as coordinates ``sweep_<name>``.
 """
 
 from __future__ import annotations
@@ -109,55 +109,135 @@ def expand(test: dict, where: str, problems: Problems) -> list[tuple[str, dict, 
     return out
 
 
-def open_sweep(directory, tests=None, **kwargs) -> xr.Dataset:
-    """The result files of a programme directory as one dataset along a ``test`` dimension.
+RUN_DIMS = ("test", "replicate", "stage_index", "sample")
+CLOSING = -1     # the ``sample`` of the record that closes a stage (its settled state)
+_FILL = {"f": np.nan, "i": -1, "u": 0, "b": False, "O": "", "U": ""}
 
-    ``tests``: test ids (default every ``*.nc`` of the directory, in name order). Dimensions
-    without a coordinate (``record``, ``snapshot``, ``contact``, ...) get an integer index, so
-    records of different lengths are padded with NaN (outer join); attrs that differ between
-    files are dropped from the combined attrs, and the per-test attrs ``test_id``, ``figures``,
-    ``path``, ``initial_P_s`` (N), ``wet_p`` (kPa), ``wet_stress_ratio`` and the sweep values (as
-    ``sweep_<name>``) become coordinates on ``test``. Extra keyword arguments go to ``xr.open_mfdataset``.
+
+def open_run(directory, tests=None) -> xr.Dataset:
+    """Every result file of a programme run as one dataset (docs/results.md, "A whole run").
+
+    Dimensions ``test`` (the base test id: ``replicate_of``, else ``test_id``), ``replicate``
+    (``0 .. k-1``), ``stage_index`` and ``sample``; records are placed by the stage they belong to
+    and their place in it, never by their position in the file: ``sample = -1`` is the record that
+    closes the stage (its settled state, ``end_of_stage = 1``), ``sample = 0, 1, ...`` the records
+    taken while it ran, in order (one every ``cell_record_interval`` DEM steps from the start of a
+    compress, load, hold or shear stage; a wetting restarts the interval at each increment).
+    ``stage_time`` (s) is the time since the stage began. Integer variables stay integers, padded
+    with -1 where a test has no such record (floats with NaN, strings with ""); ``present`` is True
+    where a record exists. The per-file attrs ``test_id``, ``seed``, ``figures``, ``path``,
+    ``initial_P_s`` (N), ``wet_p`` (kPa), ``wet_stress_ratio`` and the sweep values (``sweep_<name>``)
+    are coordinates on (``test``, ``replicate``); attrs equal in every file are kept. Snapshot
+    variables stay in the files (``xr.open_dataset``, or ``dem-lab export --vtk``).
+
+    ``tests``: the test ids (file names) to open, default every ``*.nc`` of the directory.
     """
     d = Path(directory)
     files = [d / f"{t}.nc" for t in tests] if tests is not None else sorted(d.glob("*.nc"))
     if not files:
         raise FileNotFoundError(f"{d}: no result files (*.nc)")
-    coords = [_test_coords(f) for f in files]
-    names = sorted({k for c in coords for k in c})
+    parts = []
+    for f in files:
+        with xr.open_dataset(f, engine="netcdf4") as ds:
+            parts.append(ds.load())
+    where = [_place(ds) for ds in parts]
+    bases = list(dict.fromkeys(_base(ds) for ds in parts))
+    n_rep = max(int(ds.attrs.get("replicate", 0)) for ds in parts) + 1
+    stages = np.arange(max(int(w[0].max(initial=-1)) for w in where) + 1)
+    samples = np.arange(CLOSING, max(int(w[1].max(initial=-1)) for w in where) + 1)
+    slot = [(bases.index(_base(ds)), int(ds.attrs.get("replicate", 0))) for ds in parts]
+    shape = (len(bases), n_rep, stages.size, samples.size)
 
-    def preprocess(ds):
-        c = _test_coords_from_attrs(ds.attrs)
-        ds = ds.assign_coords({d: np.arange(n) for d, n in ds.sizes.items() if d not in ds.coords})
-        ds = ds.expand_dims(test=[c["test_id"]])
-        return ds.assign_coords({k: ("test", [c.get(k, _missing(k, coords))]) for k in names if k != "test_id"})
+    def spread(name):
+        first = next(ds[name] for ds in parts if name in ds)
+        extra = first.shape[1:]
+        kind = first.dtype.kind
+        out = np.full(shape + extra, _FILL.get(kind, np.nan), dtype=object if kind in "OU" else first.dtype)
+        for ds, (ti, ri), (si, mi) in zip(parts, slot, where, strict=True):
+            if name in ds:
+                out[ti, ri, si, mi - CLOSING] = ds[name].values
+        return xr.Variable(RUN_DIMS + first.dims[1:], out, first.attrs)
 
-    opts = {"combine": "nested", "concat_dim": "test", "join": "outer", "data_vars": "all", "coords": "different",
-            "compat": "no_conflicts", "combine_attrs": "drop_conflicts", "engine": "netcdf4"}
-    opts.update(kwargs)
-    try:
-        import dask  # noqa: F401
-    except ImportError:  # open_mfdataset needs dask; the same combination eagerly
-        parts = [preprocess(xr.open_dataset(f, engine="netcdf4").load()) for f in files]
-        return xr.combine_nested(parts, concat_dim="test", join="outer", data_vars="all", coords="different",
-                                 compat="no_conflicts", combine_attrs="drop_conflicts")
-    return xr.open_mfdataset([str(f) for f in files], preprocess=preprocess, **opts)
+    names = [n for n in parts[0].variables if parts[0][n].dims[:1] == ("record",) and n != "stage_index"]
+    names += [n for ds in parts[1:] for n in ds.variables if ds[n].dims[:1] == ("record",)
+              and n not in names and n != "stage_index"]
+    data = {n: spread(n) for n in names if n not in parts[0].coords}
+    present = np.zeros(shape, bool)
+    start = np.full(shape, np.nan)
+    for ds, (ti, ri), (si, mi) in zip(parts, slot, where, strict=True):
+        present[ti, ri, si, mi - CLOSING] = True
+        start[ti, ri, si, mi - CLOSING] = _stage_start(ds)
+    coords = {"test": bases, "replicate": np.arange(n_rep), "stage_index": stages, "sample": samples}
+    coords.update({n: spread(n) for n in names if n in parts[0].coords})
+    if "time" in coords:
+        coords["stage_time"] = xr.Variable(RUN_DIMS, coords["time"].values - start,
+                                           {"units": "s", "long_name": "time since the stage began"})
+    data["present"] = xr.Variable(RUN_DIMS, present, {"long_name": "a record exists at this place"})
+    coords.update(_test_coordinates(parts, slot, (len(bases), n_rep)))
+    if "angle" in parts[0].coords:
+        coords["angle"] = parts[0]["angle"]
+    common = {k: v for k, v in parts[0].attrs.items()
+              if all(k in ds.attrs and _same(ds.attrs[k], v) for ds in parts[1:])}
+    return xr.Dataset(data, coords=coords, attrs=common)
 
 
-_COORD_ATTRS = ("test_id", "figures", "path", "initial_P_s", "wet_p", "wet_stress_ratio")
+#: older name of :func:`open_run`
+open_sweep = open_run
+
+
+def _base(ds) -> str:
+    a = ds.attrs
+    return str(a.get("replicate_of") or a.get("test_id") or "")
+
+
+def _place(ds) -> tuple[np.ndarray, np.ndarray]:
+    """(stage index, sample) of every record (:func:`open_run`)."""
+    si = np.asarray(ds["stage_index"].values, int)
+    closing = np.asarray(ds["end_of_stage"].values, int) == 1
+    sample = np.full(si.size, CLOSING)
+    for s in np.unique(si):
+        running = (si == s) & ~closing
+        sample[running] = np.arange(running.sum())
+    return si, sample
+
+
+def _stage_start(ds) -> np.ndarray:
+    """Time at which each record's stage began: the time of the record closing the stage before (0 for the first)."""
+    si = np.asarray(ds["stage_index"].values, int)
+    t = np.asarray(ds["time"].values, float)
+    out = np.zeros(si.size)
+    for s in np.unique(si):
+        before = np.flatnonzero(si < s)
+        out[si == s] = t[before[-1]] if before.size else 0.0
+    return out
+
+
+_COORD_ATTRS = ("test_id", "seed", "figures", "path", "initial_P_s", "wet_p", "wet_stress_ratio")
+
+
+def _test_coordinates(parts, slot, shape) -> dict:
+    """The per-file attrs of :data:`_COORD_ATTRS` and the sweep values as coordinates on (test, replicate)."""
+    values = [_test_coords_from_attrs(ds.attrs) for ds in parts]
+    out = {}
+    for name in dict.fromkeys(k for v in values for k in v):
+        given = [v[name] for v in values if name in v]
+        kind = np.asarray(given).dtype.kind
+        arr = np.full(shape, _FILL.get(kind, ""), dtype=object if kind in "OU" else np.asarray(given).dtype)
+        for v, (ti, ri) in zip(values, slot, strict=True):
+            if name in v:
+                arr[ti, ri] = v[name]
+        out[name] = (("test", "replicate"), arr)
+    return out
 
 
 def _test_coords_from_attrs(attrs) -> dict:
     c = {k: attrs[k] for k in _COORD_ATTRS if k in attrs}
     c.update({f"sweep_{k}": v for k, v in json.loads(attrs.get("sweep_json", "{}")).items()})
-    return c
+    return {k: v.item() if isinstance(v, np.generic) else v for k, v in c.items()}
 
 
-def _test_coords(path: Path) -> dict:
-    with xr.open_dataset(path, engine="netcdf4") as ds:
-        return _test_coords_from_attrs(ds.attrs)
-
-
-def _missing(name, coords):
-    vals = [c[name] for c in coords if name in c]
-    return float("nan") if vals and all(isinstance(v, float | int) for v in vals) else ""
+def _same(a, b) -> bool:
+    try:
+        return bool(np.all(a == b)) or (isinstance(a, float) and isinstance(b, float) and np.isnan(a) and np.isnan(b))
+    except (TypeError, ValueError):
+        return False

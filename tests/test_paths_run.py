@@ -91,7 +91,7 @@ def assert_same_results(a_dir, b_dir):
     for t in TESTS:
         with xr.open_dataset(a_dir / f"{t}.nc") as a, xr.open_dataset(b_dir / f"{t}.nc") as b:
             assert set(a.data_vars) == set(b.data_vars)
-            for v in a.data_vars:
+            for v in a.variables:   # coordinates (time, eps1) too
                 xr.testing.assert_identical(a[v], b[v])
 
 

@@ -1,15 +1,22 @@
-"""Records and snapshots of a cell, assembled into an ``xarray.Dataset`` (docs/results.md)."""
+"""Records and snapshots of a cell, assembled into an ``xarray.Dataset`` (docs/results.md).
+
+The Dataset follows CF-1.10 where it applies: ``time`` and ``eps1`` are coordinates of ``record``,
+every number has ``units``, strings have none, and the global attributes carry ``Conventions``,
+``title``, ``history``, ``source`` (version and git commit) and ``references`` (the seed paper).
+"""
 
 from __future__ import annotations
 
 import numpy as np
 import xarray as xr
 
+from ..provenance import cf_attrs
+
 # name -> (units, long_name); the order is the order of variables in the Dataset
 RECORD_VARS = {
     "time": ("s", "simulated time"),
     "step": ("1", "DEM step count"),
-    "stage": ("1", "stage kind"),
+    "stage": ("", "stage kind"),
     "stage_index": ("1", "index of the stage in run order"),
     "end_of_stage": ("1", "1 on the record that closes a stage"),
     "sigma1": ("kPa", "axial net stress from wall forces"),
@@ -37,6 +44,13 @@ RECORD_VARS = {
                        "(empty while the stage runs)"),
 }
 STRING_VARS = ("stage", "end_reason")
+RECORD_COORDS = ("time", "eps1")   # coordinates of ``record``: what a record is plotted or aligned against
+#: disc velocities of a snapshot: name -> (units, long_name); single precision (pictures, VTK export)
+SNAP_VELOCITIES = {"vx": ("m/s", "disc velocity x"), "vy": ("m/s", "disc velocity y"),
+                   "omega": ("rad/s", "disc angular velocity, counter-clockwise positive")}
+SNAP_VELOCITY_DTYPE = np.float32
+#: netCDF4 compression of every numeric variable (docs/results.md, "Compression")
+COMPRESSION = {"zlib": True, "complevel": 4}
 ANGLE_VARS = {
     "contact_normals": ("1", "contacts per orientation bin M(theta)"),
     "rho_by_angle": ("1", "mean stability index rho per orientation bin (seed Eq. 6)"),
@@ -65,11 +79,15 @@ class RecordBuffer:
             if not row["end_reason"]:
                 row["end_reason"] = reason
 
-    def snapshot(self, label: str, pos, wall_pos, ci, cj, cfn) -> None:
-        """Keep a picture of the specimen tied to the latest record."""
+    def snapshot(self, label: str, pos, wall_pos, ci, cj, cfn, vel=None, omega=None) -> None:
+        """Keep a picture of the specimen tied to the latest record (velocities NaN when not given)."""
+        n = pos.shape[0]
+        vel = np.full((n, 2), np.nan) if vel is None else vel
+        omega = np.full(n, np.nan) if omega is None else omega
         self.snapshots.append({
             "record": len(self.rows) - 1, "label": label, "x": pos[:, 0].copy(), "y": pos[:, 1].copy(),
             "wall_pos": np.array(wall_pos, dtype=float), "ci": ci, "cj": cj, "fn": cfn,
+            **_velocities(vel[:, 0], vel[:, 1], omega),
         })
 
     def dataset(self, radius, attrs: dict) -> xr.Dataset:
@@ -88,7 +106,16 @@ class RecordBuffer:
             data[name] = (("record", "angle"), arr, {"units": units, "long_name": long_name})
         data.update(self._snapshot_vars(radius))
         coords = {"angle": ("angle", angle, {"units": "degree", "long_name": "contact normal orientation bin centre"})}
-        return xr.Dataset(data, coords=coords, attrs=attrs)
+        coords.update({name: data.pop(name) for name in RECORD_COORDS})
+        return xr.Dataset(data, coords=coords, attrs={**cf_attrs(), "history": self.history(), **attrs})
+
+    def history(self) -> str:
+        """CF ``history``: the stages the records hold and what ended each (no clock time, so that a
+        resumed cell writes what an uninterrupted one does)."""
+        stages = {}
+        for r in self.rows:
+            stages[r["stage_index"]] = f"{r['stage_index']} {r['stage']} ({r['end_reason'] or 'running'})"
+        return "TriaxialCell stages: " + ("; ".join(stages.values()) or "none")
 
     def _snapshot_vars(self, radius) -> dict:
         snaps = self.snapshots
@@ -104,7 +131,7 @@ class RecordBuffer:
             "snapshot_record": ("snapshot", np.array([s["record"] for s in snaps], dtype=np.int64),
                                 {"units": "1", "long_name": "record index of the snapshot"}),
             "snapshot_label": ("snapshot", np.array([s["label"] for s in snaps], dtype=object),
-                               {"units": "1", "long_name": "snapshot label"}),
+                               {"long_name": "snapshot label"}),
             "radius": ("particle", np.asarray(radius, dtype=float), {"units": "m", "long_name": "disc radius"}),
             "snap_x": (("snapshot", "particle"), np.array([s["x"] for s in snaps]).reshape(len(snaps), n),
                        {"units": "m", "long_name": "disc centre x"}),
@@ -112,6 +139,9 @@ class RecordBuffer:
                        {"units": "m", "long_name": "disc centre y"}),
             "snap_wall_pos": (("snapshot", "wall"), np.array([s["wall_pos"] for s in snaps]).reshape(len(snaps), 4),
                               {"units": "m", "long_name": "wall positions [x_left, x_right, y_bottom, y_top]"}),
+            **{f"snap_{k}": (("snapshot", "particle"), np.array([s[k] for s in snaps], SNAP_VELOCITY_DTYPE)
+                             .reshape(len(snaps), n), {"units": u, "long_name": name})
+               for k, (u, name) in SNAP_VELOCITIES.items()},
             "snap_contact_i": (("snapshot", "contact"), ci, {"units": "1", "long_name": "first disc of contact"}),
             "snap_contact_j": (("snapshot", "contact"), cj, {"units": "1", "long_name": "second disc of contact"}),
             "snap_contact_fn": (("snapshot", "contact"), fn,
@@ -141,5 +171,18 @@ class RecordBuffer:
                 "wall_pos": ds["snap_wall_pos"].values[k].copy(),
                 "ci": ds["snap_contact_i"].values[k][keep], "cj": ds["snap_contact_j"].values[k][keep],
                 "fn": ds["snap_contact_fn"].values[k][keep],
+                **_velocities(*(ds[f"snap_{v}"].values[k] if f"snap_{v}" in ds else
+                                np.full(ds.sizes["particle"], np.nan) for v in SNAP_VELOCITIES)),
             })
         return buf
+
+
+def _velocities(vx, vy, omega) -> dict:
+    return {k: np.asarray(v, dtype=SNAP_VELOCITY_DTYPE).copy() for k, v in zip(SNAP_VELOCITIES, (vx, vy, omega),
+                                                                              strict=True)}
+
+
+def encoding(ds: xr.Dataset) -> dict:
+    """``to_netcdf`` encoding: :data:`COMPRESSION` for every numeric variable (strings are stored as
+    variable-length text, which netCDF4 does not compress)."""
+    return {name: dict(COMPRESSION) for name, v in ds.variables.items() if v.dtype.kind in "biuf"}

@@ -740,7 +740,7 @@ class TriaxialCell:
         sim, c = self.sim, self.sim.contacts
         act = sim.active_pairs()
         self.records.snapshot(label, sim.pos, sim.wall_pos, c.pair_i[act].copy(), c.pair_j[act].copy(),
-                              c.pair_fn[act] + sim.p_s)
+                              c.pair_fn[act] + sim.p_s, vel=sim.vel, omega=sim.omega)
 
     def bonding_stress(self) -> float:
         """Seed Eq. 4 bonding stress (kPa) of the current ``P_s`` at the current void ratio."""
