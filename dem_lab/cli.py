@@ -1,7 +1,8 @@
 """The ``dem-lab`` command line: each subcommand lives with the layer it drives.
 
 ``dem-lab bench ...`` (dem_lab.bench), ``dem-lab run / resume`` (dem_lab.paths),
-``dem-lab report`` (dem_lab.reports), ``dem-lab specimen`` (dem_lab.specimen library).
+``dem-lab report`` (dem_lab.reports), ``dem-lab specimen`` (dem_lab.specimen library),
+``dem-lab export`` (dem_lab.export: VTK for ParaView); ``dem-lab --version``.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ SUBCOMMANDS = {
     "run": "dem_lab.paths.cli_run",
     "resume": "dem_lab.paths.cli_resume",
     "report": "dem_lab.reports.cli",
+    "export": "dem_lab.export",
 }
 
 
@@ -38,7 +40,11 @@ def add_module_subcommands(sub, subcommands: dict, main_attr: str) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .provenance import source
+
     parser = argparse.ArgumentParser(prog="dem-lab", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=source(),
+                        help="print the dem-lab version (and the git commit of a checkout) and exit")
     add_module_subcommands(parser.add_subparsers(dest="command", required=True), SUBCOMMANDS, "_main")
     return parser
 

@@ -10,6 +10,11 @@ end on a closed stage (written by a failing stage) is discarded and the test res
 
 Finished tests are written atomically to ``DIR/<test_id>.nc`` (temporary file, then
 ``os.replace``); the manifest (``paths.manifest``) is written by the scheduling process only.
+
+Checkpoints (docs/programmes.md): a test's checkpoint lives while the test is not done - kept when
+it fails or the run is interrupted, so that ``resume`` continues it - and is removed once its result
+file is written; ``DIR/checkpoints`` itself is removed when it is left empty, so after a run in
+which every test finished there is none.
 Ctrl-C or SIGTERM stops the workers, marks the running tests ``pending`` and leaves every
 finished file and checkpoint on disk.
 
@@ -307,6 +312,7 @@ def execute(manifest: Manifest, prog: Programme, workers: int | None = 1, dask=N
         workers = max(min(workers or os.cpu_count() or 1, len(todo)), 1)
     manifest.start_run(command, workers, None if dask is None else str(dask))
     if not todo:
+        _tidy_checkpoints(out)
         return manifest
     _prepare_specimens(prog, todo)
     show = sys.stderr.isatty() if progress is None else bool(progress)
@@ -330,7 +336,16 @@ def execute(manifest: Manifest, prog: Programme, workers: int | None = 1, dask=N
         bars.close()
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
+        _tidy_checkpoints(out)
     return manifest
+
+
+def _tidy_checkpoints(out: Path) -> None:
+    """Remove ``out/checkpoints`` when no checkpoint is left in it (module docstring)."""
+    try:
+        (out / CHECKPOINTS).rmdir()
+    except OSError:   # absent, or holds the checkpoints of tests that are not done
+        pass
 
 
 def _main_thread() -> bool:

@@ -176,8 +176,8 @@ def open_run(directory, tests=None) -> xr.Dataset:
     coords.update(_test_coordinates(parts, slot, (len(bases), n_rep)))
     if "angle" in parts[0].coords:
         coords["angle"] = parts[0]["angle"]
-    common = {k: v for k, v in parts[0].attrs.items()
-              if all(k in ds.attrs and _same(ds.attrs[k], v) for ds in parts[1:])}
+    common = {k: v for k, v in parts[0].attrs.items() if k not in _PER_TEST
+              and all(k in ds.attrs and _same(ds.attrs[k], v) for ds in parts[1:])}
     return xr.Dataset(data, coords=coords, attrs=common)
 
 
@@ -213,6 +213,9 @@ def _stage_start(ds) -> np.ndarray:
 
 
 _COORD_ATTRS = ("test_id", "seed", "figures", "path", "initial_P_s", "wet_p", "wet_stress_ratio")
+#: attrs of one test that a whole run does not share even when its files agree (one test, one file)
+_PER_TEST = (*_COORD_ATTRS, "replicate", "replicate_of", "title", "history", "description", "test_json",
+             "sweep_json", "specimen_seed")
 
 
 def _test_coordinates(parts, slot, shape) -> dict:

@@ -111,7 +111,7 @@ def test_result_files_manifest_and_report(reference, programme):
     assert m["programme"]["text"] == PROGRAMME and m["scale"] == "quick"
     assert set(m["versions"]) >= {"dem_lab", "numpy", "numba"} and m["seeds"] == dict.fromkeys(TESTS, 1)
     assert (out / "report" / "index.html").exists()
-    assert not list(out.glob("*.tmp")) and not list((out / "checkpoints").iterdir())
+    assert not list(out.glob("*.tmp")) and not (out / "checkpoints").exists()
     with xr.open_dataset(out / "suction_wet.nc") as ds:
         a = ds.attrs
         assert (a["test_id"], a["programme"], a["scale"], a["figures"], a["path"]) == \
