@@ -2,7 +2,8 @@
 
 * ``dem_lab/WettingPath-v0`` - :class:`~dem_lab.envs.wetting_path.WettingPathEnv` (choose a
   loading and wetting path), natively vectorized by
-  :class:`~dem_lab.envs.vector.WettingPathVectorEnv` (``gymnasium.make_vec``).
+  :class:`~dem_lab.envs.vector.WettingPathVectorEnv` (``gymnasium.make_vec``), which
+  :class:`~dem_lab.envs.sb3.SB3VecEnv` hands to Stable-Baselines3 as one ``VecEnv``.
 
 Registration uses string entry points only, so importing ``dem_lab`` does not import the env
 modules (or matplotlib).
@@ -20,7 +21,8 @@ if WETTING_PATH_ID not in registry:
         max_episode_steps=40,
     )
 
-_LAZY = {"WettingPathEnv": "wetting_path", "WettingPathVectorEnv": "vector", "EnvConfig": "config", "TASKS": "tasks"}
+_LAZY = {"WettingPathEnv": "wetting_path", "WettingPathVectorEnv": "vector", "EnvConfig": "config", "TASKS": "tasks",
+         "SB3VecEnv": "sb3"}
 
 
 def __getattr__(name):
@@ -31,4 +33,4 @@ def __getattr__(name):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["TASKS", "WETTING_PATH_ID", "EnvConfig", "WettingPathEnv", "WettingPathVectorEnv"]
+__all__ = ["TASKS", "WETTING_PATH_ID", "EnvConfig", "SB3VecEnv", "WettingPathEnv", "WettingPathVectorEnv"]

@@ -66,7 +66,8 @@ class WettingPathVectorEnv(VectorEnv):
         return [ep.cell for ep in self._episodes]
 
     def reset(self, *, seed=None, options: dict | None = None):
-        super().reset(seed=seed)
+        # the base class seeds the vector env's own generator, from an int only (not a seed per sub-env)
+        super().reset(seed=seed if seed is None or isinstance(seed, numbers.Integral) else None)
         if seed is None:
             seeds = [None] * self.num_envs
         elif isinstance(seed, numbers.Integral):

@@ -9,10 +9,14 @@ Needs the ``rl`` extra (Stable-Baselines3 and PyTorch)::
 Prints, per policy (uniform random actions, the scripted lab paths of
 ``dem_lab.envs.baselines`` and the trained PPO policy, deterministic), the mean return, the
 success rate, the mean collapse strain accumulated while wetting and how the episodes ended,
-over the same evaluation seeds. Observations and rewards are normalised for PPO with
-``VecNormalize`` (the raw observation mixes kPa and strains). At the default fidelity one env
-step takes 10-40 ms on one core, so 20k steps are some minutes of training; this is a smoke run
-of the pipeline, not a converged policy.
+over the same evaluation seeds. Training steps the specimens together: ``SB3VecEnv``
+(``dem_lab.envs.sb3``) gives SB3 a ``VecEnv`` over the natively batched
+``WettingPathVectorEnv``, so one PPO step of ``--n-envs`` specimens is one batched kernel call, and
+its ``info["episode"]`` feeds SB3's episode log (``--vec dummy`` uses SB3's ``DummyVecEnv`` over
+single envs instead, for comparison; docs/benchmarks.md). Observations and rewards are normalised
+for PPO with ``VecNormalize`` (the raw observation mixes kPa and strains). At the default fidelity
+one env step takes 10-40 ms on one core, so 20k steps are some minutes of training; this is a
+smoke run of the pipeline, not a converged policy.
 """
 
 from __future__ import annotations
@@ -52,13 +56,16 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--task", default="min_collapse", choices=("min_collapse", "target_void_ratio"))
     ap.add_argument("--timesteps", type=int, default=20_000, help="PPO training budget in env steps")
-    ap.add_argument("--n-envs", type=int, default=4, help="parallel training envs (DummyVecEnv)")
+    ap.add_argument("--n-envs", type=int, default=8, help="specimens trained on together")
+    ap.add_argument("--vec", default="native", choices=("native", "dummy"),
+                    help="native: SB3VecEnv over the batched vector env; dummy: SB3 DummyVecEnv of single envs")
     ap.add_argument("--n", type=int, default=None, help="discs per specimen (default: the env's, 150)")
     ap.add_argument("--eval-episodes", type=int, default=10)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--save", default=None, help="write the trained model (and VecNormalize stats) here")
     args = ap.parse_args(argv)
 
+    from dem_lab.envs.sb3 import SB3VecEnv
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import VecNormalize
@@ -68,7 +75,12 @@ def main(argv=None):
     def make_env():
         return gym.make(ENV_ID, **kw)
 
-    venv = VecNormalize(make_vec_env(make_env, n_envs=args.n_envs, seed=args.seed), gamma=0.99)
+    if args.vec == "native":
+        train = SB3VecEnv(gym.make_vec(ENV_ID, num_envs=args.n_envs, **kw))
+        train.seed(args.seed)
+    else:
+        train = make_vec_env(make_env, n_envs=args.n_envs, seed=args.seed)
+    venv = VecNormalize(train, gamma=0.99)
     model = PPO("MlpPolicy", venv, n_steps=256, batch_size=256, learning_rate=3e-4, gamma=0.99, seed=args.seed,
                 verbose=0)
     t0 = time.perf_counter()
@@ -91,8 +103,12 @@ def main(argv=None):
         policies["scripted wet_first"] = lambda env: ScriptedPolicy(env, "wet_first")
     policies["PPO"] = ppo_policy
     eval_seed = 10_000 + args.seed  # episodes unseen in training
-    print(f"task {args.task}: PPO trained {args.timesteps} env steps in {train_s:.0f} s "
-          f"({args.timesteps / train_s:.0f} steps/s); evaluation over {args.eval_episodes} episodes")
+    episodes = list(model.ep_info_buffer)
+    print(f"task {args.task}: PPO trained {model.num_timesteps} env steps on {args.n_envs} specimens ({args.vec}) in "
+          f"{train_s:.0f} s ({args.timesteps / train_s:.0f} steps/s); last {len(episodes)} training episodes: mean "
+          f"return {np.mean([e['r'] for e in episodes]) if episodes else float('nan'):.3f}, mean length "
+          f"{np.mean([e['l'] for e in episodes]) if episodes else float('nan'):.1f}; "
+          f"evaluation over {args.eval_episodes} episodes")
     print(f"{'policy':22s} {'return':>14s} {'success':>8s} {'collapse':>9s}  episode ends")
     for name, pol in policies.items():
         r = evaluate(make_env, pol, args.eval_episodes, eval_seed)
