@@ -210,3 +210,19 @@ def test_export_api_on_an_old_file_without_velocities(run, tmp_path):
     m = meshio.read(tmp_path / "old_vtk" / "iso_r0" / "iso_r0_0000.vtu")
     assert "velocity" not in m.point_data and "radius" in m.point_data
 
+
+
+def test_figures_of_a_real_run_with_replicates_draw_the_mean(run):
+    from dem_lab.reports import load_programme as load_results
+    from dem_lab.reports.figures import build_figures
+    from matplotlib.collections import PolyCollection
+
+    out, _ = run
+    tests = load_results(out).tests
+    ax = build_figures(tests, [])["fig6a"].axes[0]
+    (line,) = [ln for ln in ax.get_lines() if ln.get_gid() == "states:iso"]
+    assert line.get_label() == "P_s = 5 N, mean of 2 replicates"
+    assert [c for c in ax.collections if isinstance(c, PolyCollection) and c.get_gid() == "band:iso"]
+    ds = open_run(out)
+    settled = ds["e"].sel(test="iso", sample=-1, stage_index=[1, 2])
+    np.testing.assert_allclose(line.get_ydata(), settled.mean("replicate").values)
