@@ -16,6 +16,7 @@ import sys
 import threading
 import time
 
+import numpy as np
 import pytest
 import xarray as xr
 from dem_lab.paths import load_programme, open_sweep, resume_programme, run_programme
@@ -131,12 +132,15 @@ def test_result_files_manifest_and_report(reference, programme):
 
 def test_open_sweep_combines_along_test(reference):
     out, _ = reference
-    ds = open_sweep(out)
-    assert list(ds["test"].values) == sorted(TESTS)
-    assert ds["initial_P_s"].sel(test="iso_Ps5") == 5.0 and ds["sweep_P_s"].sel(test="iso_Ps0") == 0
+    ds = open_sweep(out)        # the older name of open_run (tests/test_run_files.py)
+    assert list(ds["test"].values) == sorted(TESTS) and ds.sizes["replicate"] == 1
+    assert ds["initial_P_s"].sel(test="iso_Ps5").item() == 5.0 and ds["sweep_P_s"].sel(test="iso_Ps0").item() == 0
     with xr.open_dataset(out / "wetshear.nc") as one:
-        n = one.sizes["record"]
-        assert (ds["e"].sel(test="wetshear").values[:n] == one["e"].values).all()
+        got = ds["e"].sel(test="wetshear", replicate=0)
+        present = ds["present"].sel(test="wetshear", replicate=0)
+        assert int(present.sum()) == one.sizes["record"]
+        closing = one["e"].values[one["end_of_stage"].values == 1]
+        np.testing.assert_array_equal(got.sel(sample=-1).values[:closing.size], closing)
 
 
 def test_keyboard_interrupt_inside_a_stage_then_resume_is_identical(reference, programme, tmp_path, monkeypatch):
