@@ -270,6 +270,8 @@ def dataset(spec: dict, thickness: float = 0.011) -> xr.Dataset:
         "snap_x": _var(sx, ("snapshot", "particle"), "m", "disc centre x"),
         "snap_y": _var(sy, ("snapshot", "particle"), "m", "disc centre y"),
         "snap_wall_pos": _var(walls, ("snapshot", "wall"), "m", "wall positions"),
+        **{f"snap_{k}": _var(rng.normal(0, 1e-4, sx.shape).astype(np.float32), ("snapshot", "particle"), u, k)
+           for k, u in (("vx", "m/s"), ("vy", "m/s"), ("omega", "rad/s"))},
         "snap_contact_i": _var(pad_i, ("snapshot", "contact"), "1", "contact disc i"),
         "snap_contact_j": _var(pad_j, ("snapshot", "contact"), "1", "contact disc j"),
         "snap_contact_fn": _var(fn, ("snapshot", "contact"), "N", "contact normal force N + P_s"),
