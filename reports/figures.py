@@ -347,8 +347,8 @@ def draw_specimen(ax, ds, k: int, title: str, fmax: float | None = None):
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     here = float(fn.max(initial=0.0))
-    scale_note = "" if fmax is None else f"; widest line = {scale:.3g} N in every panel"
-    ax.set_title(f"{title}\nline width ~ f_n, max here {here:.3g} N{scale_note}", fontsize=9)
+    scale_note = "" if fmax is None else f"\nline width ~ f_n, widest = {scale:.3g} N in every panel"
+    ax.set_title(f"{title}\nlargest f_n here {here:.3g} N{scale_note or ', line width ~ f_n'}", fontsize=9)
 
 
 def _specimen(dem, figs, need, title):
