@@ -81,10 +81,11 @@ def main(argv=None):
     ap.add_argument("--rollouts", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--n", type=int, default=None, help="discs per specimen (default: the env's, 150)")
+    ap.add_argument("--max-dem-steps", type=int, default=None, help="DEM step cap per env step (default: the env's)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
-    kw = {"n": args.n} if args.n else {}
+    kw = {**({"n": args.n} if args.n else {}), **({"max_dem_steps": args.max_dem_steps} if args.max_dem_steps else {})}
     for v in ("native", "dummy"):      # warm-up: Numba cache, initial-state cache, torch
         measure(v, args.n_envs, 8, 1, args.seed, kw)
     rows = []
