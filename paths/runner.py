@@ -10,6 +10,11 @@ end on a closed stage (written by a failing stage) is discarded and the test res
 
 Finished tests are written atomically to ``DIR/<test_id>.nc`` (temporary file, then
 ``os.replace``); the manifest (``paths.manifest``) is written by the scheduling process only.
+
+Checkpoints (docs/programmes.md): a test's checkpoint lives while the test is not done - kept when
+it fails or the run is interrupted, so that ``resume`` continues it - and is removed once its result
+file is written; ``DIR/checkpoints`` itself is removed when it is left empty, so after a run in
+which every test finished there is none.
 Ctrl-C or SIGTERM stops the workers, marks the running tests ``pending`` and leaves every
 finished file and checkpoint on disk.
 
@@ -53,7 +58,7 @@ def run_test(task: dict, emit=None) -> dict:
     """Run (or continue from its checkpoint) one test; returns a summary, never raises for a
     failing test (``status`` is ``done`` or ``failed`` with the error). ``emit`` receives
     progress messages ``("start", id, first_stage, n)``, ``("stage", id, k, n, label)``."""
-    from dem_lab.cell.persistence import write_atomic
+    from dem_lab.cell.persistence import saved_dataset, write_atomic
 
     emit = emit or (lambda msg: None)
     tid, stages = task["test_id"], task["stages"]
@@ -70,7 +75,7 @@ def run_test(task: dict, emit=None) -> dict:
             if cell.stage_index != k:
                 raise RuntimeError(f"the cell counted stage {cell.stage_index} where the programme is at stage {k}")
         k = len(stages)
-        ds = cell.results
+        ds = saved_dataset(cell)   # the result holds the full state: any result file restarts
         ds.attrs.update(result_attrs(ds, task))
         write_atomic(ds, out / f"{tid}.nc")
         ckpt.unlink(missing_ok=True)
@@ -122,7 +127,10 @@ def result_attrs(ds, task: dict) -> dict:
     stage = ds["stage"].values.astype(str)
     out = {"test_id": task["test_id"], "programme": task["programme"], "programme_file": task["programme_file"],
            "scale": task["scale"], "figures": a["figures"], "path": a["path"],
-           "test_json": task["test_json"], "sweep_json": json.dumps(task["sweep"])}
+           "test_json": task["test_json"], "sweep_json": json.dumps(task["sweep"]),
+           "title": f"dem-lab programme {task['programme']}, test {task['test_id']}",
+           "history": f"{now()} dem-lab run {task['programme_file']} --scale {task['scale']}: test "
+                      f"{task['test_id']}\n{ds.attrs.get('history', '')}".rstrip()}
     if a.get("description"):
         out["description"] = a["description"]
     for key in ("replicate", "replicates", "replicate_of"):
@@ -290,6 +298,7 @@ def execute(manifest: Manifest, prog: Programme, workers: int | None = 1, dask=N
         workers = max(min(workers or os.cpu_count() or 1, len(todo)), 1)
     manifest.start_run(command, workers, None if dask is None else str(dask))
     if not todo:
+        _tidy_checkpoints(out)
         return manifest
     _prepare_specimens(prog, todo)
     show = sys.stderr.isatty() if progress is None else bool(progress)
@@ -313,7 +322,16 @@ def execute(manifest: Manifest, prog: Programme, workers: int | None = 1, dask=N
         bars.close()
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
+        _tidy_checkpoints(out)
     return manifest
+
+
+def _tidy_checkpoints(out: Path) -> None:
+    """Remove ``out/checkpoints`` when no checkpoint is left in it (module docstring)."""
+    try:
+        (out / CHECKPOINTS).rmdir()
+    except OSError:   # absent, or holds the checkpoints of tests that are not done
+        pass
 
 
 def _main_thread() -> bool:

@@ -16,6 +16,7 @@ import sys
 import threading
 import time
 
+import numpy as np
 import pytest
 import xarray as xr
 from dem_lab.paths import load_programme, open_sweep, resume_programme, run_programme
@@ -91,7 +92,7 @@ def assert_same_results(a_dir, b_dir):
     for t in TESTS:
         with xr.open_dataset(a_dir / f"{t}.nc") as a, xr.open_dataset(b_dir / f"{t}.nc") as b:
             assert set(a.data_vars) == set(b.data_vars)
-            for v in a.data_vars:
+            for v in a.variables:   # coordinates (time, eps1) too
                 xr.testing.assert_identical(a[v], b[v])
 
 
@@ -111,7 +112,7 @@ def test_result_files_manifest_and_report(reference, programme):
     assert m["programme"]["text"] == PROGRAMME and m["scale"] == "quick"
     assert set(m["versions"]) >= {"dem_lab", "numpy", "numba"} and m["seeds"] == dict.fromkeys(TESTS, 1)
     assert (out / "report" / "index.html").exists()
-    assert not list(out.glob("*.tmp")) and not list((out / "checkpoints").iterdir())
+    assert not list(out.glob("*.tmp")) and not (out / "checkpoints").exists()
     with xr.open_dataset(out / "suction_wet.nc") as ds:
         a = ds.attrs
         assert (a["test_id"], a["programme"], a["scale"], a["figures"], a["path"]) == \
@@ -131,12 +132,15 @@ def test_result_files_manifest_and_report(reference, programme):
 
 def test_open_sweep_combines_along_test(reference):
     out, _ = reference
-    ds = open_sweep(out)
-    assert list(ds["test"].values) == sorted(TESTS)
-    assert ds["initial_P_s"].sel(test="iso_Ps5") == 5.0 and ds["sweep_P_s"].sel(test="iso_Ps0") == 0
+    ds = open_sweep(out)        # the older name of open_run (tests/test_run_files.py)
+    assert list(ds["test"].values) == sorted(TESTS) and ds.sizes["replicate"] == 1
+    assert ds["initial_P_s"].sel(test="iso_Ps5").item() == 5.0 and ds["sweep_P_s"].sel(test="iso_Ps0").item() == 0
     with xr.open_dataset(out / "wetshear.nc") as one:
-        n = one.sizes["record"]
-        assert (ds["e"].sel(test="wetshear").values[:n] == one["e"].values).all()
+        got = ds["e"].sel(test="wetshear", replicate=0)
+        present = ds["present"].sel(test="wetshear", replicate=0)
+        assert int(present.sum()) == one.sizes["record"]
+        closing = one["e"].values[one["end_of_stage"].values == 1]
+        np.testing.assert_array_equal(got.sel(sample=-1).values[:closing.size], closing)
 
 
 def test_keyboard_interrupt_inside_a_stage_then_resume_is_identical(reference, programme, tmp_path, monkeypatch):
@@ -264,3 +268,29 @@ stages = [{ stage = "set_adhesion", P_s_N = 5 }, { stage = "compress", p_kPa = [
             assert list(ends) == ["set", "duration", "duration"]
             seeds.append(ds.attrs["seed"])
     assert seeds == [4, 5]
+
+
+def test_a_result_file_restarts_the_test_bit_identically(programme, tmp_path):
+    """Every result file holds the full state: restored from it, a test continues exactly as the same
+    test continued in memory."""
+    from dem_lab.paths.runner import _open_cell
+
+    from dem_lab.cell import TriaxialCell
+
+    prog = load_programme(programme)
+    test = prog.test("iso_Ps5")
+    out = tmp_path / "run"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("DEM_LAB_SPECIMENS", str(programme.parent / "specimens"))
+        run_programme(prog, out, workers=1, progress=False)
+        task = prog.task(test, tmp_path / "again")
+        cell, _ = _open_cell(task, tmp_path / "again" / "none.nc")
+    for kind, kwargs, _ in task["stages"]:
+        getattr(cell, kind)(**kwargs)
+    restored = TriaxialCell.restore(out / "iso_Ps5.nc", progress=False)
+    for c in (cell, restored):
+        c.compress(p=70)
+    a, b = cell.results, restored.results
+    for v in ("e", "p", "step", "coordination", "contact_normals"):
+        assert (a[v].values == b[v].values).all(), v
+    assert (cell.sim.pos == restored.sim.pos).all()

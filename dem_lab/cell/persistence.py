@@ -21,7 +21,7 @@ from ..core import Material, Simulation
 from ..core.state import PAIR_FIELDS, WALL_HISTORY_FIELDS
 from ..specimen import Specimen
 from .fidelity import Fidelity
-from .records import RecordBuffer
+from .records import RecordBuffer, encoding
 from .suction import SuctionModel
 
 # dimensions of each state array in the file (every array of Simulation.state_dict but the radius,
@@ -37,20 +37,21 @@ _CELL_KEYS = ("suction", "target", "stage_index")
 
 
 def write_atomic(ds: xr.Dataset, path) -> None:
-    """Write ``ds`` as netCDF4 through a temporary file in the same directory and ``os.replace``;
-    the temporary file is removed whatever happens."""
+    """Write ``ds`` as compressed netCDF4 (``records.encoding``) through a temporary file in the same
+    directory and ``os.replace``; the temporary file is removed whatever happens."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     try:
-        ds.to_netcdf(tmp, engine="netcdf4")
+        ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding(ds))
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
 
 
-def save_cell(cell, path) -> None:
-    """Write ``cell.results`` plus the full state to ``path`` (atomic)."""
+def saved_dataset(cell) -> xr.Dataset:
+    """``cell.results`` plus the full state (``state_*`` variables and the ``state_json`` attr): a file
+    of it restores (:func:`restore_cell`) to a cell that continues bit-identically."""
     ds = cell.results
     state = cell.sim.state_dict()
     for name, dims in _DIMS.items():
@@ -58,7 +59,12 @@ def save_cell(cell, path) -> None:
     saved = {k: (bool(state[k]) if k == "needs_build" else state[k]) for k in _SIM_KEYS}
     saved.update({k: getattr(cell, k) for k in _CELL_KEYS})
     ds.attrs["state_json"] = json.dumps(saved)
-    write_atomic(ds, path)
+    return ds
+
+
+def save_cell(cell, path) -> None:
+    """Write :func:`saved_dataset` to ``path`` (atomic)."""
+    write_atomic(saved_dataset(cell), path)
 
 
 def restore_cell(cls, path, autosave=None, progress: bool | None = None, threads: int | None = None):

@@ -62,12 +62,12 @@ class Recorder:
             self.records.close_stage(stage_index, reason)
 
     def snapshot(self, label: str) -> None:
-        """Keep a picture of the specimen (centres, walls, touching pairs with ``f_n = N + P_s``)."""
+        """Keep a picture of the specimen (centres, velocities, walls, touching pairs with ``f_n = N + P_s``)."""
         sim = self.view.sim
         c = sim.contacts
         act = sim.active_pairs()
         self.records.snapshot(label, sim.pos, sim.wall_pos, c.pair_i[act].copy(), c.pair_j[act].copy(),
-                              c.pair_fn[act] + sim.p_s)
+                              c.pair_fn[act] + sim.p_s, vel=sim.vel, omega=sim.omega)
 
 
 def result_attrs(cell) -> dict:
