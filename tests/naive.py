@@ -17,6 +17,10 @@ and no cleverness, so that a disagreement with a kernel points at the kernel; on
   (every disc against every wall, one disc after another, no disc ranges or wall candidates),
   compiled like the real one so that it must agree bit for bit; built from the core's one-pair,
   one-wall and one-disc functions, which the other references here check against the formulas.
+* :func:`naive_minimum_image` / :func:`naive_periodic_pairs` - the nearest image by trying every
+  image near the cell, and the O(N^2) Verlet pairs of a periodic cell with it.
+* :func:`run_steps_periodic_reference` - the step kernel in a periodic cell written plainly: a new
+  Verlet list at every step, every pair, one disc after another, the cell's shape after each step.
 
 Units are SI for the slab of out-of-plane thickness ``t``: stiffness N/m, dashpot N s/m,
 forces N, lengths m, times s (``Material.contact_params``).
@@ -28,11 +32,12 @@ import math
 
 import numpy as np
 
+from dem_lab.core import periodic
 from dem_lab.core.contact_law import pair_forces
 from dem_lab.core.integrator import advance_disc
 from dem_lab.core.jit import kernel
 from dem_lab.core.neighbours import rebuild_verlet
-from dem_lab.core.stepping import STATUS_ESCAPED, STATUS_NONFINITE, STATUS_OVERFLOW
+from dem_lab.core.stepping import STATUS_ESCAPED, STATUS_NONFINITE, STATUS_OK, STATUS_OVERFLOW
 from dem_lab.core.walls import wall_contact
 
 
@@ -333,5 +338,72 @@ def run_steps_reference(discs, walls, contacts, params, n_steps, force_rebuild, 
                     n_pairs_io[0] = n_pairs
                     return
         need_rebuild = moved > half_skin2
+        info[0] = step + 1
+    n_pairs_io[0] = n_pairs
+
+
+# -- the periodic cell -------------------------------------------------------------------------------
+def naive_minimum_image(d, h, reach=3):
+    """The shortest of ``d + h k`` (m) over the integer vectors ``k`` with ``|k_a| <= reach``."""
+    h = np.asarray(h, dtype=float)
+    best = None
+    for kx in range(-reach, reach + 1):
+        for ky in range(-reach, reach + 1):
+            c = np.asarray(d, dtype=float) + h @ np.array([kx, ky], dtype=float)
+            if best is None or c @ c < best @ best:
+                best = c
+    return best
+
+
+def naive_periodic_pairs(pos, radius, skin, h):
+    """Sorted pairs ``(i, j)``, ``i < j``, whose nearest images are closer than ``r_i + r_j + skin`` (m)."""
+    out = []
+    n = len(radius)
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = naive_minimum_image(np.asarray(pos[j]) - np.asarray(pos[i]), h)
+            if d @ d < (radius[i] + radius[j] + skin) ** 2:
+                out.append((i, j))
+    return out
+
+
+@kernel
+def run_steps_periodic_reference(discs, cell, contacts, params, n_steps, force_rebuild, info):
+    """``stepping.run_steps`` in a periodic cell (same arguments, less ``n_ranges``), one step at a time:
+    a new Verlet list (``periodic.rebuild_pairs``, which carries the history), the frame of the step
+    from the cell's shape, every pair, every disc carried by the deformation and advanced, then the
+    cell's new shape. No displacement test: the list is rebuilt at every step."""
+    pos, vel, omega, radius, inv_mass, inv_inertia, pos_ref, force, torque = discs
+    h, grad = cell[0], cell[1]
+    pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs_io = (contacts[0], contacts[1], contacts[2], contacts[3],
+                                                              contacts[4], contacts[5])
+    pair_law, wall_law, dt, alpha, skin = params
+    n = pos.shape[0]
+    n_pairs = n_pairs_io[0]
+    info[:] = 0
+    h_next = np.empty((2, 2))
+    for step in range(n_steps):
+        count, status = periodic.rebuild_pairs(cell, discs, contacts, skin, n_pairs)
+        if status != STATUS_OK:
+            info[1], info[2] = status, count
+            break
+        info[3] += 1
+        n_pairs = count
+        frame = periodic.new_frame(h, grad, dt, 2.0 * radius.max() + skin)
+        force[:, :] = 0.0
+        torque[:] = 0.0
+        pair_forces(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs, pair_law, dt,
+                    force, torque, frame)
+        for i in range(n):
+            pos[i, 0], pos[i, 1] = periodic.carry(frame, pos[i, 0], pos[i, 1])
+            x, y, vx, vy, w_i = advance_disc(pos, vel, omega, inv_mass, inv_inertia, i, force[i, 0], force[i, 1],
+                                             torque[i], alpha, dt)
+            if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(vx) and math.isfinite(vy)
+                    and math.isfinite(w_i)):
+                info[0], info[1], info[2] = step + 1, STATUS_NONFINITE, i
+                n_pairs_io[0] = n_pairs
+                return
+        periodic.next_shape(frame, h, h_next)
+        h[:, :] = h_next
         info[0] = step + 1
     n_pairs_io[0] = n_pairs

@@ -2,7 +2,7 @@
 
 from .material import DEFAULT_THICKNESS, PAPER_R_M, Material
 from .parallel import threading_layer, threads
-from .simulation import Simulation, SimulationError, critical_time_step
+from .simulation import PeriodicSimulation, Simulation, SimulationError, critical_time_step
 
-__all__ = ["DEFAULT_THICKNESS", "PAPER_R_M", "Material", "Simulation", "SimulationError", "critical_time_step",
-           "threading_layer", "threads"]
+__all__ = ["DEFAULT_THICKNESS", "PAPER_R_M", "Material", "PeriodicSimulation", "Simulation", "SimulationError",
+           "critical_time_step", "threading_layer", "threads"]

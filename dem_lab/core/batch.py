@@ -3,8 +3,9 @@
 :func:`run_steps_batch` is one compiled call that advances the specimens listed in ``order``,
 each by the step kernel :func:`~dem_lab.core.stepping.run_steps` on one disc range (the serial
 kernel of ``Simulation.run``). Its arguments are ``numba.typed.List`` of each specimen's
-``discs``, ``walls`` and ``contacts`` tuples (``state.DISC_FIELDS`` ...: the simulations' own
-arrays, no copies; the kernel writes them in place) and one row of parameters per specimen.
+``discs``, ``walls`` (the boundary: walls or periodic cells, one kind per call) and ``contacts``
+tuples (``state.DISC_FIELDS`` ...: the simulations' own arrays, no copies; the kernel writes them
+in place) and one row of parameters per specimen.
 Specimens share nothing, so there are no races and every specimen's result is bit-identical to
 ``Simulation.run`` on its own.
 
@@ -38,7 +39,7 @@ from numba import typed
 
 from .jit import kernel
 from .simulation import Simulation, SimulationError
-from .state import contacts_of, discs_of, walls_of
+from .state import contacts_of, discs_of
 from .stepping import run_steps
 
 #: a row of ``run_steps_batch``'s ``params``: ``Material.contact_params()`` without ``mu_w``, then these
@@ -129,12 +130,13 @@ class _Lists:
 
     @staticmethod
     def _arrays(sims) -> tuple:
-        return tuple(itertools.chain.from_iterable(discs_of(s) + walls_of(s) + contacts_of(s.contacts) for s in sims))
+        return tuple(itertools.chain.from_iterable(discs_of(s) + s.boundary_of(s) + contacts_of(s.contacts)
+                                                   for s in sims))
 
     def get(self, sims):
         """``(discs, walls, contacts)``: typed lists of the simulations' tuples."""
         if not self.holds(sims):
-            self.lists = (typed.List([discs_of(s) for s in sims]), typed.List([walls_of(s) for s in sims]),
+            self.lists = (typed.List([discs_of(s) for s in sims]), typed.List([s.boundary_of(s) for s in sims]),
                           typed.List([contacts_of(s.contacts) for s in sims]))
             self.arrays = self._arrays(sims)
         return self.lists
@@ -145,16 +147,18 @@ _cache = _Lists()
 
 def batchable(sims) -> bool:
     """True when ``sims`` can go through :func:`step_batch` with the results of their own ``run``:
-    distinct ``Simulation`` objects on the serial kernel (``threads`` None or 1) whose arrays have
-    the kernel's layout."""
+    distinct ``Simulation`` objects of one boundary (walls, or periodic cells) on the serial kernel
+    (``threads`` None or 1) whose arrays have the kernel's layout."""
     if len({id(s) for s in sims}) != len(sims) or not all(isinstance(s, Simulation) for s in sims):
+        return False
+    if len({s.boundary for s in sims}) > 1:
         return False
     if any(s.threads not in (None, 1) for s in sims):
         return False
     if _cache.holds(sims):  # these very arrays were checked when the lists were built
         return True
     for s in sims:
-        if not all(a.flags.c_contiguous for a in discs_of(s) + walls_of(s) + contacts_of(s.contacts)):
+        if not all(a.flags.c_contiguous for a in discs_of(s) + s.boundary_of(s) + contacts_of(s.contacts)):
             return False
     return True
 

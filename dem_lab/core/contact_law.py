@@ -22,6 +22,12 @@ choice (no rupture distance), documented in docs/physics.md.
 pair (:func:`pair_forces` here, the border pairs of ``parallel``), so a pair gives the same bits
 in every kernel. Its parameters come as one tuple ``law = (kn, ks, etan, etas, mu, p_s)``
 (slab values, ``Material.contact_params``, and ``P_s`` in N).
+
+In a periodic cell (``periodic``) the pair's branch vector is the minimum image and its relative
+velocity adds the homogeneous flow across the branch (``periodic.minimum_image``,
+``periodic.flow_velocity``); the kernels say which by the pair ``frame``: ``None`` between walls
+(Numba compiles that code out), the cell's frame array in a periodic cell. The contact law is the
+same.
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ import math
 import numpy as np
 
 from .jit import kernel
+from .periodic import flow_velocity, minimum_image
 
 
 @kernel(inline="always")
@@ -62,8 +69,9 @@ def tangential_force(spring_old, v_t, ks, etas, limit, dt):
 
 
 @kernel(inline="always")
-def pair_contact(pos, vel, omega, radius, i, j, spring_old, law, dt):
-    """Contact of discs ``i`` and ``j`` (unsigned indices) from their state (seed Eq. 5, 7-8).
+def pair_contact(pos, vel, omega, radius, i, j, spring_old, law, dt, frame):
+    """Contact of discs ``i`` and ``j`` (unsigned indices) from their state (seed Eq. 5, 7-8);
+    ``frame`` is ``None`` between walls or a periodic cell's frame (module docstring).
 
     Returns ``(touching, fx, fy, T, spring, N)``: the force ``(fx, fy)`` on ``i`` (``-(fx, fy)``
     on ``j``), the tangential force ``T`` (torque ``r T`` on each disc), the new tangential
@@ -74,6 +82,8 @@ def pair_contact(pos, vel, omega, radius, i, j, spring_old, law, dt):
     kn, ks, etan, etas, mu, p_s = law
     dx = pos[j, 0] - pos[i, 0]
     dy = pos[j, 1] - pos[i, 1]
+    if frame is not None:
+        dx, dy = minimum_image(frame, dx, dy)
     dist2 = dx * dx + dy * dy
     reach = radius[i] + radius[j]
     if dist2 >= reach * reach:
@@ -83,6 +93,10 @@ def pair_contact(pos, vel, omega, radius, i, j, spring_old, law, dt):
     ny = dy / dist
     dvx = vel[j, 0] - vel[i, 0]
     dvy = vel[j, 1] - vel[i, 1]
+    if frame is not None:
+        fvx, fvy = flow_velocity(frame, dx, dy)
+        dvx += fvx
+        dvy += fvy
     v_n = dvx * nx + dvy * ny
     v_t = -dvx * ny + dvy * nx - (omega[i] * radius[i] + omega[j] * radius[j])
     n_force = normal_force(reach - dist, -v_n, kn, etan)
@@ -92,8 +106,10 @@ def pair_contact(pos, vel, omega, radius, i, j, spring_old, law, dt):
 
 
 @kernel
-def pair_forces(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs, law, dt, force, torque):
-    """Accumulate the forces of the pairs ``0 .. n_pairs`` (seed Eq. 5, 7-8; :func:`pair_contact`).
+def pair_forces(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs, law, dt, force, torque,
+                frame=None):
+    """Accumulate the forces of the pairs ``0 .. n_pairs`` (seed Eq. 5, 7-8; :func:`pair_contact`;
+    ``frame``: ``None`` between walls, the periodic cell's pair frame otherwise).
 
     Updates the tangential history ``pair_fs`` and stores the normal force ``N`` (``pair_fn``,
     without ``P_s``) and the tangential force ``T`` (``pair_ft``) of every pair; open pairs get
@@ -103,7 +119,8 @@ def pair_forces(pos, vel, omega, radius, pair_i, pair_j, pair_fs, pair_fn, pair_
         # unsigned: a signed index costs a negative-index fix-up at each of the ~20 array reads
         i = np.uint64(pair_i[k])
         j = np.uint64(pair_j[k])
-        touching, fx, fy, t_force, spring, n_force = pair_contact(pos, vel, omega, radius, i, j, pair_fs[k], law, dt)
+        touching, fx, fy, t_force, spring, n_force = pair_contact(pos, vel, omega, radius, i, j, pair_fs[k], law, dt,
+                                                                  frame)
         pair_fs[k] = spring
         pair_fn[k] = n_force
         pair_ft[k] = t_force

@@ -15,7 +15,9 @@ re-evaluated. Per step ``n``:
 :func:`advance_disc` is that update for one disc, inlined into every kernel that moves discs;
 :func:`advance_range` adds the wall contacts of a range of discs to their pair forces and
 advances them (the serial step kernel calls it on all discs, the parallel one on each thread's
-range). The step loop itself is ``stepping.run_steps``.
+range); :func:`advance_cell_range` is the same pass in a periodic cell, where the centres also
+follow the cell's homogeneous deformation, ``x_{n+1} = A x_n + dt v'_{n+1/2}`` with ``v'`` the
+fluctuation velocity (``periodic``). The step loop itself is ``stepping.run_steps``.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import math
 import numpy as np
 
 from .jit import kernel
+from .periodic import FROM_REF, carry
 from .walls import wall_contact
 
 
@@ -56,20 +59,22 @@ def advance_disc(pos, vel, omega, inv_mass, inv_inertia, p, fx, fy, m, alpha, dt
 
 
 @kernel
-def advance_range(discs, walls, contacts, wall_law, cand, touch, touch_list, dt, alpha, box, lo, hi):
+def advance_range(bound, side, discs, contacts, wall_law, dt, alpha, lo, hi):
     """Add the wall contacts of discs ``lo .. hi`` to their pair forces and advance them.
 
-    Only the candidate walls ``cand[p]`` (bit ``w``) of each disc are tested
-    (``walls.wall_contact``, parameters ``wall_law``); bit ``w`` of ``touch[p]`` records a contact.
-    ``box = [x_lo, x_hi, y_lo, y_hi]`` bounds the centres inside the moved walls.
+    ``side`` is the step kernel's working state of the walls (``walls.start_call``). Only the
+    candidate walls ``cand[p]`` (bit ``w``) of each disc are tested (``walls.wall_contact``,
+    parameters ``wall_law``); bit ``w`` of ``touch[p]`` records a contact. ``box = [x_lo, x_hi,
+    y_lo, y_hi]`` bounds the centres inside the moved walls.
 
     Returns the largest squared displacement since ``pos_ref``, the first disc with a non-finite
     state, the first disc whose centre left the box (``n`` when none) and the number of discs
     touching a wall, listed in order in ``touch_list[lo ..]``.
     """
     pos, vel, omega, radius, inv_mass, inv_inertia, pos_ref, force, torque = discs
-    wall_pos, wall_vel, wall_axis, wall_side = walls[0], walls[1], walls[2], walls[3]
+    wall_pos, wall_vel, wall_axis, wall_side = bound[0], bound[1], bound[2], bound[3]
     wall_fs, wall_fn, wall_ft = contacts[6], contacts[7], contacts[8]
+    cand, touch, touch_list, box = side[0], side[1], side[2], side[5]
     x_lo, x_hi, y_lo, y_hi = box[0], box[1], box[2], box[3]
     n = pos.shape[0]
     d2_max = 0.0
@@ -120,6 +125,37 @@ def advance_range(discs, walls, contacts, wall_law, cand, touch, touch_list, dt,
         if esc == n and (x < x_lo or x > x_hi or y < y_lo or y > y_hi):
             esc = pp
     return d2_max, bad, esc, n_touch
+
+
+@kernel
+def advance_cell_range(bound, side, discs, contacts, wall_law, dt, alpha, lo, hi):
+    """Advance discs ``lo .. hi`` of a periodic cell: the homogeneous deformation of the step carries
+    each centre (``x <- A x``, ``A`` in the pair frame ``side[0]``), then :func:`advance_disc` adds the
+    fluctuation ``dt v'`` (``periodic`` module docstring).
+
+    Returns what :func:`advance_range` returns: the largest squared displacement since the last
+    Verlet build beyond the deformation since then (``x - M x_ref``), the first disc with a
+    non-finite state, and ``n`` and 0 (no disc leaves a periodic cell or touches a wall).
+    """
+    pos, vel, omega, radius, inv_mass, inv_inertia, pos_ref, force, torque = discs
+    frame = side[0]
+    m00, m01, m10, m11 = frame[FROM_REF], frame[FROM_REF + 1], frame[FROM_REF + 2], frame[FROM_REF + 3]
+    n = pos.shape[0]
+    d2_max = 0.0
+    bad = n
+    for pp in range(lo, hi):
+        p = np.uint64(pp)  # unsigned: see contact_law.pair_forces
+        pos[p, 0], pos[p, 1] = carry(frame, pos[p, 0], pos[p, 1])
+        x, y, vx, vy, w_p = advance_disc(pos, vel, omega, inv_mass, inv_inertia, p, force[p, 0], force[p, 1],
+                                         torque[p], alpha, dt)
+        if bad == n and not math.isfinite(x + y + vx + vy + w_p):  # as advance_range
+            bad = pp
+        ddx = x - (m00 * pos_ref[p, 0] + m01 * pos_ref[p, 1])
+        ddy = y - (m10 * pos_ref[p, 0] + m11 * pos_ref[p, 1])
+        d2 = ddx * ddx + ddy * ddy
+        if d2 > d2_max:
+            d2_max = d2
+    return d2_max, bad, n, 0
 
 
 def single_contact_dt_limit(k: float, eta: float, m_eff: float) -> float:

@@ -12,7 +12,9 @@ record times, never inside the time-step loop.
 * Love-Weber average stress, compression positive, per unit thickness: for a slab of thickness
   ``t`` and area ``A``, ``sigma = -(1 / (A t)) sum_p sum_c f^c (x) (x^c - x^p)``; a
   particle-particle contact contributes ``F_i (x) (x_j - x_i)`` (F_i the force on i) and a wall
-  contact ``F (x) (r - delta/2) n``.
+  contact ``F (x) (r - delta/2) n``. In a periodic cell the branch vector ``x_j - x_i`` is the
+  minimum image (``periodic``) and ``A`` the cell's area: the Love-Weber average over the cell
+  (Christoffersen et al. 1981), the cell's stress.
 """
 
 from __future__ import annotations
@@ -22,8 +24,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import periodic
 from .jit import kernel
-from .walls import wall_overlap
+from .walls import WALL_AXIS, WALL_SIDE, wall_overlap
 
 
 class NetworkSums(NamedTuple):
@@ -42,18 +45,28 @@ class NetworkSums(NamedTuple):
 
 
 def network_sums(sim, mu: float, n_bins: int) -> NetworkSums:
-    """:func:`contact_network` over the contacts of a ``Simulation`` (particle friction ``mu``)."""
+    """:func:`contact_network` over the contacts of a ``Simulation`` or ``PeriodicSimulation`` (particle
+    friction ``mu``)."""
     c = sim.contacts
+    if sim.boundary == "periodic":
+        walls, frame = (WALL_AXIS, WALL_SIDE, np.zeros(4)), cell_frame(sim)
+    else:
+        walls, frame = (sim.wall_axis, sim.wall_side, sim.wall_pos), None
     return NetworkSums(*contact_network(sim.pos, sim.radius, c.pair_i, c.pair_j, c.pair_fn, c.pair_ft,
-                                        int(c.n_pairs[0]), c.wall_fn, c.wall_ft, sim.wall_axis, sim.wall_side,
-                                        sim.wall_pos, sim.p_s, mu, n_bins))
+                                        int(c.n_pairs[0]), c.wall_fn, c.wall_ft, *walls, sim.p_s, mu, n_bins, frame))
+
+
+def cell_frame(sim) -> np.ndarray:
+    """The pair frame (``periodic``) of a ``PeriodicSimulation`` as it is now, for measurements."""
+    return periodic.new_frame(sim.cell_h, sim.cell_grad, sim.dt, sim.reach)
 
 
 @kernel
 def contact_network(pos, radius, pair_i, pair_j, pair_fn, pair_ft, n_pairs, wall_fn, wall_ft,
-                    wall_axis, wall_side, wall_pos, p_s, mu, n_bins):
+                    wall_axis, wall_side, wall_pos, p_s, mu, n_bins, frame=None):
     """One pass over contacts; returns the raw sums the cell turns into a record, in the order of
-    the fields of :class:`NetworkSums` (which :func:`network_sums` wraps them in)."""
+    the fields of :class:`NetworkSums` (which :func:`network_sums` wraps them in). ``frame``: a
+    periodic cell's pair frame (minimum-image branch vectors; its discs touch no wall)."""
     n = pos.shape[0]
     hist = np.zeros(n_bins)
     rho_sum = np.zeros(n_bins)
@@ -70,6 +83,8 @@ def contact_network(pos, radius, pair_i, pair_j, pair_fn, pair_ft, n_pairs, wall
         j = pair_j[k]
         dx = pos[j, 0] - pos[i, 0]
         dy = pos[j, 1] - pos[i, 1]
+        if frame is not None:
+            dx, dy = periodic.minimum_image(frame, dx, dy)
         d2 = dx * dx + dy * dy
         reach = radius[i] + radius[j]
         if d2 >= reach * reach:
@@ -162,6 +177,46 @@ def wall_overlap_sums(pos, radius, wall_pos, wall_axis, wall_side):
             if d > 0.0:
                 out[w] += d
     return out
+
+
+@kernel
+def elastic_cell_sums(pos, radius, pair_i, pair_j, pair_fs, n_pairs, kn, p_s, frame):
+    """The Love-Weber sums ``[xx, xy, yx, yy]`` (N m, tension positive, as :func:`contact_network`) of a
+    periodic cell's contacts with their elastic forces only: normal ``k_N delta - P_s`` and the
+    tangential spring ``pair_fs``, which is what the contacts carry at rest (the dashpots add a
+    viscous stress while the cell deforms; the cell's servo reads these, as the walls' reads the
+    wall springs, ``wall_overlap_sums``). Also the number of touching pairs whose minimum image
+    reaches across the cell's edges along each axis (``[x, y]``: the pairs a wall there would cut)."""
+    lw = np.zeros(4)
+    across = np.zeros(2, dtype=np.int64)
+    for k in range(n_pairs):
+        i = pair_i[k]
+        j = pair_j[k]
+        rx = pos[j, 0] - pos[i, 0]
+        ry = pos[j, 1] - pos[i, 1]
+        dx, dy = periodic.minimum_image(frame, rx, ry)
+        d2 = dx * dx + dy * dy
+        reach = radius[i] + radius[j]
+        if d2 >= reach * reach:
+            continue
+        d = math.sqrt(d2)
+        nx = dx / d
+        ny = dy / d
+        net_n = kn * (reach - d) - p_s
+        t = pair_fs[k]
+        fx = -net_n * nx - t * ny
+        fy = -net_n * ny + t * nx
+        lw[0] += fx * dx
+        lw[1] += fx * dy
+        lw[2] += fy * dx
+        lw[3] += fy * dy
+        sx = frame[periodic.H_INV] * (rx - dx) + frame[periodic.H_INV + 1] * (ry - dy)
+        sy = frame[periodic.H_INV + 2] * (rx - dx) + frame[periodic.H_INV + 3] * (ry - dy)
+        if abs(sx) > 0.5:
+            across[0] += 1
+        if abs(sy) > 0.5:
+            across[1] += 1
+    return lw, across
 
 
 @kernel

@@ -3,7 +3,8 @@
 The Verlet list holds every pair ``i < j`` with ``|x_j - x_i| < r_i + r_j + skin``, sorted by
 ``(i, j)``. It stays valid until some disc has moved more than ``skin / 2`` since the build.
 Tangential spring history lives in the list and is carried across rebuilds by a merge on the
-sorted pair keys (:func:`match_pairs`, :func:`carry_history`, both in :func:`rebuild_verlet`).
+sorted pair keys (:func:`match_pairs`, :func:`carry_history`, both in :func:`adopt_pairs`). The periodic
+cell builds its list by minimum image (``periodic.build_pairs``) and adopts it the same way.
 The list has a fixed capacity; a build that needs more reports the count it needs and leaves the
 old list untouched, so Python can grow the arrays and retry (as JAX MD's ``NeighborList`` does).
 """
@@ -128,13 +129,20 @@ def rebuild_verlet(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft,
                         pos[:, 1].max(), new_i, new_j)
     if count > cap:
         return -count
-    idx = match_pairs(pair_i, pair_j, n_pairs, new_i, new_j, count, n)
+    adopt_pairs(new_i, new_j, count, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs, n)
+    pos_ref[:, :] = pos
+    return count
+
+
+@kernel
+def adopt_pairs(new_i, new_j, count, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs, n_particles):
+    """Replace the ``n_pairs`` stored pairs by the ``count`` sorted pairs ``new_i, new_j``, carrying the
+    history and last forces of every pair in both (:func:`match_pairs`, :func:`carry_history`)."""
+    idx = match_pairs(pair_i, pair_j, n_pairs, new_i, new_j, count, n_particles)
     for values in (pair_fs, pair_fn, pair_ft):
         carry_history(values, idx, count)
     pair_i[:count] = new_i[:count]
     pair_j[:count] = new_j[:count]
-    pos_ref[:, :] = pos
-    return count
 
 
 def spatial_order(pos, radius) -> np.ndarray:

@@ -14,7 +14,8 @@ new state of its discs, and the history of the pairs whose first disc ``i`` it o
    pairs along the range borders instead of a second pass over the discs;
 3. evaluates its own pairs (the ``(i, j)``-sorted list's pairs with ``i`` in its range), storing
    their history, normal and tangential force, and adds each to ``i`` and, when it owns it, ``j``;
-4. adds the wall contacts of its discs and advances them (``integrator.advance_range``).
+4. adds the wall contacts of its discs and advances them (``boundary.advance``: in a periodic
+   cell, the homogeneous deformation and the update).
 
 A thread reads the discs and pair histories of other ranges only for the pairs across a
 border, and then from a snapshot of them (``old``: the discs of those pairs and their
@@ -54,8 +55,8 @@ import numba
 import numpy as np
 from numba import prange
 
+from .boundary import advance, pair_frame
 from .contact_law import add_pair, pair_contact, pair_forces
-from .integrator import advance_range
 from .jit import kernel
 
 #: layers on which the parallel step kernel measured faster on two threads than on one
@@ -215,13 +216,13 @@ def cut(plan, pair_i, pair_j, n_pairs, n_discs):
 
 
 @kernel
-def range_pair_forces(discs, contacts, old, plan, t, law, dt):
+def range_pair_forces(discs, contacts, old, plan, t, law, dt, frame):
     """Pair forces (seed Eq. 5, 7-8) on the discs of range ``t`` (module docstring): the reactions
     of its incoming pairs on their second disc, then its own pairs on both discs (the second only
     when it lies in the range), updating their history and storing their ``N``, ``T``. Pairs
     across ranges are evaluated from the snapshot ``old = (pos, vel, omega, pair_fs)``; the
     range's first pairs up to ``pair_cut[t]`` all lie inside it and go through the one-range
-    ``contact_law.pair_forces``."""
+    ``contact_law.pair_forces``. ``frame``: the pair frame of the boundary (``boundary.pair_frame``)."""
     pos, vel, omega, radius = discs[0], discs[1], discs[2], discs[3]
     force, torque = discs[7], discs[8]
     pair_i, pair_j, pair_fs, pair_fn, pair_ft = contacts[0], contacts[1], contacts[2], contacts[3], contacts[4]
@@ -234,13 +235,14 @@ def range_pair_forces(discs, contacts, old, plan, t, law, dt):
         k = np.uint64(inc_idx[np.uint64(q)])
         i = np.uint64(pair_i[k])
         j = np.uint64(pair_j[k])
-        touching, fx, fy, t_force, _, _ = pair_contact(old_pos, old_vel, old_omega, radius, i, j, old_fs[k], law, dt)
+        touching, fx, fy, t_force, _, _ = pair_contact(old_pos, old_vel, old_omega, radius, i, j, old_fs[k], law, dt,
+                                                       frame)
         if touching:
             force[j, 0] -= fx
             force[j, 1] -= fy
             torque[j] += radius[j] * t_force
     pair_forces(pos, vel, omega, radius, pair_i[lo:cut_at], pair_j[lo:cut_at], pair_fs[lo:cut_at],
-                pair_fn[lo:cut_at], pair_ft[lo:cut_at], cut_at - lo, law, dt, force, torque)
+                pair_fn[lo:cut_at], pair_ft[lo:cut_at], cut_at - lo, law, dt, force, torque, frame)
     utop = np.uint64(top)
     # the range's last pairs, some reaching beyond it: pair_forces' loop body plus the choice of
     # arrays, kept apart from pair_forces so that the one-range loop carries no such branch
@@ -255,7 +257,7 @@ def range_pair_forces(discs, contacts, old, plan, t, law, dt):
         at_omega = omega if inside else old_omega
         spring_old = pair_fs[k] if inside else old_fs[k]
         touching, fx, fy, t_force, spring, n_force = pair_contact(at_pos, at_vel, at_omega, radius, i, j, spring_old,
-                                                                 law, dt)
+                                                                 law, dt, frame)
         pair_fs[k] = spring
         pair_fn[k] = n_force
         pair_ft[k] = t_force
@@ -292,27 +294,26 @@ def snapshot(discs, contacts, old, plan, n_halo):
 
 
 @kernel
-def step_range(t, discs, walls, contacts, old, plan, near, params, box, blk):
+def step_range(t, discs, walls, contacts, old, plan, side, params, blk):
     """One step of disc range ``t``: zero its forces, add its pair forces (:func:`range_pair_forces`),
-    then its wall contacts, and advance it (``integrator.advance_range``, results into ``blk[.][t]``)."""
+    then its wall contacts, and advance it (``boundary.advance``, results into ``blk[.][t]``);
+    ``walls`` is the boundary and ``side`` its working arrays (``boundary.start_call``)."""
     force, torque = discs[7], discs[8]
-    cand, touch, touch_list = near
     pair_law, wall_law, dt, alpha = params[0], params[1], params[2], params[3]
     a = plan[0][t]
     b = plan[0][t + 1]
     force[a:b, :] = 0.0
     torque[a:b] = 0.0
-    range_pair_forces(discs, contacts, old, plan, t, pair_law, dt)
-    blk[0][t], blk[1][t], blk[2][t], blk[3][t] = advance_range(discs, walls, contacts, wall_law, cand, touch,
-                                                               touch_list, dt, alpha, box, a, b)
+    range_pair_forces(discs, contacts, old, plan, t, pair_law, dt, pair_frame(walls, side))
+    blk[0][t], blk[1][t], blk[2][t], blk[3][t] = advance(walls, side, discs, contacts, wall_law, dt, alpha, a, b)
 
 
 @kernel(parallel=True)
-def step_ranges(discs, walls, contacts, old, plan, near, params, box, blk):
+def step_ranges(discs, walls, contacts, old, plan, side, params, blk):
     """:func:`step_range` of every disc range in parallel, range ``t`` on its own thread."""
     # a parallel loop takes arrays, scalars and tuples of arrays, not tuples of scalars: the laws
     # go in as scalars and are packed again inside
     (kn, ks, etan, etas, mu, p_s), (kn_w, ks_w, etan_w, etas_w, mu_w), dt, alpha, skin = params
     for t in prange(plan[0].shape[0] - 1):
-        step_range(t, discs, walls, contacts, old, plan, near,
-                   ((kn, ks, etan, etas, mu, p_s), (kn_w, ks_w, etan_w, etas_w, mu_w), dt, alpha, skin), box, blk)
+        step_range(t, discs, walls, contacts, old, plan, side,
+                   ((kn, ks, etan, etas, mu, p_s), (kn_w, ks_w, etan_w, etas_w, mu_w), dt, alpha, skin), blk)

@@ -15,14 +15,16 @@ import math
 import numba
 import numpy as np
 
-from . import integrator, parallel, stepping
+from . import integrator, parallel, periodic, stepping
 from .material import Material
-from .state import ContactTable, check_discs, check_inside, contacts_of, disc_mass, discs_of, walls_of
+from .state import ContactTable, cells_of, check_discs, check_inside, contacts_of, disc_mass, discs_of, walls_of
 from .walls import WALL_AXIS, WALL_SIDE, check_walls
 
-#: arrays of ``state_dict`` besides the contact table's, and its scalars
+#: arrays of ``state_dict`` besides the contact table's (``Simulation``: the walls'), and its scalars
 STATE_ARRAYS = ("pos", "vel", "omega", "radius", "pos_ref", "force", "torque", "wall_pos", "wall_vel", "wall_load",
                 "wall_shear", "wall_load_mean", "wall_contacts")
+CELL_STATE_ARRAYS = ("pos", "vel", "omega", "radius", "pos_ref", "force", "torque", "cell_h", "cell_grad",
+                     "cell_h_ref")
 STATE_SCALARS = ("step_count", "time", "rebuilds", "dt", "p_s", "skin", "local_damping", "mass_scale",
                  "needs_build")
 
@@ -96,9 +98,7 @@ class Simulation:
                  threads: int | None = None):
         self.pos, self.radius = check_discs(pos, radius)
         self.pos = self.pos.copy()
-        self.wall_pos = np.array(wall_pos, dtype=np.float64)
-        check_walls(self.wall_pos)
-        check_inside(self.pos, self.radius, self.wall_pos)
+        self._set_boundary(wall_pos)
         self.material = material or Material()
         if not (math.isfinite(mass_scale) and mass_scale > 0):
             raise ValueError(f"mass_scale = {mass_scale!r}: must be finite and > 0")
@@ -117,7 +117,6 @@ class Simulation:
             if bad.size:
                 raise ValueError(f"{name}[{bad[0]}] = {arr[bad[0]].tolist()!r}: initial velocities (m/s) and "
                                  "spins (rad/s) must be finite")
-        self.wall_vel = np.zeros(4)
         self.dt_critical = critical_time_step(self.radius, self.material, self.mass_scale)
         self.dt = dt
         self.p_s = p_s
@@ -129,19 +128,32 @@ class Simulation:
         self.pos_ref = self.pos.copy()
         #: the Verlet list must be built before the next step (no list yet, or the table grew)
         self.needs_build = contacts is None
-        self.wall_axis = WALL_AXIS
-        self.wall_side = WALL_SIDE
         self.force = np.zeros((n, 2))
         self.torque = np.zeros(n)
-        self.wall_load = np.zeros(4)
-        self.wall_shear = np.zeros(4)
-        self.wall_contacts = np.zeros(4, dtype=np.int64)
-        self.wall_load_mean = np.zeros(4)  # N, wall loads averaged over the last run() call
         self._info = np.zeros(4, dtype=np.int64)
         self.step_count = 0
         self.time = 0.0
         self.rebuilds = 0
         self.threads = threads
+
+    #: what bounds the discs (``"walls"`` or ``"periodic"``, :class:`PeriodicSimulation`)
+    boundary = "walls"
+    #: arrays of :meth:`state_dict` besides the contact table's
+    STATE_ARRAYS = STATE_ARRAYS
+    #: the kernel's boundary tuple of a simulation (``state.WALL_FIELDS``)
+    boundary_of = staticmethod(walls_of)
+
+    def _set_boundary(self, wall_pos) -> None:
+        self.wall_pos = np.array(wall_pos, dtype=np.float64)
+        check_walls(self.wall_pos)
+        check_inside(self.pos, self.radius, self.wall_pos)
+        self.wall_vel = np.zeros(4)
+        self.wall_axis = WALL_AXIS
+        self.wall_side = WALL_SIDE
+        self.wall_load = np.zeros(4)
+        self.wall_shear = np.zeros(4)
+        self.wall_contacts = np.zeros(4, dtype=np.int64)
+        self.wall_load_mean = np.zeros(4)  # N, wall loads averaged over the last run() call
 
     # -- parameters that the cell changes between runs -------------------------------------
     @property
@@ -226,7 +238,7 @@ class Simulation:
         ``n_steps`` steps of this simulation."""
         c = self.material.contact_params()
         params = ((*c[:5], self._p_s), c[5:], self._dt, self._alpha, self.skin)
-        return discs_of(self), walls_of(self), contacts_of(self.contacts), params, n_steps, self.needs_build
+        return discs_of(self), self.boundary_of(self), contacts_of(self.contacts), params, n_steps, self.needs_build
 
     def account(self, steps: int, status: int, detail: int, rebuilds: int) -> int:
         """Book a kernel call's ``info``; return the steps done.
@@ -250,6 +262,8 @@ class Simulation:
                 f"disc {detail} left the cell at step {self.step_count} "
                 f"(position {self.pos[detail].tolist()} m, walls {self.wall_pos.tolist()} m)",
                 self.step_count, detail)
+        elif status == stepping.STATUS_CELL_TOO_SMALL:
+            raise SimulationError(self._too_small(), self.step_count, -1)
         return steps
 
     # -- views of the contact network ----------------------------------------------------------
@@ -272,7 +286,7 @@ class Simulation:
         ``STATE_ARRAYS``, the stored part of the contact table (``ContactTable.arrays``) and the
         scalars of ``STATE_SCALARS``. The material is not part of it, nor ``threads`` (a performance
         setting)."""
-        out = {name: getattr(self, name).copy() for name in STATE_ARRAYS}
+        out = {name: getattr(self, name).copy() for name in self.STATE_ARRAYS}
         out.update(self.contacts.arrays())
         out.update({name: getattr(self, name) for name in STATE_SCALARS})
         return out
@@ -282,13 +296,68 @@ class Simulation:
         """The simulation :meth:`state_dict` describes, with ``material`` (Table I by default)."""
         n = len(state["radius"])
         table = ContactTable.from_arrays(n, state)
-        sim = cls(state["pos"], state["radius"], state["wall_pos"], material, dt=float(state["dt"]),
+        shape = state["cell_h"] if cls.boundary == "periodic" else state["wall_pos"]
+        sim = cls(state["pos"], state["radius"], shape, material, dt=float(state["dt"]),
                   p_s=float(state["p_s"]), local_damping=float(state["local_damping"]),
                   mass_scale=float(state["mass_scale"]), skin=float(state["skin"]), vel=state["vel"],
                   omega=state["omega"], contacts=table, threads=threads)
-        for name in ("pos_ref", "force", "torque", "wall_vel", "wall_load", "wall_shear", "wall_load_mean",
-                     "wall_contacts"):
-            getattr(sim, name)[:] = state[name]
+        for name in cls.STATE_ARRAYS:
+            if name not in ("pos", "vel", "omega", "radius"):
+                getattr(sim, name)[...] = state[name]
         sim.needs_build = bool(state["needs_build"])
         sim.step_count, sim.time, sim.rebuilds = int(state["step_count"]), float(state["time"]), int(state["rebuilds"])
         return sim
+
+
+class PeriodicSimulation(Simulation):
+    """Discs in a doubly periodic cell (``core.periodic``) that deforms by the velocity gradient
+    :attr:`cell_grad` (1/s, a 2 x 2 array the caller sets, zero at first).
+
+    Parameters as :class:`Simulation`, with ``cell`` in place of ``wall_pos``: the cell's edge
+    vectors as the columns of a 2 x 2 matrix (m), or the side lengths ``(L_x, L_y)`` of a rectangle.
+    ``vel`` is the fluctuation velocity: the velocity less the homogeneous flow ``L x``. The same
+    contact law, adhesion and time-step rule (``critical_time_step``) as between walls; the cell
+    must stay at least ``periodic.MIN_CELLS`` pair reaches (``2 r_max + skin``) wide.
+    """
+
+    boundary = "periodic"
+    STATE_ARRAYS = CELL_STATE_ARRAYS
+    boundary_of = staticmethod(cells_of)
+
+    def _set_boundary(self, cell) -> None:
+        self.cell_h = periodic.check_cell(cell)
+        self.cell_grad = np.zeros((2, 2))
+        self.cell_h_ref = self.cell_h.copy()
+
+    def __init__(self, pos, radius, cell, material: Material | None = None, **kw):
+        super().__init__(pos, radius, cell, material, **kw)
+        if min(periodic.cell_widths(self.cell_h)) < periodic.MIN_CELLS * self.reach:
+            raise ValueError(self._too_small())
+
+    @property
+    def reach(self) -> float:
+        """The longest pair reach of the Verlet list, ``2 r_max + skin`` (m)."""
+        return 2.0 * float(self.radius.max()) + self.skin
+
+    @property
+    def area(self) -> float:
+        """The cell's area (m^2 of the slab's plane)."""
+        return float(np.linalg.det(self.cell_h))
+
+    def _too_small(self) -> str:
+        widths = periodic.cell_widths(self.cell_h)
+        return (f"periodic cell {self.cell_h.tolist()} m is {min(widths):.4g} m wide at step {self.step_count}: it "
+                f"must stay at least {periodic.MIN_CELLS} pair reaches 2 r_max + skin = {self.reach:.4g} m wide "
+                "(more discs make a wider cell)")
+
+    def branch_vectors(self, i, j) -> np.ndarray:
+        """The minimum-image branch vectors ``x_j - x_i`` (m) of pairs ``(i, j)`` (arrays of indices)."""
+        d = self.pos[j] - self.pos[i]
+        return d - np.floor(d @ np.linalg.inv(self.cell_h).T + 0.5) @ self.cell_h.T
+
+    def active_pairs(self):
+        c = self.contacts
+        k = int(c.n_pairs[0])
+        d = self.branch_vectors(c.pair_i[:k], c.pair_j[:k])
+        touching = np.einsum("ij,ij->i", d, d) < (self.radius[c.pair_i[:k]] + self.radius[c.pair_j[:k]]) ** 2
+        return np.flatnonzero(touching)

@@ -6,9 +6,14 @@ half-step value), spin ``omega (N,)`` rad/s, radius ``radius (N,)`` m. Walls:
 ``pair_j`` with tangential spring history ``pair_fs`` (N) and last normal/tangential forces,
 capacity-limited (see ``neighbours``); per disc-wall history ``wall_fs (N, 4)``.
 
+A periodic cell (``periodic``) has no walls: ``cell_h (2, 2)`` m, the cell's edge vectors as
+columns; ``cell_grad (2, 2)`` 1/s, the velocity gradient that deforms it; ``cell_h_ref (2, 2)`` m,
+the shape at the last Verlet build. There ``vel`` is the fluctuation velocity (the velocity less the
+homogeneous flow ``L x``).
+
 The step kernel (``stepping.run_steps``) takes these arrays as three tuples whose fields are
-named here once: ``DISC_FIELDS`` and ``WALL_FIELDS`` (attributes of a ``Simulation``) and
-``CONTACT_FIELDS`` (attributes of its :class:`ContactTable`).
+named here once: ``DISC_FIELDS`` and the boundary's ``WALL_FIELDS`` or ``CELL_FIELDS``
+(attributes of a ``Simulation``) and ``CONTACT_FIELDS`` (attributes of its :class:`ContactTable`).
 """
 
 from __future__ import annotations
@@ -23,13 +28,16 @@ from .walls import WALL_AXIS, WALL_SIDE, check_walls
 DISC_FIELDS = ("pos", "vel", "omega", "radius", "inv_mass", "inv_inertia", "pos_ref", "force", "torque")
 WALL_FIELDS = ("wall_pos", "wall_vel", "wall_axis", "wall_side", "wall_load", "wall_shear", "wall_contacts",
                "wall_load_mean")
+CELL_FIELDS = ("cell_h", "cell_grad", "cell_h_ref")
 CONTACT_FIELDS = ("pair_i", "pair_j", "pair_fs", "pair_fn", "pair_ft", "n_pairs", "wall_fs", "wall_fn", "wall_ft")
 PAIR_FIELDS = ("pair_i", "pair_j", "pair_fs", "pair_fn", "pair_ft")
 WALL_HISTORY_FIELDS = ("wall_fs", "wall_fn", "wall_ft")
 
-#: ``discs_of(sim)``, ``walls_of(sim)``, ``contacts_of(sim.contacts)``: the kernel's tuples of these fields
+#: ``discs_of(sim)``, ``walls_of(sim)`` / ``cells_of(sim)``, ``contacts_of(sim.contacts)``: the kernel's
+#: tuples of these fields
 discs_of = operator.attrgetter(*DISC_FIELDS)
 walls_of = operator.attrgetter(*WALL_FIELDS)
+cells_of = operator.attrgetter(*CELL_FIELDS)
 contacts_of = operator.attrgetter(*CONTACT_FIELDS)
 
 

@@ -14,8 +14,9 @@ cell: ``walls = (wall_pos, wall_vel, wall_axis, wall_side, wall_load, wall_shear
 wall_contacts, wall_load_mean)`` (``state.WALL_FIELDS``). Everything the kernel knows about
 walls goes through this module: :func:`wall_contact` (inlined, the one disc-wall contact every
 kernel computes), the candidate discs near a wall (:func:`wall_candidates`) and the wall sums
-(:func:`wall_sums`). Another kind of boundary (a periodic cell, whose pairs take the minimum
-image instead) is a sibling of this module with the same three roles.
+(:func:`wall_sums`), called by the kernel through the boundary roles at the end of this module
+(:func:`start_call` .. :func:`after_pass`, picked by ``boundary``). The other kind of boundary,
+the periodic cell (``periodic``, whose pairs take the minimum image), has the same roles.
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ import numpy as np
 
 from .contact_law import normal_force, tangential_force
 from .jit import kernel
+from .neighbours import rebuild_verlet
+from .status import STATUS_OK, STATUS_OVERFLOW
 
 LEFT, RIGHT, BOTTOM, TOP = 0, 1, 2, 3
 WALL_NAMES = ("left", "right", "bottom", "top")
@@ -112,6 +115,90 @@ def wall_sums(wall_fn, wall_ft, touch, touch_list, list_lo, list_len, wall_load,
                     wall_load[w] += wall_fn[p, w]
                     wall_shear[w] += wall_ft[p, w]
                     wall_contacts[w] += 1
+
+
+@kernel
+def moved_box(walls, dt, wall_new, box):
+    """``wall_new``: the wall positions after this step; ``box = [x_lo, x_hi, y_lo, y_hi]`` the
+    rectangle they bound (a centre outside it has escaped)."""
+    wall_pos, wall_vel, wall_axis, wall_side = walls[0], walls[1], walls[2], walls[3]
+    box[0] = -np.inf
+    box[1] = np.inf
+    box[2] = -np.inf
+    box[3] = np.inf
+    for w in range(4):
+        wall_new[w] = wall_pos[w] + wall_vel[w] * dt
+        b = 2 * wall_axis[w]
+        if wall_side[w] > 0.0:
+            box[b] = max(box[b], wall_new[w])
+        else:
+            box[b + 1] = min(box[b + 1], wall_new[w])
+
+
+# -- the boundary roles of the step kernel (see ``boundary``) ----------------------------------------
+@kernel
+def start_call(bound, discs, contacts, skin, dt):
+    """What a call of the step kernel keeps for the walls: ``(cand, touch, touch_list, wall_ref, wall_new,
+    box, load_sum, refresh)``: the candidate walls and the touching walls of each disc (bits), the
+    touching discs in order, the wall positions at the last candidate search, those after the step,
+    the box they bound, the running sum of the wall loads and a flag asking for a new search."""
+    n = discs[0].shape[0]
+    touch = wall_touch_bits(contacts[6], contacts[7], contacts[8])
+    return (np.zeros(n, dtype=np.int64), touch, np.zeros(n, dtype=np.int64), bound[0].copy(), np.empty(4),
+            np.empty(4), np.zeros(4), np.ones(1, dtype=np.int64))
+
+
+@kernel
+def rebuild_pairs(bound, discs, contacts, skin, n_pairs):
+    """``neighbours.rebuild_verlet``; returns ``(count, status)``: ``STATUS_OVERFLOW`` with the count
+    needed (nothing changed)."""
+    count = rebuild_verlet(discs[0], discs[3], skin, contacts[0], contacts[1], contacts[2], contacts[3],
+                           contacts[4], n_pairs, discs[6])
+    if count < 0:
+        return -count, STATUS_OVERFLOW
+    return count, STATUS_OK
+
+
+@kernel
+def before_pass(bound, side, discs, skin, dt, rebuilt):
+    """Refresh the discs that may touch a wall (centres within ``2 skin`` of it at the last build, or
+    touching it now) after a rebuild or once a wall has moved more than ``skin / 2`` since the last
+    search (discs move at most ``skin / 2`` between builds, so no other disc can touch a wall), then
+    the walls' positions after the step and the box they bound."""
+    cand, touch, wall_ref, refresh = side[0], side[1], side[3], side[7]
+    if rebuilt or refresh[0]:
+        wall_candidates(discs[6], discs[3], bound[0], bound[2], bound[3], 2.0 * skin, touch, cand)
+        wall_ref[:] = bound[0]
+        refresh[0] = 0
+    moved_box(bound, dt, side[4], side[5])
+
+
+@kernel
+def pair_frame(bound, side):
+    """Pairs between walls take their plain branch vectors: no frame."""
+    return None
+
+
+@kernel
+def after_pass(bound, side, discs, contacts, plan, blk, step, skin):
+    """The wall sums in disc order (:func:`wall_sums`) and their running mean over the call; then, unless
+    a disc went non-finite, the walls move. Returns ``(escaped, limit)``: the first disc whose centre
+    left the box (``n`` when none) and the squared displacement ``(skin / 2)^2`` beyond which the Verlet
+    list must be rebuilt."""
+    wall_pos, wall_load, wall_shear, wall_contacts, wall_load_mean = bound[0], bound[4], bound[5], bound[6], bound[7]
+    touch, touch_list, wall_ref, wall_new, load_sum, refresh = side[1], side[2], side[3], side[4], side[6], side[7]
+    wall_sums(contacts[7], contacts[8], touch, touch_list, plan[0], blk[3], wall_load, wall_shear, wall_contacts)
+    for w in range(4):
+        load_sum[w] += wall_load[w]
+        wall_load_mean[w] = load_sum[w] / (step + 1)
+    n = discs[0].shape[0]
+    if blk[1].min() < n:
+        return n, 0.0
+    wall_pos[:] = wall_new
+    for w in range(4):
+        if abs(wall_pos[w] - wall_ref[w]) > 0.5 * skin:
+            refresh[0] = 1
+    return blk[2].min(), 0.25 * skin * skin
 
 
 def check_walls(wall_pos) -> None:
