@@ -37,6 +37,7 @@ class Claim:
     evaluator: str
     figures: tuple[str, ...]
     params: dict
+    note: str = ""         # what was measured where the claim fails for a reason the model explains
 
 
 @dataclass(frozen=True)
@@ -65,7 +66,7 @@ def load_claims(text: str | None = None) -> list[Claim]:
         text = resources.files(__package__).joinpath("claims.toml").read_text()
     rows = tomllib.loads(text)["claim"]
     return [Claim(r["id"], r["source"], r["text"], r["evaluator"], tuple(r.get("figures", ["*"])),
-                  dict(r.get("params", {}))) for r in rows]
+                  dict(r.get("params", {})), r.get("note", "")) for r in rows]
 
 
 def evaluate(claims: list[Claim], tests: list[Test]) -> dict[str, Verdict]:
@@ -119,6 +120,12 @@ def _bond(t: Test) -> str:
     return f"{t.initial_bond:g} {t.bond_unit}"
 
 
+def _settled(t: Test) -> bool:
+    """Compression curves of DEM tests go through their settled states (the records that close a
+    stage); a lab CSV's rows are states already."""
+    return t.origin == "DEM"
+
+
 def _iso(pool, wet: bool) -> list[Test]:
     return [t for t in pool if t.path == "isotropic" and t.wets == wet]
 
@@ -127,7 +134,7 @@ def _curves(pool) -> dict[float, tuple[np.ndarray, np.ndarray, Test]]:
     """Isotropic compression curves without wetting, the longest one per initial bond."""
     out = {}
     for t in _iso(pool, wet=False):
-        p, e = t.compression_curve()
+        p, e = t.compression_curve(settled=_settled(t))
         if p.size >= 2 and (t.initial_bond not in out or p.size > out[t.initial_bond][0].size):
             out[t.initial_bond] = (p, e, t)
     return dict(sorted(out.items()))
@@ -209,19 +216,22 @@ def yield_stress_increases(pool, drop_fraction: float) -> Verdict:
                       _increasing_margin(list(py.values())))
 
 
-def collapse_increases_with_bond(pool, min_collapse_fraction: float = 0.0) -> Verdict:
+def collapse_increases_with_bond(pool, min_collapse_fraction: float = 0.0, p_kPa: float | None = None) -> Verdict:
     """Fig 6b: collapse de at the same wetting p, increasing with the initial bond. Stresses where every
     collapse is below ``min_collapse_fraction`` of the largest are too small to judge and skipped.
-    Margin: the smallest step of de between bonds (over the judged stresses) / largest de there."""
-    q = "collapse de at the same mean stress"
+    With ``p_kPa`` only the wetting stress within 5 % of it is judged (the seed's example: FD > F'D at
+    98 kPa). Margin: the smallest step of de between bonds (over the judged stresses) / largest de there."""
+    q = "collapse de at the same mean stress" + (f" (p = {p_kPa:g} kPa)" if p_kPa is not None else "")
     groups: list[list[dict]] = []
     for c in (c for cs in _collapses(pool).values() for c in cs):
         g = next((g for g in groups if same_value(g[0]["p"], c["p"])), None)
         (g.append(c) if g is not None else groups.append([c]))
     groups = [sorted(g, key=lambda c: c["test"].initial_bond) for g in groups
-              if len({c["test"].initial_bond for c in g}) >= 2]
+              if len({c["test"].initial_bond for c in g}) >= 2
+              and (p_kPa is None or same_value(g[0]["p"], p_kPa))]
     if not groups:
-        return _not_run(q, "needs isotropic wetting at one p from at least two initial bonds")
+        return _not_run(q, "needs isotropic wetting at one p from at least two initial bonds"
+                        + (f", at {p_kPa:g} kPa" if p_kPa is not None else ""))
     big = max(abs(c["de"]) for g in groups for c in g)
     judged = [g for g in groups if big > 0 and max(abs(c["de"]) for c in g) >= min_collapse_fraction * big]
     ok = bool(judged) and all(_increasing([c["de"] for c in g]) for g in judged)
@@ -309,7 +319,7 @@ def near_reference_curve(pool, reference: str, points: str, scale: str, tol: flo
             return _not_run(q, "needs an isotropic compression curve with bond 0 and no wetting")
         p_ref, e_ref, ref_t = sat[0]
     else:
-        post = [(t, *t.compression_curve(after_wet=True)) for t in wet]
+        post = [(t, *t.compression_curve(after_wet=True, settled=_settled(t))) for t in wet]
         post = [x for x in post if x[1].size >= 2]
         if not post:
             return _not_run(q, "needs a test compressed after wetting")
@@ -322,7 +332,7 @@ def near_reference_curve(pool, reference: str, points: str, scale: str, tol: flo
             c = t.collapse(len(t.episodes()) - 1)
             p, e = np.array([t.rec["p"][c["end"]]]), np.array([c["e_after"]])
         else:
-            p, e = t.compression_curve(after_wet=True)
+            p, e = t.compression_curve(after_wet=True, settled=_settled(t))
             if points == "post_wet_curves" and p.size < 2:
                 continue
         d = np.abs(e - interp_log(p, p_ref, e_ref))

@@ -115,7 +115,8 @@ def render(prog: Programme, claims: list[Claim], dem: dict[str, EnsembleVerdict]
     head = "<tr><th>claim</th><th>DEM results</th>" + "".join(
         f"<th>lab: {_e(n)}{synth[n]}</th>" for n in lab) + "</tr>"
     rows = "".join(
-        f"<tr><td><b>{_e(c.id)}</b><br><span class='small'>{_e(c.source)}</span><br>{_e(c.text)}</td>"
+        f"<tr><td><b>{_e(c.id)}</b><br><span class='small'>{_e(c.source)}</span><br>{_e(c.text)}"
+        + (f"<br><span class='small'><i>Measured:</i> {_e(c.note)}</span>" if c.note else "") + "</td>"
         f"<td>{_cell(dem[c.id])}</td>" + "".join(f"<td>{_cell(lab[n][c.id])}</td>" for n in lab) + "</tr>"
         for c in claims)
     figs = []
