@@ -39,7 +39,8 @@ def _snapshot(ds, label: str) -> dict:
     keep = ds["snap_contact_i"].values[k] >= 0
     rec = int(ds["snapshot_record"].values[k])
     return {"x": ds["snap_x"].values[k], "y": ds["snap_y"].values[k],
-            "i": ds["snap_contact_i"].values[k][keep].astype(int), "j": ds["snap_contact_j"].values[k][keep].astype(int),
+            "i": ds["snap_contact_i"].values[k][keep].astype(int),
+            "j": ds["snap_contact_j"].values[k][keep].astype(int),
             "f_n": ds["snap_contact_fn"].values[k][keep], "p_s": float(ds["P_s"].values[rec])}
 
 

@@ -12,7 +12,8 @@ at round-off level, docs/fidelity.md), all with the same stage duration:
 It prints per seed and variant the void ratios and the collapse, and the largest and mean differences
 quick - paper and noise - paper, and writes them as JSON. Usage::
 
-    python benchmarks/duration_fidelity.py --duration 0.001 --seeds 0 1 2 3 4 --out benchmarks/results/duration_fidelity.json
+    python benchmarks/duration_fidelity.py --duration 0.001 --seeds 0 1 2 3 4 \
+        --out benchmarks/results/duration_fidelity.json
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 from dem_lab import Fidelity, Specimen, TriaxialCell
 from dem_lab.bench.machine import machine_info
 
