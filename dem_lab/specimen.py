@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from . import bounds
 from .core.neighbours import spatial_order
 from .core.packing import relax_overlaps
 
@@ -50,6 +51,11 @@ D_LARGE = 9e-3   # m
 AREA_FRACTION_SMALL = 0.6  # 3:2 by area
 PAPER_N = 5443
 PAPER_E0 = 0.262
+
+
+def _check_recipe(n, seed, e0) -> tuple[int, int, float]:
+    """``(n, seed, e0)`` typed and in their bounds (docs/limits.md), or :class:`~dem_lab.bounds.BoundsError`."""
+    return bounds.check_discs("n", n), bounds.SEED.check("seed", seed), bounds.E0.check("e0", e0)
 
 
 def _library_dir() -> Path:
@@ -111,10 +117,7 @@ class Specimen:
                  area_fraction_small: float = AREA_FRACTION_SMALL, tol: float = 1e-4,
                  max_iter: int = 200_000, attempts: int = 5) -> Specimen:
         """Generate a specimen by the protocol of the module docstring (no cache)."""
-        if int(n) != n or n < 2:
-            raise ValueError(f"n = {n!r}: need an integer number of discs >= 2")
-        if not (0.15 < e0 < 2.0):
-            raise ValueError(f"e0 = {e0!r}: the generator supports void ratios in (0.15, 2.0)")
+        n, seed, e0 = _check_recipe(n, seed, e0)
         if not (0.0 < area_fraction_small < 1.0):
             raise ValueError(f"area_fraction_small = {area_fraction_small!r}: must be in (0, 1)")
         if not (d_small > 0 and d_large > 0 and aspect > 0):
@@ -157,6 +160,7 @@ class Specimen:
     @classmethod
     def paper(cls, n: int = PAPER_N, seed: int = 0, e0: float = PAPER_E0, cache: bool = True) -> Specimen:
         """The seed's specimen (or a scaled version with ``n`` discs), from the library if cached."""
+        n, seed, e0 = _check_recipe(n, seed, e0)
         if not cache:
             return cls.generate(n=n, seed=seed, e0=e0)
         path = _library_dir() / f"paper_{PROTOCOL}_n{int(n)}_e{e0:.4f}_seed{int(seed)}.nc"
@@ -194,8 +198,11 @@ class Specimen:
         """Write to netCDF atomically (temporary file, then rename)."""
         path = Path(path)
         tmp = path.with_suffix(path.suffix + f".{os.getpid()}.tmp")
-        self.to_dataset().to_netcdf(tmp, engine="netcdf4")
-        os.replace(tmp, path)
+        try:
+            self.to_dataset().to_netcdf(tmp, engine="netcdf4")
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
 
     @classmethod
     def load(cls, path) -> Specimen:

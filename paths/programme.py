@@ -16,6 +16,7 @@ import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from dem_lab import bounds
 from dem_lab.cell import Fidelity, SuctionModel
 from dem_lab.core import Material
 from dem_lab.specimen import PAPER_E0, PAPER_N
@@ -95,6 +96,9 @@ def load_programme(path, scale: str = "quick") -> Programme:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ProgrammeError(path, [f"cannot read the programme file ({exc.strerror})"]) from exc
+    except UnicodeDecodeError as exc:
+        raise ProgrammeError(path, [f"not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset {exc.start}); "
+                                    "a programme is a TOML file in UTF-8"]) from exc
     return parse_programme(text, str(path), scale)
 
 
@@ -106,6 +110,8 @@ def parse_programme(text: str, file: str = "<programme>", scale: str = "quick") 
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ProgrammeError(file, [f"not valid TOML: {exc}"]) from exc
+    except RecursionError as exc:
+        raise ProgrammeError(file, ["not a programme: arrays or tables nested too deeply"]) from exc
     problems = Problems()
     for key, value in doc.items():
         if key not in schema.TOP_KEYS:
@@ -186,7 +192,12 @@ def _tests(doc: dict, default_seed: int, head: dict, problems: Problems) -> list
             spec = _test(test, where, point, default_seed, head, problems)
             if spec is None:
                 continue
-            for rep in _replicates(spec, test.get("replicates", head.get("replicates", 1))):
+            k = test.get("replicates", head.get("replicates", 1))
+            if spec.seed + k - 1 >= bounds.SEED.hi:
+                problems.add(f"{where}.seed", spec.seed, f"with replicates = {k} the seeds reach {spec.seed + k - 1}; "
+                             f"{bounds.SEED.range_text()}")
+                continue
+            for rep in _replicates(spec, k):
                 if rep.test_id in seen:
                     problems.add(f"{where}.id", rep.test_id, f"duplicate test id (also {seen[rep.test_id]})")
                 seen[rep.test_id] = where

@@ -16,11 +16,14 @@ import math
 import re
 from dataclasses import dataclass
 
+from dem_lab import bounds
+from dem_lab.bounds import Bound
+
 PATHS = ("constant_p", "constant_sigma3")
 TEST_PATHS = ("isotropic",) + PATHS
 SCALES = ("quick", "paper")
 PRESETS = ("quick", "paper")
-EQUILIBRIUM = "equilibrium"   # stage_duration_s value: end stages at equilibrium (dem_lab.cell.EQUILIBRIUM)
+EQUILIBRIUM = bounds.EQUILIBRIUM   # stage_duration_s value: end stages at equilibrium
 ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 
 
@@ -53,42 +56,19 @@ def _show(value) -> str:
 
 @dataclass(frozen=True)
 class Key:
-    """One allowed key: its type, unit (the key's suffix), whether required, its range."""
+    """One allowed key: its type, unit (the key's suffix), whether required, its bounds (``dem_lab.bounds``)."""
 
     type: str                 # number, int, str, bool, numbers, number|numbers, duration (s or "equilibrium")
     unit: str = ""            # unit of the value, e.g. "kPa"; "" for strings and counts
     suffix: str = ""          # unit suffix of the key name, e.g. "kPa" in p_kPa
     required: bool = False
-    check: str = ""           # ">0", ">=0", ">=1", "(0,0.5)", "(0.15,2)", "[0,1)", "<=4"
+    bound: Bound | None = None   # type and range of a number or integer, shared with the lab API
     choices: tuple = ()
     field: str = ""           # target field name (material and fidelity keys)
 
 
 def _is_number(v) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool)
-
-
-def _in_range(v: float, check: str) -> bool:
-    if not math.isfinite(v):
-        return False
-    if not check:
-        return True
-    if check[0] in "([":
-        lo, hi = (float(x) for x in check[1:-1].split(","))
-        ok_lo = v >= lo if check[0] == "[" else v > lo
-        ok_hi = v <= hi if check[-1] == "]" else v < hi
-        return ok_lo and ok_hi
-    op, x = re.match(r"(>=|<=|>|<)(.*)", check).groups()
-    x = float(x)
-    return {">": v > x, ">=": v >= x, "<": v < x, "<=": v <= x}[op]
-
-
-def _range_text(check: str, unit: str) -> str:
-    u = f" {unit}" if unit and unit != "1" else ""
-    if check[0] in "([":
-        return f"must be in {check}{u}"
-    op, x = re.match(r"(>=|<=|>|<)(.*)", check).groups()
-    return f"must be finite and {op} {x}{u}"
+    return bounds.is_number(v)
 
 
 def check_value(key: Key, value, where: str, problems: Problems):
@@ -97,8 +77,9 @@ def check_value(key: Key, value, where: str, problems: Problems):
     if t == "duration":
         if value == EQUILIBRIUM:
             return value
-        if not _is_number(value) or not _in_range(float(value), ">0"):
-            return problems.add(where, value, f"must be a time > 0 in s of physical time, or \"{EQUILIBRIUM}\"")
+        why = bounds.refusal(bounds.DURATION_S, value)
+        if why:
+            return problems.add(where, value, f"{why} of physical time, or \"{EQUILIBRIUM}\"")
         return float(value)
     if t == "str":
         if not isinstance(value, str):
@@ -108,24 +89,22 @@ def check_value(key: Key, value, where: str, problems: Problems):
         return value
     if t == "bool":
         return value if isinstance(value, bool) else problems.add(where, value, "must be true or false")
-    if t == "int":
-        if not isinstance(value, int) or isinstance(value, bool):
-            return problems.add(where, value, "must be an integer")
-        if key.check and not _in_range(value, key.check):
-            return problems.add(where, value, _range_text(key.check, key.unit))
-        return value
     if t == "numbers" or (t == "number|numbers" and isinstance(value, list)):
         if not isinstance(value, list) or not value:
             return problems.add(where, value, f"must be a non-empty list of numbers ({key.unit})")
-        out = [check_value(Key("number", key.unit, check=key.check), v, f"{where}[{i}]", problems)
+        out = [check_value(Key("number", key.unit, bound=key.bound), v, f"{where}[{i}]", problems)
                for i, v in enumerate(value)]
         return None if any(v is None for v in out) else out
-    if not _is_number(value):
-        kind = "a number or a list of numbers" if t == "number|numbers" else "a number"
-        return problems.add(where, value, f"must be {kind}" + (f" (in {key.unit})" if key.unit else ""))
-    if key.check and not _in_range(float(value), key.check):
-        return problems.add(where, value, _range_text(key.check, key.unit))
-    return float(value)
+    if t == "number|numbers" and not _is_number(value):
+        return problems.add(where, value, f"must be a number or a list of numbers (in {key.unit})")
+    if t in ("int", "number") and key.bound is None:   # a free number (material constants checked by Material)
+        if t == "int" and not bounds.is_integer(value) or not _is_number(value) or not math.isfinite(value):
+            return problems.add(where, value, f"must be {'an integer' if t == 'int' else 'a finite number'}")
+        return value if t == "int" else float(value)
+    why = bounds.refusal(key.bound, value)
+    if why:
+        return problems.add(where, value, why)
+    return int(value) if key.bound.integer else float(value)
 
 
 def check_table(table, keys: dict[str, Key], where: str, problems: Problems, what: str,
@@ -172,56 +151,53 @@ def unknown_key_reason(name: str, keys: dict[str, Key], what: str) -> str:
 
 
 # ----------------------------------------------------------------------------- tables of keys
-def _num(unit, suffix="", required=False, check="", field=""):
-    return Key("number", unit, suffix, required, check, field=field)
+# Every number and integer is checked against a dem_lab.bounds.Bound: the same rule the lab API applies.
+B = bounds
+
+
+def _num(bound: Bound, suffix="", required=False, field=""):
+    return Key("int" if bound.integer else "number", bound.unit, suffix, required, bound, field=field)
 
 
 # stage control (docs/programmes.md): a stress-controlled stage ends at equilibrium, or after holding its
 # target for stage_duration_s (physical time); replicates = k runs a test on k specimens (seeds seed .. seed+k-1)
 DURATION = Key("duration", "s", "s")
-REPLICATES = Key("int", check=">=1")
+REPLICATES = _num(B.REPLICATES)
 DURATION_STAGES = ("compress", "load", "hold", "wet")
 PROGRAMME_KEYS = {"name": Key("str"), "description": Key("str"), "stage_duration_s": DURATION,
                   "replicates": REPLICATES}
-SPECIMEN_KEYS = {
-    "n": Key("int", "discs", check=">=2"),
-    "seed": Key("int", check=">=0"),
-    "e0": _num("1", check="(0.15,2)"),
-}
+SPECIMEN_KEYS = {"n": _num(B.DISCS), "seed": _num(B.SEED), "e0": _num(B.E0)}
 # Material fields (dem_lab.core.Material, seed Table I, values per unit out-of-plane length)
-_MATERIAL_UNITS = {"kn": ("N/m/m", "N_per_m2"), "ks": ("N/m/m", "N_per_m2"),
-                   "etan": ("N s/m/m", "Ns_per_m2"), "etas": ("N s/m/m", "Ns_per_m2")}
+_MATERIAL_UNITS = {"kn": (B.STIFFNESS, "N_per_m2"), "ks": (B.STIFFNESS, "N_per_m2"),
+                   "etan": (B.DAMPING, "Ns_per_m2"), "etas": (B.DAMPING, "Ns_per_m2")}
 MATERIAL_KEYS = {}
-for _kind, (_unit, _suffix) in _MATERIAL_UNITS.items():
+for _kind, (_bound, _suffix) in _MATERIAL_UNITS.items():
     for _side in ("pp", "pw"):
-        MATERIAL_KEYS[f"{_kind}_{_side}_{_suffix}"] = _num(_unit, _suffix, check=">=0", field=f"{_kind}_{_side}")
+        MATERIAL_KEYS[f"{_kind}_{_side}_{_suffix}"] = _num(_bound, _suffix, field=f"{_kind}_{_side}")
 for _f in ("phi_pp_deg", "phi_pw_deg", "phi_lateral_deg"):
-    MATERIAL_KEYS[_f] = _num("deg", "deg", check="[0,90)", field=_f)
-MATERIAL_KEYS["density_kg_per_m3"] = _num("kg/m^3", "kg_per_m3", check=">0", field="density")
-MATERIAL_KEYS["thickness_m"] = _num("m", "m", check=">0", field="thickness")
+    MATERIAL_KEYS[_f] = _num(B.FRICTION_DEG, "deg", field=_f)
+MATERIAL_KEYS["density_kg_per_m3"] = _num(B.DENSITY, "kg_per_m3", field="density")
+MATERIAL_KEYS["thickness_m"] = _num(B.THICKNESS_M, "m", field="thickness")
 
-SUCTION_KEYS = {
-    "a": _num("1", check=">0"),
-    "b_per_kPa": _num("1/kPa", "per_kPa", check=">=0"),
-    "track_void_ratio": Key("bool"),
-}
+SUCTION_KEYS = {"a": _num(B.SUCTION_A), "b_per_kPa": _num(B.SUCTION_B_PER_KPA, "per_kPa"),
+                "track_void_ratio": Key("bool")}
 # Fidelity fields (dem_lab.cell.Fidelity); preset quick() or paper(), the rest overrides
 FIDELITY_KEYS = {
     "preset": Key("str", choices=PRESETS),
-    "dt_s": _num("s", "s", check=">0", field="dt"),
-    "dt_fraction": _num("1", check="(0,1]", field="dt_fraction"),
-    "local_damping": _num("1", check="[0,1)", field="local_damping"),
-    "mass_scale": _num("1", check=">0", field="mass_scale"),
-    "inertial_number": _num("1", check=">0", field="inertial_number"),
-    "stress_tol": _num("1", check="(0,1)", field="stress_tol"),
-    "unbalanced_tol": _num("1", check=">0", field="unbalanced_tol"),
-    "servo_gain": _num("1", check="(0,4]", field="servo_gain"),
-    "servo_integral_gain": _num("1", check="[0,1]", field="servo_integral_gain"),
-    "servo_interval_steps": Key("int", "steps", "steps", check=">=1", field="servo_interval"),
-    "record_interval_steps": Key("int", "steps", "steps", check=">=1", field="record_interval"),
-    "max_stage_steps": Key("int", "steps", check=">=1", field="max_stage_steps"),
-    "wet_increments": Key("int", check=">=1", field="wet_increments"),
-    "n_angle_bins": Key("int", check=">=2", field="n_angle_bins"),
+    "dt_s": _num(B.DT_S, "s", field="dt"),
+    "dt_fraction": _num(B.DT_FRACTION, field="dt_fraction"),
+    "local_damping": _num(B.LOCAL_DAMPING, field="local_damping"),
+    "mass_scale": _num(B.MASS_SCALE, field="mass_scale"),
+    "inertial_number": _num(B.INERTIAL_NUMBER, field="inertial_number"),
+    "stress_tol": _num(B.STRESS_TOL, field="stress_tol"),
+    "unbalanced_tol": _num(B.UNBALANCED_TOL, field="unbalanced_tol"),
+    "servo_gain": _num(B.SERVO_GAIN, field="servo_gain"),
+    "servo_integral_gain": _num(B.SERVO_INTEGRAL_GAIN, field="servo_integral_gain"),
+    "servo_interval_steps": _num(B.STEPS, "steps", field="servo_interval"),
+    "record_interval_steps": _num(B.STEPS, "steps", field="record_interval"),
+    "max_stage_steps": _num(B.STEPS, field="max_stage_steps"),
+    "wet_increments": _num(B.WET_INCREMENTS, field="wet_increments"),
+    "n_angle_bins": _num(B.ANGLE_BINS, field="n_angle_bins"),
 }
 SCALE_TABLES = {"specimen": SPECIMEN_KEYS, "material": MATERIAL_KEYS, "fidelity": FIDELITY_KEYS,
                 "suction_model": SUCTION_KEYS}
@@ -231,29 +207,29 @@ TEST_KEYS = {
     "id": Key("str", required=True),
     "figures": Key("str", required=True),
     "description": Key("str"),
-    "seed": Key("int", check=">=0"),
+    "seed": _num(B.SEED),
     "path": Key("str", choices=TEST_PATHS),
-    "initial_P_s_N": _num("N", "N", check=">=0"),
-    "wet_p_kPa": _num("kPa", "kPa", check=">0"),
-    "wet_stress_ratio": _num("1", check=">=1"),
+    "initial_P_s_N": _num(B.P_S_N, "N"),
+    "wet_p_kPa": _num(B.STRESS_KPA, "kPa"),
+    "wet_stress_ratio": _num(B.STRESS_RATIO),
     "stage_duration_s": DURATION,
     "replicates": REPLICATES,
 }
 TEST_SPECIAL = ("sweep", "stages")
 
+_STRESS = Key("number", "kPa", "kPa", False, B.STRESS_KPA)
 STAGE_KEYS = {
-    "set_adhesion": {"P_s_N": _num("N", "N", True, ">=0")},
-    "set_suction": {"suction_kPa": _num("kPa", "kPa", True, ">=0")},
-    "compress": {"p_kPa": Key("number|numbers", "kPa", "kPa", True, ">0"),
-                 "via_kPa": Key("numbers", "kPa", "kPa", False, ">0")},
-    "load": {"sigma1_kPa": _num("kPa", "kPa", True, ">0"), "sigma3_kPa": _num("kPa", "kPa", True, ">0")},
-    "hold": {"stress_ratio": _num("1", "", True, ">=1"), "path": Key("str", required=True, choices=PATHS),
-             "p_kPa": _num("kPa", "kPa", False, ">0"), "sigma3_kPa": _num("kPa", "kPa", False, ">0")},
-    "wet": {"increments": Key("int", check=">=1"), "rate_N_per_s": _num("N/s", "N_per_s", False, ">0"),
-            "rate_kPa_per_s": _num("kPa/s", "kPa_per_s", False, ">0")},
-    "shear": {"path": Key("str", required=True, choices=PATHS), "axial_strain": _num("1", "", True, "(0,0.5)"),
-              "p_kPa": _num("kPa", "kPa", False, ">0"), "sigma3_kPa": _num("kPa", "kPa", False, ">0"),
-              "strain_rate_per_s": _num("1/s", "per_s", False, ">0")},
+    "set_adhesion": {"P_s_N": _num(B.P_S_N, "N", True)},
+    "set_suction": {"suction_kPa": _num(B.SUCTION_KPA, "kPa", True)},
+    "compress": {"p_kPa": Key("number|numbers", "kPa", "kPa", True, B.STRESS_KPA),
+                 "via_kPa": Key("numbers", "kPa", "kPa", False, B.STRESS_KPA)},
+    "load": {"sigma1_kPa": _num(B.STRESS_KPA, "kPa", True), "sigma3_kPa": _num(B.STRESS_KPA, "kPa", True)},
+    "hold": {"stress_ratio": _num(B.STRESS_RATIO, "", True), "path": Key("str", required=True, choices=PATHS),
+             "p_kPa": _STRESS, "sigma3_kPa": _STRESS},
+    "wet": {"increments": _num(B.WET_INCREMENTS), "rate_N_per_s": _num(B.RELEASE_RATE_N_PER_S, "N_per_s"),
+            "rate_kPa_per_s": _num(B.RELEASE_RATE_KPA_PER_S, "kPa_per_s")},
+    "shear": {"path": Key("str", required=True, choices=PATHS), "axial_strain": _num(B.AXIAL_STRAIN, "", True),
+              "p_kPa": _STRESS, "sigma3_kPa": _STRESS, "strain_rate_per_s": _num(B.STRAIN_RATE_PER_S, "per_s")},
 }
 
 for _kind in DURATION_STAGES:

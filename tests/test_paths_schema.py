@@ -62,15 +62,15 @@ def test_good_programme_expands_compress_steps():
     ('{ stage = "compress", p = 98 }', "test[0].stages[2].p", "98", "write p_kPa"),
     ('{ stage = "compress", p_MPa = 0.098 }', "test[0].stages[2].p_MPa", "0.098", "write p_kPa"),
     ('{ stage = "set_adhesion", P_s = 5.0 }', "test[0].stages[2].P_s", "5.0", "write P_s_N"),
-    ('{ stage = "compress", p_kPa = -98 }', "test[0].stages[2].p_kPa", "-98", "> 0 kPa"),
-    ('{ stage = "compress", p_kPa = [1, -5] }', "test[0].stages[2].p_kPa[1]", "-5", "> 0 kPa"),
+    ('{ stage = "compress", p_kPa = -98 }', "test[0].stages[2].p_kPa", "-98", "(0, 100000] kPa"),
+    ('{ stage = "compress", p_kPa = [1, -5] }', "test[0].stages[2].p_kPa[1]", "-5", "(0, 100000] kPa"),
     ('{ stage = "compress", p_kPa = "98" }', "test[0].stages[2].p_kPa", "'98'", "must be a number"),
     ('{ stage = "wet", increments = 2.5 }', "test[0].stages[2].increments", "2.5", "integer"),
     ('{ stage = "wet", increments = true }', "test[0].stages[2].increments", "true", "integer"),
     ('{ stage = "shear", path = "constant_q", axial_strain = 0.1 }', "test[0].stages[2].path", "'constant_q'",
      "constant_p, constant_sigma3"),
     ('{ stage = "shear", path = "constant_p", axial_strain = 0.7 }', "test[0].stages[2].axial_strain", "0.7",
-     "(0,0.5)"),
+     "(0, 0.5)"),
     ('{ stage = "hold", stress_ratio = 1.5, path = "constant_p", colour = "red" }',
      "test[0].stages[2].colour", "'red'", "unknown key"),
     ('{ stage = "wet", rate_kPa_per_s = 10.0 }', "test[0].stages[2].rate_kPa_per_s", "10.0",
@@ -141,7 +141,7 @@ def test_sweep_expands_with_derived_ids(tmp_path):
     msg = bad(text.replace("s = [50, 98]", "s = []"), tmp_path)
     assert "test[0].sweep.s = []: must be a non-empty list" in msg
     msg = bad(text.replace('P = [0, 2.5]', 'P = [0, -1]'), tmp_path)
-    assert "test[0]{P=-1,s=50}.stages[0].P_s_N = -1: must be finite and >= 0 N" in msg
+    assert "test[0]{P=-1,s=50}.stages[0].P_s_N = -1: must be a number in [0, 10000] N" in msg
 
 
 def test_duplicate_ids_refused(tmp_path):
@@ -184,8 +184,8 @@ def test_stage_duration_at_programme_test_and_stage_level():
     assert t.attrs["stage_duration"] == "equilibrium"
 
 
-@pytest.mark.parametrize("value, words", [("0", "> 0"), ("-1.0", "> 0"), ('"forever"', "equilibrium"),
-                                          ("true", "> 0")])
+@pytest.mark.parametrize("value, words", [("0", "(0, 60] s"), ("-1.0", "(0, 60] s"), ('"forever"', "equilibrium"),
+                                          ("true", "a boolean is not a number"), ("61", "(0, 60] s")])
 def test_bad_stage_duration_is_named(tmp_path, value, words):
     msg = bad(with_stage(f'{{ stage = "compress", p_kPa = 10, stage_duration_s = {value} }}'), tmp_path)
     assert "test[0].stages[2].stage_duration_s" in msg and words in msg
@@ -204,6 +204,6 @@ def test_replicates_run_on_consecutive_seeds_with_derived_ids(tmp_path):
     assert all(t.attrs["replicates"] == 3 for t in tests)
     one = text.replace('figures = "6a"', 'figures = "6a"\nreplicates = 1')
     assert [t.test_id for t in parse_programme(one, "t.toml").tests] == ["iso"]
-    assert "must be finite and >= 1" in bad(text.replace("replicates = 3", "replicates = 0"), tmp_path)
+    assert "must be an integer in [1, 1000]" in bad(text.replace("replicates = 3", "replicates = 0"), tmp_path)
     clash = text + GOOD[GOOD.index("[[test]]"):].replace('id = "iso"', 'id = "iso_r1"\nreplicates = 1')
     assert "duplicate test id" in bad(clash, tmp_path)

@@ -77,13 +77,13 @@ def test_same_state_same_simulation_bit_for_bit(small_specimen):
 
 
 @pytest.mark.parametrize("kw, match", [
-    ({"n": 1}, r"n = 1.*>= 2"),
+    ({"n": 1}, r"n = 1 discs: must be an integer in \[80, "),
     ({"n": 10.5}, r"n = 10.5"),
-    ({"e0": 0.1}, r"e0 = 0.1.*\(0.15, 2.0\)"),
+    ({"e0": 0.1}, r"e0 = 0.1: must be a number in \(0.15, 2\)"),
     ({"area_fraction_small": 1.0}, r"area_fraction_small = 1.0.*\(0, 1\)"),
     ({"d_small": -5e-3}, r"d_small = -0.005"),
 ])
 def test_generate_rejects_bad_recipe(kw, match):
     """Impossible recipes raise ``ValueError`` naming the value and the allowed range."""
     with pytest.raises(ValueError, match=match):
-        Specimen.generate(**{"n": 50, **kw})
+        Specimen.generate(**{"n": 80, **kw})

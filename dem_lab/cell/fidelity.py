@@ -12,6 +12,17 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, replace
 
+from .. import bounds
+
+#: number fields and their bounds (docs/limits.md)
+_RANGES = {"dt_fraction": bounds.DT_FRACTION, "local_damping": bounds.LOCAL_DAMPING, "mass_scale": bounds.MASS_SCALE,
+           "inertial_number": bounds.INERTIAL_NUMBER, "stress_tol": bounds.STRESS_TOL,
+           "unbalanced_tol": bounds.UNBALANCED_TOL, "servo_gain": bounds.SERVO_GAIN,
+           "servo_integral_gain": bounds.SERVO_INTEGRAL_GAIN}
+#: integer fields and their bounds (docs/limits.md)
+_COUNTS = {"servo_interval": bounds.STEPS, "record_interval": bounds.STEPS, "max_stage_steps": bounds.STEPS,
+           "wet_increments": bounds.WET_INCREMENTS, "n_angle_bins": bounds.ANGLE_BINS}
+
 
 @dataclass(frozen=True)
 class Fidelity:
@@ -50,21 +61,10 @@ class Fidelity:
     n_angle_bins: int = 18
 
     def __post_init__(self):
-        checks = {
-            "dt_fraction": 0 < self.dt_fraction <= 1, "local_damping": 0 <= self.local_damping < 1,
-            "mass_scale": self.mass_scale > 0, "inertial_number": self.inertial_number > 0,
-            "stress_tol": 0 < self.stress_tol < 1, "unbalanced_tol": self.unbalanced_tol > 0,
-            "servo_gain": 0 < self.servo_gain <= 4,
-            "servo_integral_gain": 0 <= self.servo_integral_gain <= 1, "servo_interval": self.servo_interval >= 1,
-            "record_interval": self.record_interval >= 1, "max_stage_steps": self.max_stage_steps >= 1,
-            "wet_increments": self.wet_increments >= 1, "n_angle_bins": self.n_angle_bins >= 2,
-        }
-        for name, ok in checks.items():
-            value = getattr(self, name)
-            if not (math.isfinite(value) and ok):
-                raise ValueError(f"Fidelity.{name} = {value!r} is outside its allowed range")
-        if self.dt is not None and not (math.isfinite(self.dt) and self.dt > 0):
-            raise ValueError(f"Fidelity.dt = {self.dt!r} s: must be finite and > 0 (or None)")
+        for name, bound in {**_RANGES, **_COUNTS}.items():
+            bound.check(f"Fidelity.{name}", getattr(self, name))
+        if self.dt is not None:
+            bounds.DT_S.check("Fidelity.dt", self.dt)
 
     @classmethod
     def paper(cls, **changes) -> Fidelity:

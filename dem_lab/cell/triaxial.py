@@ -44,7 +44,8 @@ import numpy as np
 import xarray as xr
 from tqdm.auto import tqdm
 
-from .. import __version__
+from .. import __version__, bounds
+from ..bounds import EQUILIBRIUM, check_duration
 from ..core import Material, Simulation, SimulationError
 from ..core.material import DEFAULT_THICKNESS
 from ..core.measure import (
@@ -72,8 +73,12 @@ THICKNESS_CONVENTION = (
 
 
 STAGES = ("set_suction", "set_adhesion", "compress", "load", "hold", "wet", "shear")
-EQUILIBRIUM = "equilibrium"   # ``duration=EQUILIBRIUM``: end the stage at equilibrium whatever the cell default
 END_REASONS = ("set", "equilibrium", "duration", "strain", "step_limit", "failed")
+#: variables ``save`` writes besides the records, all needed by ``restore``
+SAVED_STATE = ("radius", *(f"state_{k}" for k in (
+    "pos", "vel", "omega", "pos_ref", "force", "torque", "wall_fs", "wall_fn", "wall_ft", "pair_i", "pair_j",
+    "pair_fs", "pair_fn", "pair_ft", "wall_pos", "wall_vel", "wall_load", "wall_shear", "wall_load_mean",
+    "wall_contacts")))
 
 
 class StageError(RuntimeError):
@@ -117,20 +122,16 @@ def _check_network_dt(sim: Simulation) -> None:
             f"{sim.dt_critical:.4g} s at local_damping = {sim.local_damping:g})")
 
 
-def check_duration(name: str, value):
-    """A stage duration: ``None`` / ``"equilibrium"`` (to equilibrium) or finite seconds > 0."""
-    if value is None or value == EQUILIBRIUM:
-        return value
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
-        raise ValueError(f"{name} = {value!r}: a stage duration is a finite time > 0 in s of physical time, "
-                         f"or {EQUILIBRIUM!r}")
-    return float(value)
-
-
 def _check_stress(name: str, value: float) -> float:
-    if value is None or not math.isfinite(value) or value <= 0.0:
-        raise ValueError(f"{name} = {value!r} kPa: a net stress must be finite and > 0")
-    return float(value)
+    return bounds.STRESS_KPA.check(name, value)
+
+
+def _refuse_other_path_stress(path, p, sigma3) -> None:
+    """``p`` applies on ``constant_p`` only and ``sigma3`` on ``constant_sigma3`` only: refused, not ignored."""
+    other = ("sigma3", sigma3) if path == "constant_p" else ("p", p) if path == "constant_sigma3" else (None, None)
+    if other[1] is not None:
+        raise ValueError(f"{other[0]} = {other[1]!r} kPa: does not apply on path {path!r} "
+                         f"(give {'p' if path == 'constant_p' else 'sigma3'} instead)")
 
 
 class TriaxialCell:
@@ -194,9 +195,7 @@ class TriaxialCell:
         ``P_s = pi^2 R_m^2 (1 + e) sigma_0(s) / 2`` (Eq. 4 inverted) with the hyperbolic
         ``sigma_0(s) = s / (a + b s)`` at the specimen's current void ratio.
         """
-        if suction is None or not math.isfinite(suction) or suction < 0:
-            raise ValueError(f"suction = {suction!r} kPa: must be finite and >= 0")
-        self._apply_suction(float(suction))
+        self._apply_suction(bounds.SUCTION_KPA.check("suction", suction))
         self._begin("set_suction")
         self._record(end=True, reason="set")
         self._autosave()
@@ -204,9 +203,7 @@ class TriaxialCell:
 
     def set_adhesion(self, p_s: float) -> None:
         """Set the adhesive force ``P_s`` (N) directly (the paper's mode; suction becomes NaN)."""
-        if p_s is None or not math.isfinite(p_s) or p_s < 0:
-            raise ValueError(f"P_s = {p_s!r} N: must be finite and >= 0")
-        self.sim.p_s = float(p_s)
+        self.sim.p_s = bounds.P_S_N.check("P_s", p_s)
         self.suction = math.nan
         self._begin("set_adhesion")
         self._record(end=True, reason="set")
@@ -248,8 +245,8 @@ class TriaxialCell:
         ``sigma3 = 2p/(1+R)``; ``constant_sigma3`` keeps ``sigma3`` (default the current target)
         with ``sigma1 = R sigma3``.
         """
-        if stress_ratio is None or not math.isfinite(stress_ratio) or stress_ratio < 1.0:
-            raise ValueError(f"stress_ratio = {stress_ratio!r}: must be finite and >= 1 on a compression path")
+        stress_ratio = bounds.STRESS_RATIO.check("stress_ratio", stress_ratio)
+        _refuse_other_path_stress(path, p, sigma3)
         self._need_stress_state("hold")
         s1, s3 = self._path_targets(path, stress_ratio, p, sigma3)
         hold = self._hold_time(duration)
@@ -272,13 +269,13 @@ class TriaxialCell:
         if self.sim.p_s <= 0.0 and not (self.suction > 0.0):
             raise ValueError(f"wet: nothing to release (P_s = {self.sim.p_s!r} N, suction = {self.suction!r} kPa); "
                              "call set_suction() or set_adhesion() first")
-        if increments is not None and (int(increments) != increments or increments < 1):
-            raise ValueError(f"increments = {increments!r}: must be an integer >= 1")
-        if rate is not None and not (math.isfinite(rate) and rate > 0):
-            raise ValueError(f"rate = {rate!r}: must be finite and > 0")
+        suction_mode = math.isfinite(self.suction)
+        if increments is not None:
+            increments = bounds.WET_INCREMENTS.check("increments", increments)
+        if rate is not None:
+            rate = (bounds.RELEASE_RATE_KPA_PER_S if suction_mode else bounds.RELEASE_RATE_N_PER_S).check("rate", rate)
         self._need_stress_state("wet")
         hold = self._hold_time(duration)
-        suction_mode = math.isfinite(self.suction)
         start = self.suction if suction_mode else self.sim.p_s
         self._begin("wet")
         self._snapshot("start:wet")
@@ -307,13 +304,13 @@ class TriaxialCell:
         ``sigma3 = 2p - sigma1``; ``constant_sigma3`` holds ``sigma3`` (default the current
         target, e.g. 98 kPa). ``strain_rate`` (1/s) defaults to the inertial-number cap.
         """
-        if axial_strain is None or not math.isfinite(axial_strain) or not 0 < axial_strain < 0.5:
-            raise ValueError(f"axial_strain = {axial_strain!r}: must be in (0, 0.5)")
-        if strain_rate is not None and not (math.isfinite(strain_rate) and strain_rate > 0):
-            raise ValueError(f"strain_rate = {strain_rate!r} 1/s: must be finite and > 0")
+        axial_strain = bounds.AXIAL_STRAIN.check("axial_strain", axial_strain)
+        if strain_rate is not None:
+            strain_rate = bounds.STRAIN_RATE_PER_S.check("strain_rate", strain_rate)
         self._need_stress_state("shear")
         if path not in PATHS:
             raise ValueError(f"path = {path!r}: must be one of {PATHS}")
+        _refuse_other_path_stress(path, p, sigma3)
         p_hold = _check_stress("p", p) if p is not None else 0.5 * (self.target["sigma1"] + self.target["sigma3"])
         s3_hold = _check_stress("sigma3", sigma3) if sigma3 is not None else self.target["sigma3"]
         rate = strain_rate or servo.max_strain_rate(self.fidelity.inertial_number, p_hold * 1e3,
@@ -395,11 +392,17 @@ class TriaxialCell:
     def restore(cls, path, autosave=None, progress: bool | None = None, threads: int | None = None) -> TriaxialCell:
         """Rebuild a cell saved by :meth:`save`; it continues exactly as the original would (on any
         ``threads``: a performance setting, not saved)."""
-        with xr.open_dataset(path, engine="netcdf4") as ds:
-            ds = ds.load()
+        try:
+            with xr.open_dataset(path, engine="netcdf4") as ds:
+                ds = ds.load()
+        except (OSError, ValueError) as exc:   # missing, truncated or not netCDF
+            raise ValueError(f"{path}: cannot read a saved cell: {type(exc).__name__}: {exc}") from exc
         if "state_json" not in ds.attrs:
             raise ValueError(f"{path}: not a saved cell (no state_json attribute); "
                              "results-only files cannot be restored")
+        missing = [v for v in SAVED_STATE if v not in ds.variables]
+        if missing:
+            raise ValueError(f"{path}: not a complete saved cell: no variable {', '.join(missing)}")
         st = json.loads(ds.attrs["state_json"])
         attrs = ds.attrs
         material = Material.from_attrs(attrs)
@@ -750,5 +753,8 @@ class TriaxialCell:
 def _write_atomic(ds: xr.Dataset, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
-    ds.to_netcdf(tmp, engine="netcdf4")
-    os.replace(tmp, path)
+    try:
+        ds.to_netcdf(tmp, engine="netcdf4")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)

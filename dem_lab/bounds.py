@@ -1,0 +1,227 @@
+"""The type and range of every input, in one place (docs/limits.md).
+
+The lab API (``TriaxialCell``, ``Fidelity``), the specimen generator and the programme checker
+(``dem_lab.paths.schema``) check their inputs against the same :class:`Bound` objects, so a value
+refused in a programme file is refused by the API with the same range, and the other way round.
+
+Types: a number is an ``int`` or ``float`` (or a NumPy scalar of either kind), never a boolean
+(``True`` is not 1 kPa); an integer is an ``int`` (or NumPy integer), never a float such as ``2.0``
+nor a boolean. Every range is finite. Upper limits are physical (stresses, suction, ``P_s``) or
+practical (step counts, durations, disc counts from a memory budget); each one's reason is in
+``why`` and in docs/limits.md.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass
+
+
+class InputError(ValueError):
+    """A user input that dem-lab refuses; the message names the input, its value and what is allowed.
+
+    The command line prints the message and exits with status 2 (docs/limits.md).
+    """
+
+
+class BoundsError(InputError):
+    """A value of the wrong type or outside its range."""
+
+
+def show(value) -> str:
+    """A value as the message shows it: ``repr`` for strings, ``True``/``1.5``/``None`` as written."""
+    return repr(value)
+
+
+def _num(x: float) -> str:
+    if x == math.inf:
+        return "inf"
+    if x == 2**63:
+        return "2**63"
+    if isinstance(x, int) or float(x).is_integer() and abs(x) < 1e6:
+        return str(int(x))
+    return f"{x:g}"
+
+
+def _as_float(value) -> float:
+    """``float(value)``; an integer too large for a float is infinite."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf
+
+
+def is_number(value) -> bool:
+    """A real number that is not a boolean (``int``, ``float``, NumPy scalars of those kinds)."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def is_integer(value) -> bool:
+    """An integer that is not a boolean (``int``, NumPy integers)."""
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+@dataclass(frozen=True)
+class Bound:
+    """A typed range: a number (or an integer) from ``lo`` to ``hi``, each end open or closed, in ``unit``."""
+
+    lo: float
+    hi: float
+    unit: str = ""
+    integer: bool = False
+    lo_open: bool = False
+    hi_open: bool = False
+    why: str = ""           # where the limits come from (docs/limits.md)
+
+    def interval(self) -> str:
+        """``(0, 100000] kPa``."""
+        u = f" {self.unit}" if self.unit else ""
+        return f"{'(' if self.lo_open else '['}{_num(self.lo)}, {_num(self.hi)}{')' if self.hi_open else ']'}{u}"
+
+    def range_text(self) -> str:
+        return f"must be {'an integer' if self.integer else 'a number'} in {self.interval()}"
+
+    def accepts(self, value) -> bool:
+        if not (is_integer(value) if self.integer else is_number(value)):
+            return False
+        v = value if self.integer else _as_float(value)
+        if not self.integer and not math.isfinite(v):
+            return False
+        lo_ok = v > self.lo if self.lo_open else v >= self.lo
+        hi_ok = v < self.hi if self.hi_open else v <= self.hi
+        return lo_ok and hi_ok
+
+    def reason(self, value) -> str:
+        """Why ``value`` is refused (for a value :meth:`accepts` refuses)."""
+        if isinstance(value, bool):
+            return f"a boolean is not a number; {self.range_text()}"
+        if self.integer and is_number(value) and not is_integer(value):
+            return f"{self.range_text()} (not a float)"
+        if is_number(value) and not is_integer(value) and not math.isfinite(value):
+            return f"{self.range_text()} (not {value!r})"
+        return self.range_text()
+
+    def refusal(self, value) -> str | None:
+        """None if ``value`` is accepted, else why not."""
+        return None if self.accepts(value) else self.reason(value)
+
+    def check(self, name: str, value):
+        """``value`` as ``int`` or ``float``; raises :class:`BoundsError` naming ``name``, the value and the range."""
+        if not self.accepts(value):
+            u = f" {self.unit}" if self.unit and is_number(value) else ""
+            raise BoundsError(f"{name} = {show(value)}{u}: {self.reason(value)}")
+        return int(value) if self.integer else float(value)
+
+
+# ----------------------------------------------------------------------------- stresses and bonds
+STRESS_KPA = Bound(0.0, 1e5, "kPa", lo_open=True, why=(
+    "100 MPa: soil grains crush well below it (sands from about 10 MPa), and with Table I stiffness "
+    "(kn = 9e9 N/m/m) the mean contact overlap reaches about 1 % of a disc diameter"))
+SUCTION_KPA = Bound(0.0, 1e6, "kPa", why=(
+    "1 GPa: the suction of oven-dry soil, where every soil-water characteristic curve ends"))
+P_S_N = Bound(0.0, 1e4, "N", why=(
+    "10 kN: at the paper's R_m = 3.5 mm and e = 0.262, Eq. 4 gives a bonding stress of 1.3e5 kPa, "
+    "above the stress bound (the paper's largest P_s is 20 N)"))
+STRESS_RATIO = Bound(1.0, 100.0, why=(
+    "sigma1 / sigma3 on a compression path; a granular specimen fails near 3-5, so 100 is never reached "
+    "by a stable state"))
+AXIAL_STRAIN = Bound(0.0, 0.5, lo_open=True, hi_open=True, why="one shear stage; 0.5 halves the specimen")
+STRAIN_RATE_PER_S = Bound(0.0, 1e3, "1/s", lo_open=True, why=(
+    "1000 /s shears 10 % in 0.1 ms, far from quasi-static at any stress of the bounds"))
+RELEASE_RATE_N_PER_S = Bound(0.0, 1e12, "N/s", lo_open=True, why=(
+    "releases the largest P_s (1e4 N) in 1e-8 s, less than one DEM step: any faster rate is the same release"))
+RELEASE_RATE_KPA_PER_S = Bound(0.0, 1e14, "kPa/s", lo_open=True, why=(
+    "releases the largest suction (1e6 kPa) in 1e-8 s, less than one DEM step"))
+WET_INCREMENTS = Bound(1, 1000, integer=True, why="each increment is a stage of its own")
+
+# ----------------------------------------------------------------------------- counts and times
+SEED = Bound(0, 2**63, integer=True, hi_open=True, why=(
+    "numpy.random.default_rng takes any non-negative integer; result files store the seed as int64"))
+STEPS = Bound(1, 10**9, integer=True, why=(
+    "1e9 DEM steps are about 4 h for 600 discs at 40 M particle-steps/s (docs/benchmarks.md)"))
+ANGLE_BINS = Bound(2, 360, integer=True, why="orientation bins over [0, 180) deg: 0.5 deg at most")
+DURATION_S = Bound(0.0, 60.0, "s", lo_open=True, why=(
+    "60 s of physical time are 3e8 steps at the paper's dt = 2e-7 s; the cell also refuses a duration "
+    "that needs more than Fidelity.max_stage_steps steps"))
+REPLICATES = Bound(1, 1000, integer=True, why="result files per test")
+E0 = Bound(0.15, 2.0, lo_open=True, hi_open=True, why=(
+    "the generator's void ratios: below 0.15 random discs cannot be relaxed free of overlaps"))
+
+# ----------------------------------------------------------------------------- numerics (Fidelity)
+DT_S = Bound(0.0, 1e-3, "s", lo_open=True, why="the cell also refuses any dt above its stability limit")
+DT_FRACTION = Bound(0.0, 1.0, lo_open=True, why="of the single-contact critical step")
+LOCAL_DAMPING = Bound(0.0, 1.0, hi_open=True, why="Cundall's alpha: 1 would remove every unbalanced force")
+MASS_SCALE = Bound(0.0, 1e4, lo_open=True, why="density scaling; x 1e4 loads 100 x faster at the same inertial number")
+INERTIAL_NUMBER = Bound(0.0, 1.0, lo_open=True, why="I = 1 is a rapid granular flow, not a quasi-static test")
+STRESS_TOL = Bound(0.0, 1.0, lo_open=True, hi_open=True, why="relative stress error (1 = 100 %)")
+UNBALANCED_TOL = Bound(0.0, 10.0, lo_open=True, why="mean net force / mean contact force")
+SERVO_GAIN = Bound(0.0, 4.0, lo_open=True, why="above 4 the wall servo overshoots (dem_lab.cell.servo)")
+SERVO_INTEGRAL_GAIN = Bound(0.0, 1.0, why="per servo update")
+
+# ----------------------------------------------------------------------------- material (Table I overrides)
+STIFFNESS = Bound(0.0, math.inf, "N/m/m", why="Material refuses 0 for the normal stiffnesses")
+DAMPING = Bound(0.0, math.inf, "N s/m/m")
+FRICTION_DEG = Bound(0.0, 90.0, "deg", hi_open=True, why="tan(90 deg) is infinite")
+DENSITY = Bound(0.0, math.inf, "kg/m^3", lo_open=True)
+THICKNESS_M = Bound(0.0, math.inf, "m", lo_open=True)
+SUCTION_A = Bound(0.0, math.inf, lo_open=True, why="sigma_0 = s / (a + b s): initial slope 1/a")
+SUCTION_B_PER_KPA = Bound(0.0, math.inf, "1/kPa", why="asymptote 1/b kPa; 0: no asymptote")
+
+EQUILIBRIUM = "equilibrium"   # a stage duration meaning "end the stage at equilibrium"
+
+
+def check_duration(name: str, value):
+    """A stage duration: ``None`` or ``"equilibrium"`` (end at equilibrium, returned as given), else
+    seconds of physical time in :data:`DURATION_S`."""
+    if value is None or value == EQUILIBRIUM:
+        return value
+    why = DURATION_S.refusal(value)
+    if why:
+        raise BoundsError(f"{name} = {show(value)}: a stage duration {why} of physical time, or {EQUILIBRIUM!r}")
+    return float(value)
+
+
+# ----------------------------------------------------------------------------- disc counts
+#: Memory budget of one test (one cell, its records and its result file), bytes.
+MEMORY_BUDGET = 4 * 2**30
+#: Memory of a test: a fixed part (interpreter, NumPy, Numba, xarray) plus a part per disc
+#: (state, contact table, records and snapshots of a 20-stage test), measured (docs/limits.md).
+MEMORY_FIXED = 200 * 2**20
+MEMORY_PER_DISC = 4000
+#: Smallest specimen the generator makes: at the paper's e0 = 0.262, 80, 90 and 100 discs relaxed for every
+#: seed tried (0-39); at 60-70 discs 2 or 3 of 6 seeds jam, at 5-40 all do, at 2-4 the box is narrower than
+#: a large disc (docs/limits.md).
+DISCS_MIN = 80
+DISCS_MAX = (MEMORY_BUDGET - MEMORY_FIXED) // MEMORY_PER_DISC
+
+
+def memory_estimate(n: int) -> int:
+    """Estimated peak memory (bytes) of one test on ``n`` discs."""
+    return MEMORY_FIXED + MEMORY_PER_DISC * int(n)
+
+
+def _gb(nbytes: float) -> str:
+    return f"{nbytes / 2**30:.3g} GiB"
+
+
+DISCS = Bound(DISCS_MIN, DISCS_MAX, "discs", integer=True, why=(
+    f"smallest: the smallest specimen that generates for every seed tried; largest: "
+    f"{_gb(MEMORY_BUDGET)} of memory per test (fixed {_gb(MEMORY_FIXED)} + {MEMORY_PER_DISC} bytes per disc)"))
+
+
+def refusal(bound: Bound, value) -> str | None:
+    """None if ``bound`` accepts ``value``, else why not; a disc count above :data:`DISCS` with its
+    estimated memory."""
+    if bound is DISCS and is_integer(value) and value > DISCS.hi:
+        return (f"needs about {_gb(memory_estimate(value))} of memory per test, more than the budget of "
+                f"{_gb(MEMORY_BUDGET)}; {DISCS.range_text()}")
+    return bound.refusal(value)
+
+
+def check_discs(name: str, value) -> int:
+    """A disc count in :data:`DISCS`; a count above it is refused with its estimated memory."""
+    why = refusal(DISCS, value)
+    if why:
+        raise BoundsError(f"{name} = {show(value)}{' discs' if is_number(value) else ''}: {why}")
+    return int(value)
