@@ -10,6 +10,8 @@ import argparse
 import importlib
 import sys
 
+from .bounds import InputError
+
 # subcommand -> module that defines ``add_arguments(parser)`` and ``main(args) -> int``
 SUBCOMMANDS = {
     "specimen": "dem_lab.specimen_cli",
@@ -44,12 +46,27 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """Exit codes (docs/limits.md): 0 done; 1 finished but incomplete (a test failed, a file could not be
+    read); 2 bad input, a busy or unusable directory, or a file-system error, as one line naming the
+    file, key or path and the value; 3 a worker process died; 130 interrupted. A traceback is a bug."""
     args = build_parser().parse_args(argv)
     try:
         return int(args._main(args) or 0)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except InputError as exc:
+        print(f"dem-lab {args.command}: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"dem-lab {args.command}: {os_error_text(exc)}", file=sys.stderr)
+        return 2
+
+
+def os_error_text(exc: OSError) -> str:
+    """One line for a file-system error: the path(s) and the reason, without the errno number."""
+    where = " -> ".join(str(f) for f in (exc.filename, exc.filename2) if f is not None)
+    return f"{where}: {exc.strerror or exc}" if where else str(exc)
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .cli_run import _check_workers, add_common, finish
+from .cli_run import _check_workers, add_common, finish, run_or_exit
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -22,8 +22,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from .runner import WorkersLost, resume_programme
-    from .schema import ProgrammeError
+    from .runner import resume_programme
 
     out = Path(args.directory)
     if not (out / "manifest.json").exists():
@@ -33,16 +32,6 @@ def main(args: argparse.Namespace) -> int:
     if problem:
         print(f"dem-lab resume: {problem}", file=sys.stderr)
         return 2
-    try:
-        manifest = resume_programme(out, args.workers, args.dask, args.progress, args.retry_failed,
-                                    command=" ".join(sys.argv))
-    except (ProgrammeError, ValueError) as exc:
-        print(f"dem-lab resume: {exc}", file=sys.stderr)
-        return 2
-    except WorkersLost as exc:
-        print(f"dem-lab resume: {exc}", file=sys.stderr)
-        return 3
-    except KeyboardInterrupt:
-        print(f"dem-lab resume: interrupted; continue with: dem-lab resume {out}", file=sys.stderr)
-        raise
-    return finish(manifest, args)
+    manifest = run_or_exit("resume", out, lambda: resume_programme(out, args.workers, args.dask, args.progress,
+                                                                  args.retry_failed, command=" ".join(sys.argv)))
+    return manifest if isinstance(manifest, int) else finish(manifest, args)

@@ -12,6 +12,9 @@ import argparse
 import sys
 from pathlib import Path
 
+from dem_lab.bounds import InputError
+from dem_lab.cli import os_error_text
+
 from .schema import SCALES
 
 HERE = Path(__file__).resolve().parent
@@ -78,9 +81,32 @@ def _check_workers(args) -> str | None:
     return None
 
 
+def run_or_exit(name: str, out: Path, call) -> int | object:
+    """``call()`` with the command's user errors as one line on stderr and an exit code: 2 for input,
+    directory and file-system errors, 3 when a worker process died; Ctrl-C / SIGTERM are re-raised (130)."""
+    from .runner import WorkersLost
+
+    try:
+        return call()
+    except InputError as exc:
+        print(f"dem-lab {name}: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"dem-lab {name}: {os_error_text(exc)}; finished tests are kept; once the directory is usable, "
+              f"continue with: dem-lab resume {out}", file=sys.stderr)
+        return 2
+    except WorkersLost as exc:
+        print(f"dem-lab {name}: {exc}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        print(f"dem-lab {name}: interrupted; finished tests and checkpoints are in {out}; continue with: "
+              f"dem-lab resume {out}", file=sys.stderr)
+        raise
+
+
 def main(args: argparse.Namespace) -> int:
     from .programme import load_programme, validate_file
-    from .runner import WorkersLost, run_programme
+    from .runner import run_programme
     from .schema import ProgrammeError
 
     path = resolve(args.programme)
@@ -103,17 +129,6 @@ def main(args: argparse.Namespace) -> int:
         print(f"dem-lab run: {problem}", file=sys.stderr)
         return 2
     out = Path(args.out) if args.out else Path("runs") / f"{prog.name}-{args.scale}"
-    try:
-        manifest = run_programme(load_programme(path, args.scale), out, args.workers, args.dask, args.progress,
-                                 command=" ".join(sys.argv))
-    except FileExistsError as exc:
-        print(f"dem-lab run: {exc}", file=sys.stderr)
-        return 2
-    except WorkersLost as exc:
-        print(f"dem-lab run: {exc}", file=sys.stderr)
-        return 3
-    except KeyboardInterrupt:
-        print(f"dem-lab run: interrupted; finished tests are in {out}; continue with: dem-lab resume {out}",
-              file=sys.stderr)
-        raise
-    return finish(manifest, args)
+    manifest = run_or_exit("run", out, lambda: run_programme(load_programme(path, args.scale), out, args.workers,
+                                                            args.dask, args.progress, command=" ".join(sys.argv)))
+    return manifest if isinstance(manifest, int) else finish(manifest, args)

@@ -23,9 +23,11 @@ import numpy
 import xarray
 
 from dem_lab import __version__
+from dem_lab.bounds import InputError
 from dem_lab.specimen import PROTOCOL
 
 from .programme import Programme, parse_programme
+from .schema import SCALES
 
 STATUSES = ("pending", "running", "done", "failed")
 FORMAT = "dem-lab programme run, version 1"
@@ -38,6 +40,30 @@ def now() -> str:
 def versions() -> dict:
     return {"dem_lab": __version__, "numpy": numpy.__version__, "numba": numba.__version__,
             "xarray": xarray.__version__, "python": sys.version.split()[0], "platform": platform.platform()}
+
+
+class ManifestError(InputError):
+    """A ``manifest.json`` that cannot be read, is not a dem-lab manifest, or was edited."""
+
+
+def _check_layout(path: Path, data: dict) -> None:
+    """The keys ``dem-lab resume`` relies on, with their types; a problem names the key."""
+    def need(ok: bool, key: str, what: str) -> None:
+        if not ok:
+            raise ManifestError(f"{path}: {key} must be {what}")
+    prog = data.get("programme")
+    need(isinstance(prog, dict), "programme", "an object with the programme's name, file, text and sha256")
+    for key in ("file", "text", "sha256"):
+        need(isinstance(prog.get(key), str), f"programme.{key}", "a string")
+    need(data.get("scale") in SCALES, "scale", f"one of {', '.join(SCALES)}")
+    need(isinstance(data.get("runs"), list), "runs", "a list")
+    tests = data.get("tests")
+    need(isinstance(tests, dict) and tests, "tests", "an object of test id -> status")
+    for tid, entry in tests.items():
+        need(isinstance(entry, dict) and entry.get("status") in STATUSES, f"tests.{tid}.status",
+             f"one of {', '.join(STATUSES)}")
+        need(isinstance(entry.get("file"), str) and Path(entry["file"]).name == entry["file"], f"tests.{tid}.file",
+             "a file name in the directory")
 
 
 class Manifest:
@@ -78,16 +104,41 @@ class Manifest:
 
     @classmethod
     def load(cls, directory) -> Manifest:
+        """Read ``directory/manifest.json``; :class:`ManifestError` names the file and what is wrong."""
         path = Path(directory) / "manifest.json"
-        data = json.loads(path.read_text(encoding="utf-8"))
-        if data.get("format") != FORMAT:
-            raise ValueError(f"{path}: not a dem-lab programme run manifest (format {data.get('format')!r})")
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise ManifestError(f"{path}: no such file (not a 'dem-lab run' output directory)") from None
+        except UnicodeDecodeError as exc:
+            raise ManifestError(f"{path}: not UTF-8 text ({exc.reason} at offset {exc.start})") from None
+        except json.JSONDecodeError as exc:
+            raise ManifestError(f"{path}: not valid JSON ({exc})") from None
+        if not isinstance(data, dict) or data.get("format") != FORMAT:
+            found = data.get("format") if isinstance(data, dict) else type(data).__name__
+            raise ManifestError(f"{path}: not a dem-lab programme run manifest (format {found!r})")
+        _check_layout(path, data)
         return cls(directory, data)
 
     def programme(self) -> Programme:
-        """The programme as it was started (text from the manifest, at the manifest's scale)."""
+        """The programme as it was started (text from the manifest, at the manifest's scale).
+
+        Refused (:class:`ManifestError`) when the text no longer matches the SHA-256 recorded with it,
+        or when its tests are not the manifest's: the manifest was edited by hand.
+        """
         p = self.data["programme"]
-        return parse_programme(p["text"], p["file"], self.data["scale"])
+        digest = hashlib.sha256(p["text"].encode()).hexdigest()
+        if digest != p["sha256"]:
+            raise ManifestError(f"{self.path}: programme.text does not match programme.sha256 (recorded "
+                                f"{p['sha256']}, the text hashes to {digest}): the manifest was edited; refusing to "
+                                "resume a programme other than the one that was started")
+        prog = parse_programme(p["text"], p["file"], self.data["scale"])
+        ids, listed = [t.test_id for t in prog.tests], list(self.tests)
+        if sorted(ids) != sorted(listed):
+            extra, gone = sorted(set(ids) - set(listed)), sorted(set(listed) - set(ids))
+            raise ManifestError(f"{self.path}: the programme's tests are not the manifest's (only in the programme: "
+                                f"{', '.join(extra) or 'none'}; only in the manifest: {', '.join(gone) or 'none'})")
+        return prog
 
     def start_run(self, command: str, workers: int, dask: str | None) -> None:
         self.data["runs"].append({"command": command, "started": now(), "workers": workers, "dask": dask,

@@ -9,18 +9,27 @@ every stage (``set_suction`` / ``set_adhesion`` do not autosave, so the runner s
 end on a closed stage (written by a failing stage) is discarded and the test restarts.
 
 Finished tests are written atomically to ``DIR/<test_id>.nc`` (temporary file, then
-``os.replace``); the manifest (``paths.manifest``) is written by the scheduling process only.
-Ctrl-C or SIGTERM stops the workers, marks the running tests ``pending`` and leaves every
-finished file and checkpoint on disk.
+``os.replace``); the manifest (``paths.manifest``) is written by the scheduling process only,
+which holds the directory's lock (``paths.lock``) while it runs.
+
+Ctrl-C or SIGTERM asks the run to stop: the signal handler only records the request, and the
+scheduler acts on it at the next safe point (between two DEM step calls of a serial test, or
+within a quarter second in the pool's scheduling loop), never inside a file write, so no lock of
+the netCDF library is left held and no write is cut in half. It then stops the workers, marks the
+running tests ``pending`` and leaves every finished file and checkpoint on disk. A second signal
+stops at once.
 
 Worker processes load the Numba kernels from the on-disk cache, which the scheduling process
-warms once before the pool starts (DESIGN.md section 4); they ignore SIGINT, the scheduler
-stops them.
+warms once before the pool starts (DESIGN.md section 4); they ignore SIGINT (the scheduler stops
+them) and die with the scheduling process however it ends: a parent-death signal (Linux) and a
+watchdog thread on the parent's pid.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
+import ctypes
 import json
 import math
 import multiprocessing as mp
@@ -28,6 +37,7 @@ import os
 import queue as queue_mod
 import signal
 import sys
+import threading
 import time
 import traceback
 import uuid
@@ -37,6 +47,9 @@ from pathlib import Path
 
 import numpy as np
 
+from dem_lab.bounds import InputError
+
+from .lock import locked
 from .manifest import Manifest, now
 from .programme import Programme
 
@@ -48,11 +61,79 @@ class WorkersLost(RuntimeError):
     """The process pool broke (a worker was killed); the run is resumable."""
 
 
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM asked the run to stop; raised at a safe point (module docstring)."""
+
+
+class RunExists(InputError):
+    """``dem-lab run`` into a directory that holds a programme run already."""
+
+
+class SpecimenError(InputError):
+    """The specimen library could not generate a programme's specimen."""
+
+
+class StopRequest:
+    """Signal handler that records a stop request; :meth:`check` raises :class:`Interrupted` at a safe point.
+
+    A second signal raises ``KeyboardInterrupt`` at once, wherever the program is.
+    """
+
+    def __init__(self):
+        self.signum = None
+
+    def __call__(self, signum, frame):
+        if self.signum is not None:
+            raise KeyboardInterrupt(f"{signal.Signals(signum).name} again: stopping at once")
+        self.signum = signum
+
+    def check(self) -> None:
+        if self.signum is not None:
+            raise Interrupted(signal.Signals(self.signum).name)
+
+
+@contextlib.contextmanager
+def stop_on_signals():
+    """A :class:`StopRequest` installed for SIGINT and SIGTERM (main thread only) for the ``with`` block."""
+    stop = StopRequest()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+    old = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
+def run_stage(cell, kind: str, kwargs: dict, check=None):
+    """Run one stage of ``cell`` through its step requests (``TriaxialCell.stage_steps``), calling
+    ``check()`` before each DEM step call: a stop request ends the stage there, between two calls."""
+    from dem_lab.core import SimulationError
+
+    steps = cell.stage_steps(kind, **kwargs)
+    try:
+        n = next(steps)
+        while True:
+            if check is not None:
+                check()
+            try:
+                cell.sim.run(n)
+            except SimulationError as exc:
+                n = steps.throw(exc)
+            else:
+                n = steps.send(None)
+    except StopIteration as done:
+        return done.value
+
+
 # ============================================================================ one test (worker side)
-def run_test(task: dict, emit=None) -> dict:
+def run_test(task: dict, emit=None, check=None) -> dict:
     """Run (or continue from its checkpoint) one test; returns a summary, never raises for a
     failing test (``status`` is ``done`` or ``failed`` with the error). ``emit`` receives
-    progress messages ``("start", id, first_stage, n)``, ``("stage", id, k, n, label)``."""
+    progress messages ``("start", id, first_stage, n)``, ``("stage", id, k, n, label)``;
+    ``check()`` is called between DEM step calls (:func:`run_stage`) and may raise to stop."""
     emit = emit or (lambda msg: None)
     tid, stages = task["test_id"], task["stages"]
     out = Path(task["out"])
@@ -64,7 +145,7 @@ def run_test(task: dict, emit=None) -> dict:
         for k in range(start, len(stages)):
             kind, kwargs, label = stages[k]
             emit(("stage", tid, k, len(stages), label))
-            getattr(cell, kind)(**kwargs)
+            run_stage(cell, kind, kwargs, check)
             if cell.stage_index != k:
                 raise RuntimeError(f"the cell counted stage {cell.stage_index} where the programme is at stage {k}")
             if kind in NO_AUTOSAVE:
@@ -157,7 +238,7 @@ def write_atomic(ds, path: Path) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def warm_up() -> None:
+def warm_up(check=None) -> None:
     """Compile (or load from the on-disk cache) every kernel the stages use, on an 80-disc cell."""
     from dem_lab.cell import Fidelity, TriaxialCell
     from dem_lab.specimen import Specimen
@@ -165,11 +246,10 @@ def warm_up() -> None:
     cell = TriaxialCell(Specimen.generate(n=80, seed=0), fidelity=Fidelity.quick(max_stage_steps=20_000),
                         progress=False)
     try:
-        cell.set_suction(50.0)
-        cell.compress(20.0)
-        cell.hold(1.2, "constant_p")
-        cell.wet(increments=1)
-        cell.shear("constant_p", axial_strain=0.001)
+        for kind, kwargs in (("set_suction", {"suction": 50.0}), ("compress", {"p": 20.0}),
+                             ("hold", {"stress_ratio": 1.2, "path": "constant_p"}), ("wet", {"increments": 1}),
+                             ("shear", {"path": "constant_p", "axial_strain": 0.001})):
+            run_stage(cell, kind, kwargs, check)
     except Exception:  # noqa: BLE001 - only the compilation matters here
         pass
 
@@ -178,10 +258,36 @@ def warm_up() -> None:
 _QUEUE = None
 
 
-def _init_worker(q) -> None:
+_PR_SET_PDEATHSIG = 1   # linux/prctl.h
+
+
+def _init_worker(q, parent: int) -> None:
     global _QUEUE
     _QUEUE = q
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the scheduler stops the pool on Ctrl-C
+    die_with_parent(parent)
+
+
+def die_with_parent(parent: int) -> None:
+    """End this process when process ``parent`` ends, however it ends (SIGKILL included).
+
+    Linux: the kernel sends SIGKILL on the parent's death (``prctl(PR_SET_PDEATHSIG)``; the pool's
+    processes are started by the scheduler's main thread, whose end is the process's end).
+    Everywhere: a daemon thread checks every 0.5 s that the parent is still this process's parent.
+    """
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        except (OSError, AttributeError):   # no prctl: the watchdog below still works
+            pass
+    if os.getppid() != parent:   # the parent died before the line above
+        os._exit(1)
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+    threading.Thread(target=watch, name="dem-lab-parent-watchdog", daemon=True).start()
 
 
 def _pool_task(task: dict) -> dict:
@@ -264,83 +370,108 @@ class Progress:
 # ============================================================================ the scheduler
 def run_programme(prog: Programme, out, workers: int | None = 1, dask=None, progress: bool | None = None,
                   command: str = "") -> Manifest:
-    """Start ``prog`` in a new output directory ``out`` (refused if it holds a run already)."""
-    out = Path(out)
-    if (out / "manifest.json").exists():
-        raise FileExistsError(f"{out} already holds a programme run (manifest.json); continue it with "
-                              f"'dem-lab resume {out}' or choose another --out")
-    manifest = Manifest.create(out, prog)
-    return execute(manifest, prog, workers, dask, progress, command=command)
+    """Start ``prog`` in a new output directory ``out`` (refused if it holds a run already, or if another
+    process holds its lock)."""
+    out = _directory(out)
+    with locked(out):
+        if (out / "manifest.json").exists():
+            raise RunExists(f"{out} already holds a programme run (manifest.json); continue it with "
+                            f"'dem-lab resume {out}' or choose another --out")
+        manifest = Manifest.create(out, prog)
+        return execute(manifest, prog, workers, dask, progress, command=command)
 
 
 def resume_programme(out, workers: int | None = 1, dask=None, progress: bool | None = None, retry_failed: bool = False,
                      command: str = "") -> Manifest:
-    """Continue the run in ``out``: done tests are skipped, the others continue from their checkpoint."""
-    manifest = Manifest.load(out)
-    return execute(manifest, manifest.programme(), workers, dask, progress, retry_failed, command)
+    """Continue the run in ``out``: done tests are skipped, the others continue from their checkpoint.
+    Refused while another process holds the directory's lock, and for a manifest whose programme
+    text does not match its SHA-256 (``Manifest.programme``)."""
+    out = _directory(out)
+    if not (out / "manifest.json").exists():
+        Manifest.load(out)   # raises the ManifestError that names the missing file
+    with locked(out):
+        manifest = Manifest.load(out)
+        return execute(manifest, manifest.programme(), workers, dask, progress, retry_failed, command)
+
+
+def _directory(out) -> Path:
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a directory")
+    return out
 
 
 def execute(manifest: Manifest, prog: Programme, workers: int | None = 1, dask=None, progress: bool | None = None,
             retry_failed: bool = False, command: str = "") -> Manifest:
     """Run the tests of ``prog`` that are not done. ``workers``: tests at a time (None: one per CPU,
-    or with Dask the cluster's threads); one runs them in this process."""
+    or with Dask the cluster's threads); one runs them in this process. SIGINT and SIGTERM stop the
+    run at the next safe point (module docstring) with :class:`Interrupted`."""
     out = manifest.directory
-    for tmp in [*out.glob("*.tmp"), *(out / CHECKPOINTS).glob("*.tmp")]:
-        tmp.unlink(missing_ok=True)
-    todo = []
-    for t in prog.tests:
-        entry = manifest.tests[t.test_id]
-        if entry["status"] == "done" and (out / entry["file"]).exists():
-            continue
-        if entry["status"] == "failed" and not retry_failed:
-            continue
-        if entry["status"] != "pending":
-            manifest.set(t.test_id, "pending")
-        todo.append(t)
-    if dask is None:
-        workers = max(min(workers or os.cpu_count() or 1, len(todo)), 1)
-    manifest.start_run(command, workers, None if dask is None else str(dask))
-    if not todo:
-        return manifest
-    _prepare_specimens(prog, todo)
-    show = sys.stderr.isatty() if progress is None else bool(progress)
-    bars = Progress(len(prog.tests), len(prog.tests) - len(todo), show)
-    old_term = signal.signal(signal.SIGTERM, _raise_interrupt) if _main_thread() else None
-    try:
-        if dask is not None:
-            _run_dask(manifest, prog, todo, dask, workers, bars)
-        elif workers > 1:
-            _run_pool(manifest, prog, todo, workers, bars)
-        else:
-            for t in todo:
-                manifest.set(t.test_id, "running", started=now())
-                try:
-                    result = run_test(prog.task(t, out), bars.handle)
-                except BaseException:
-                    manifest.set(t.test_id, "pending", note="interrupted; continue with dem-lab resume")
-                    raise
-                _record(manifest, bars, result)
-    finally:
-        bars.close()
-        if old_term is not None:
-            signal.signal(signal.SIGTERM, old_term)
+    with stop_on_signals() as stop:
+        for tmp in [*out.glob("*.tmp"), *(out / CHECKPOINTS).glob("*.tmp")]:
+            tmp.unlink(missing_ok=True)
+        todo = []
+        for t in prog.tests:
+            entry = manifest.tests[t.test_id]
+            if entry["status"] == "done" and (out / entry["file"]).exists():
+                continue
+            if entry["status"] == "failed" and not retry_failed:
+                continue
+            if entry["status"] != "pending":
+                manifest.set(t.test_id, "pending")
+            todo.append(t)
+        if dask is None:
+            workers = max(min(workers or os.cpu_count() or 1, len(todo)), 1)
+        manifest.start_run(command, workers, None if dask is None else str(dask))
+        if not todo:
+            return manifest
+        _prepare_specimens(prog, todo, stop.check)
+        show = sys.stderr.isatty() if progress is None else bool(progress)
+        bars = Progress(len(prog.tests), len(prog.tests) - len(todo), show)
+        try:
+            if dask is not None:
+                _run_dask(manifest, prog, todo, dask, workers, bars, stop.check)
+            elif workers > 1:
+                _run_pool(manifest, prog, todo, workers, bars, stop.check)
+            else:
+                _run_serial(manifest, prog, todo, bars, stop.check)
+        finally:
+            bars.close()
     return manifest
 
 
-def _main_thread() -> bool:
-    import threading
-    return threading.current_thread() is threading.main_thread()
+def _run_serial(manifest, prog, todo, bars, check) -> None:
+    for t in todo:
+        check()
+        manifest.set(t.test_id, "running", started=now())
+        try:
+            result = run_test(prog.task(t, manifest.directory), bars.handle, check)
+        except BaseException:
+            _set_quietly(manifest, t.test_id, "pending", note="interrupted; continue with dem-lab resume")
+            raise
+        _record(manifest, bars, result)
 
 
-def _raise_interrupt(signum, frame):
-    raise KeyboardInterrupt(f"signal {signum}")
+def _set_quietly(manifest: Manifest, tid: str, status: str, **info) -> None:
+    """``manifest.set`` on the way out of a failing run: a manifest that cannot be written any more
+    (the directory became read-only) keeps the status it has, which resume treats the same."""
+    try:
+        manifest.set(tid, status, **info)
+    except OSError:
+        pass
 
 
-def _prepare_specimens(prog: Programme, tests) -> None:
+def _prepare_specimens(prog: Programme, tests, check) -> None:
     """Generate each specimen once, here, so workers only read the library."""
     from dem_lab.specimen import Specimen
+    n, e0 = prog.specimen["n"], prog.specimen["e0"]
     for seed in sorted({t.seed for t in tests}):
-        Specimen.paper(n=prog.specimen["n"], seed=seed, e0=prog.specimen["e0"])
+        check()
+        try:
+            Specimen.paper(n=n, seed=seed, e0=e0)
+        except RuntimeError as exc:   # the relaxation did not converge for this draw
+            raise SpecimenError(f"specimen n = {n}, seed = {seed}, e0 = {e0:g}: {exc}; choose another seed "
+                                "(test seed or [specimen] seed) or more discs") from exc
 
 
 def _record(manifest: Manifest, bars: Progress, result: dict) -> None:
@@ -353,16 +484,18 @@ def _record(manifest: Manifest, bars: Progress, result: dict) -> None:
 
 def _workers_lost(manifest: Manifest, tid: str, exc: BaseException):
     """A pool worker died: ``tid`` stays pending (resumable) and the run stops with WorkersLost."""
-    manifest.set(tid, "pending", note=f"worker process died ({exc}); continue with dem-lab resume")
+    _set_quietly(manifest, tid, "pending", note=f"worker process died ({exc}); continue with dem-lab resume")
     raise WorkersLost(f"a worker process died while running {tid} ({exc}); finished tests and "
                       f"checkpoints are kept: continue with dem-lab resume {manifest.directory}") from exc
 
 
-def _schedule(manifest, prog, todo, executor, capacity, submit, drain, bars) -> None:
-    """Keep ``capacity`` tests in flight on ``executor``; drain progress; record results."""
+def _schedule(manifest, prog, todo, executor, capacity, submit, drain, bars, check) -> None:
+    """Keep ``capacity`` tests in flight on ``executor``; drain progress; record results; ``check()``
+    (a stop request) at least every quarter second."""
     pending, inflight = deque(todo), {}
     try:
         while pending or inflight:
+            check()
             while pending and len(inflight) < capacity:
                 t = pending.popleft()
                 manifest.set(t.test_id, "running", started=now())
@@ -384,15 +517,15 @@ def _schedule(manifest, prog, todo, executor, capacity, submit, drain, bars) -> 
                 _record(manifest, bars, result)
     except BaseException:
         for tid in inflight.values():
-            manifest.set(tid, "pending", note="interrupted; continue with dem-lab resume")
+            _set_quietly(manifest, tid, "pending", note="interrupted; continue with dem-lab resume")
         raise
 
 
-def _run_pool(manifest, prog, todo, workers, bars) -> None:
-    warm_up()
+def _run_pool(manifest, prog, todo, workers, bars, check) -> None:
+    warm_up(check)
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
-    executor = cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(q,))
+    executor = cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(q, os.getpid()))
 
     def drain():
         while True:
@@ -402,12 +535,9 @@ def _run_pool(manifest, prog, todo, workers, bars) -> None:
                 return
     try:
         _schedule(manifest, prog, todo, executor, workers, lambda task: executor.submit(_pool_task, task),
-                  drain, bars)
+                  drain, bars, check)
     except BaseException:
-        procs = list(getattr(executor, "_processes", {}).values())
-        executor.shutdown(wait=False, cancel_futures=True)
-        for p in procs:
-            p.terminate()
+        _stop_pool(executor)
         raise
     else:
         executor.shutdown(wait=True)
@@ -415,7 +545,21 @@ def _run_pool(manifest, prog, todo, workers, bars) -> None:
         q.close()
 
 
-def _run_dask(manifest, prog, todo, dask, workers, bars) -> None:
+def _stop_pool(executor, grace: float = 5.0) -> None:
+    """Stop the pool's processes now (SIGTERM, then SIGKILL after ``grace`` s) and shut the executor down."""
+    procs = list((getattr(executor, "_processes", None) or {}).values())
+    for p in procs:
+        p.terminate()
+    deadline = time.monotonic() + grace
+    for p in procs:
+        p.join(max(deadline - time.monotonic(), 0.0))
+        if p.is_alive():
+            p.kill()
+            p.join(1.0)
+    executor.shutdown(wait=False, cancel_futures=True)
+
+
+def _run_dask(manifest, prog, todo, dask, workers, bars, check) -> None:
     """Tasks on a Dask distributed cluster: ``dask`` is a Client, a scheduler address, or
     ``"local"`` (a LocalCluster of ``workers`` single-threaded processes, default one per CPU);
     ``workers`` tests in flight (default: the cluster's threads). Workers must see the
@@ -432,7 +576,7 @@ def _run_dask(manifest, prog, todo, dask, workers, bars) -> None:
     else:
         client = Client(dask)
         own = [client]
-    warm_up()
+    warm_up(check)
     try:
         qname = f"dem-lab-progress-{uuid.uuid4().hex}"
         q = Queue(qname, client=client)
@@ -447,7 +591,7 @@ def _run_dask(manifest, prog, todo, dask, workers, bars) -> None:
                 pass
         try:
             _schedule(manifest, prog, todo, executor, capacity, lambda task: executor.submit(_dask_task, task, qname),
-                      drain, bars)
+                      drain, bars, check)
         except BaseException:
             executor.shutdown(wait=False)
             raise

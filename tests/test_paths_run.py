@@ -231,7 +231,7 @@ def test_failed_test_is_recorded_and_cli_errors(programme, tmp_path, capsys):
     (tmp_path / "bad.toml").write_text(PROGRAMME.replace("p_kPa = 20", "p_kPa = -20"))
     assert cli(["run", str(tmp_path / "bad.toml"), "--out", str(tmp_path / "b")]) == 2
     err = capsys.readouterr().err
-    assert "bad.toml: test[1].stages[1].p_kPa = -20: must be finite and > 0 kPa" in err
+    assert "bad.toml: test[1].stages[1].p_kPa = -20: must be a number in (0, 100000] kPa" in err
     assert not (tmp_path / "b").exists()
 
 
