@@ -9,10 +9,12 @@ equilibrium tolerances, DEM step cap per env step) build the cell's
 
 from __future__ import annotations
 
+import difflib
 import math
 import numbers
 from dataclasses import dataclass, field, replace
 
+from .. import bounds
 from ..cell import Fidelity
 
 #: Default numerics of the env: ``Fidelity.quick()`` with a 5 % stress tolerance, a 2 % unbalanced
@@ -26,7 +28,7 @@ FAST = Fidelity.quick(stress_tol=0.05, unbalanced_tol=0.02, inertial_number=5e-3
 
 ACTION_MODES = ("sigma", "pq")
 RESET_OPTIONS = ("sigma1", "sigma3", "p", "suction", "n", "specimen_seed")
-N_RANGE = (20, 5443)  # discs: a specimen this small is mostly boundary; the paper's size is the cap
+N_RANGE = (bounds.DISCS_MIN, 5443)  # discs: the smallest specimen that generates; the paper's size is the cap
 
 
 def _finite(name, value, lo=-math.inf, hi=math.inf, lo_open=False):
@@ -109,6 +111,17 @@ class EnvConfig:
                                for v in px):
             raise ValueError(f"render_px = {self.render_px!r}: must be (width, height) in pixels, each in [16, 4096]")
         object.__setattr__(self, "render_px", tuple(int(v) for v in self.render_px))
+
+    @classmethod
+    def from_keywords(cls, kwargs: dict) -> EnvConfig:
+        """``EnvConfig(**kwargs)``; an unknown (say misspelt) keyword is a ``ValueError`` naming it."""
+        known = list(cls.__dataclass_fields__)
+        for name in kwargs:
+            if name not in known:
+                close = difflib.get_close_matches(name, known, n=1)
+                hint = f" (did you mean {close[0]!r}?)" if close else ""
+                raise ValueError(f"{name} = {kwargs[name]!r}: unknown keyword{hint}; allowed: {', '.join(known)}")
+        return cls(**kwargs)
 
     def cell_fidelity(self, reset: bool = False) -> Fidelity:
         """The cell's numerics: the base preset with this env's tolerances and step cap."""

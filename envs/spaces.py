@@ -10,6 +10,7 @@ The increments add to the net stresses the cell currently holds (``TriaxialCell.
 and to the current suction (kPa). Commanded stresses are kept in ``[stress_min, stress_max]``
 and suction in ``[0, suction_max]``; a suction below ``suction_zero_tol`` becomes 0 (full wetting).
 Out-of-space actions are clipped (never wrapped); NaN components count as 0 and +-inf as +-1.
+Boolean, complex, string and object actions are refused (``ValueError``).
 
 Observation: ``Box(low, high, float32)`` laid out by :func:`observation_fields`; every value is
 clipped into its bounds and a non-finite value is replaced by 0 (clipped into bounds).
@@ -88,9 +89,19 @@ def make_observation(record: dict, target: dict, goal: tuple, space: spaces.Box)
     return obs, replaced
 
 
+def check_action_type(action) -> np.ndarray:
+    """The action as an array of real numbers (float or integer dtype); a boolean, complex, string or
+    object action is a ``ValueError`` (NumPy would turn ``True`` into 1, drop an imaginary part, parse
+    ``"0.5"``)."""
+    a = np.asarray(action)
+    if a.dtype.kind not in "fiu":
+        raise ValueError(f"action {action!r}: must be real numbers (float or integer), not dtype {a.dtype}")
+    return a
+
+
 def clip_action(action) -> tuple[np.ndarray, bool]:
     """``(a, clipped)``: the action as float64 in [-1, 1]^3; ``clipped`` if anything was changed."""
-    a = np.asarray(action, dtype=np.float64)
+    a = check_action_type(action).astype(np.float64)
     if a.shape != (3,):
         raise ValueError(f"action shape {a.shape}: must be (3,)")
     nan = ~np.isfinite(a)

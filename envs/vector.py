@@ -48,7 +48,7 @@ class WettingPathVectorEnv(VectorEnv):
         self.num_envs = int(num_envs)
         self.max_episode_steps = max_episode_steps
         self.render_mode = render_mode
-        self.config = EnvConfig(**kwargs)
+        self.config = EnvConfig.from_keywords(kwargs)
         self.task = make_task(self.config)
         self._episodes = [SpecimenEpisode(self.config, self.task) for _ in range(self.num_envs)]
         self.single_observation_space = self._episodes[0].observation_space
@@ -97,7 +97,7 @@ class WettingPathVectorEnv(VectorEnv):
         return obs, infos
 
     def step(self, actions):
-        actions = np.asarray(actions)
+        actions = spaces.check_action_type(actions)
         if actions.shape != self.action_space.shape:
             raise ValueError(f"actions shape {actions.shape}: must be {self.action_space.shape}")
         if any(ep.cell is None for ep in self._episodes):

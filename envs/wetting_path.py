@@ -150,7 +150,7 @@ class WettingPathEnv(gym.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode = {render_mode!r}: must be None or one of {self.metadata['render_modes']}")
         self.render_mode = render_mode
-        self.config = EnvConfig(**kwargs)
+        self.config = EnvConfig.from_keywords(kwargs)
         self.task = make_task(self.config)
         self._episode = SpecimenEpisode(self.config, self.task)
         self.observation_space = self._episode.observation_space
@@ -171,11 +171,21 @@ class WettingPathEnv(gym.Env):
         if ep.cell is None:
             raise RuntimeError("call reset() before step()")
         if ep.done:
-            gym.logger.warn("step() called after the episode ended; call reset(). Returning the last observation.")
+            gym.logger.warn("step() called after the episode ended (terminated or truncated); call reset(). "
+                            "Returning the last observation.")
             obs, reward, terminated, truncated = ep.last
-            return obs, reward, terminated, truncated, {"error": "episode has ended"}
+            return obs.copy(), reward, terminated, truncated, {"error": "episode has ended"}
         outcome = drive_batch([ep.cell], [ep.begin(action)])[0]
         return ep.end(outcome)
+
+    def end_episode(self, truncated: bool = True) -> None:
+        """Mark the episode as ended from outside (``EpisodeEnd`` does on truncation): the next
+        :meth:`step` warns and returns the last observation, as after termination."""
+        ep = self._episode
+        if ep.cell is not None and not ep.done:
+            ep.done = True
+            obs, _, terminated, _ = ep.last
+            ep.last = (obs, 0.0, terminated, bool(truncated))
 
     def render(self):
         if self.render_mode is None:
@@ -184,3 +194,18 @@ class WettingPathEnv(gym.Env):
         if self._episode.cell is None:
             raise RuntimeError("call reset() before render()")
         return self._episode.render()
+
+
+class EpisodeEnd(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Outermost wrapper of ``gym.make``: a step that ``TimeLimit`` truncates ends the episode for
+    the env too, so stepping on warns and runs no DEM, as after termination (``WettingPathEnv.step``)."""
+
+    def __init__(self, env: gym.Env):
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.Wrapper.__init__(self, env)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if truncated and not terminated and hasattr(self.env.unwrapped, "end_episode"):
+            self.env.unwrapped.end_episode(truncated=True)
+        return obs, reward, terminated, truncated, info

@@ -92,8 +92,9 @@ def run_or_exit(name: str, out: Path, call) -> int | object:
         print(f"dem-lab {name}: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:
-        print(f"dem-lab {name}: {os_error_text(exc)}; finished tests are kept; once the directory is usable, "
-              f"continue with: dem-lab resume {out}", file=sys.stderr)
+        hint = (f"; finished tests are kept; once the directory is usable, continue with: dem-lab resume {out}"
+                if (out / "manifest.json").exists() else "")
+        print(f"dem-lab {name}: {os_error_text(exc)}{hint}", file=sys.stderr)
         return 2
     except WorkersLost as exc:
         print(f"dem-lab {name}: {exc}", file=sys.stderr)

@@ -15,16 +15,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    """Exit 0: report written from every file; 1: written, but a file could not be read (named on
+    stderr); 2: nothing to report (no readable result file), a bad lab CSV or an unusable directory."""
     from .labdata import LabDataError
+    from .load import load_programme
     from .report import build_report
 
-    if not Path(args.directory).is_dir():
-        print(f"dem-lab report: {args.directory}: not a directory", file=sys.stderr)
+    directory = Path(args.directory)
+    if not directory.is_dir():
+        print(f"dem-lab report: {directory}: not a directory", file=sys.stderr)
+        return 2
+    prog = load_programme(directory)
+    for problem in prog.unreadable:
+        print(f"dem-lab report: {directory / problem}", file=sys.stderr)
+    if not prog.tests:
+        print(f"dem-lab report: {directory}: nothing to report: no readable result file (*.nc)", file=sys.stderr)
         return 2
     try:
-        page = build_report(args.directory, args.lab, args.out)
-    except (LabDataError, OSError) as exc:
+        page = build_report(directory, args.lab, args.out, programme=prog)
+    except LabDataError as exc:
         print(f"dem-lab report: {exc}", file=sys.stderr)
         return 2
     print(page)
-    return 0
+    return 1 if prog.unreadable else 0

@@ -41,7 +41,21 @@ def read_lab_csv(path: str | Path) -> list[Test]:
     Row numbers in error messages are line numbers of the file (comments included).
     """
     path = Path(path)
-    lines = path.read_text(encoding="utf-8-sig").splitlines()
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise LabDataError(f"{path}: not UTF-8 text ({exc.reason} at byte offset {exc.start}); "
+                           "save the CSV as UTF-8") from None
+    except OSError as exc:
+        raise LabDataError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    try:
+        return _parse(path, text)
+    except csv.Error as exc:   # e.g. a NUL byte
+        raise LabDataError(f"{path}: not a CSV file ({exc})") from None
+
+
+def _parse(path: Path, text: str) -> list[Test]:
+    lines = text.splitlines()
     synthetic = any(ln.lstrip().startswith("#") and "SYNTHETIC" in ln.upper() for ln in lines)
     numbered = [(i + 1, ln) for i, ln in enumerate(lines) if ln.strip() and not ln.lstrip().startswith("#")]
     if not numbered:
@@ -54,6 +68,8 @@ def read_lab_csv(path: str | Path) -> list[Test]:
         if not m:
             _fail(path, hrow, raw, "header must read 'name [unit]'")
         name, unit = m.group(1), m.group(2)
+        if name in cols:
+            _fail(path, hrow, raw, f"duplicate column: '{cols[name][2]}' is the same quantity")
         if name in TEXT:
             if unit not in (None, ""):
                 _fail(path, hrow, raw, f"'{name}' is text and takes no unit")
@@ -70,6 +86,8 @@ def read_lab_csv(path: str | Path) -> list[Test]:
         vals = next(csv.reader([ln]))
         if len(vals) < len(names):
             _fail(path, lineno, names[len(vals)], f"row has {len(vals)} fields, header has {len(names)}")
+        if len(vals) > len(names):
+            _fail(path, lineno, f"field {len(names) + 1}", f"row has {len(vals)} fields, header has {len(names)}")
         r = {}
         for name, (k, factor, raw) in cols.items():
             v = vals[k].strip()

@@ -24,6 +24,7 @@ class Programme:
     manifest: dict = field(default_factory=dict)
     status: dict[str, str] = field(default_factory=dict)   # test_id -> status from the manifest
     problems: list[str] = field(default_factory=list)      # unreadable files, missing attrs
+    unreadable: list[str] = field(default_factory=list)    # the problems of files that could not be read
 
 
 def _attr_float(attrs: dict, name: str) -> float | None:
@@ -78,13 +79,15 @@ def load_programme(directory: str | Path) -> Programme:
         try:
             prog.manifest = json.loads(mf.read_text())
             prog.status = _manifest_status(prog.manifest)
-        except (json.JSONDecodeError, AttributeError) as exc:
+        except (json.JSONDecodeError, AttributeError, UnicodeDecodeError) as exc:
             prog.problems.append(f"{mf.name}: unreadable manifest ({exc})")
+            prog.unreadable.append(prog.problems[-1])
     for f in sorted(d.glob("*.nc")):
         try:
             t = read_result(f)
         except (OSError, KeyError, ValueError) as exc:
-            prog.problems.append(f"{f.name}: not a readable result file ({exc})")
+            prog.problems.append(f"{f.name}: not a readable result file ({type(exc).__name__}: {exc})")
+            prog.unreadable.append(prog.problems[-1])
             continue
         if not t.figures:
             prog.problems.append(f"{f.name}: no 'figures' attr, so it feeds no figure")

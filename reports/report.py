@@ -17,13 +17,13 @@ from .labdata import read_lab_csv
 from .load import load_programme
 
 
-def build_report(directory, lab_files=(), out=None, dpi: int = 110) -> Path:
+def build_report(directory, lab_files=(), out=None, dpi: int = 110, programme=None) -> Path:
     """Read ``directory`` (and lab CSVs), write the report into ``out`` (default ``directory/report``).
 
     Returns the path of ``index.html``. Raises :class:`~dem_lab.reports.labdata.LabDataError` for a
-    malformed lab CSV.
+    malformed lab CSV. ``programme``: the directory already read by ``load.load_programme``.
     """
-    prog = load_programme(directory)
+    prog = programme if programme is not None else load_programme(directory)
     names = [Path(f).name for f in lab_files]
     lab_tests = {(n if names.count(n) == 1 else str(f)): read_lab_csv(f) for n, f in zip(names, lab_files, strict=True)}
     lab_all = [t for ts in lab_tests.values() for t in ts]

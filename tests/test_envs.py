@@ -260,10 +260,19 @@ def test_bad_reset_options_are_named(options, match):
         env.reset(seed=0, options=options)
 
 
-def test_a_specimen_the_library_cannot_generate_is_named_at_the_first_reset():
-    env = make(n=60, specimen_seeds=(3, 0))  # 60 discs, seed 0: the relaxation does not converge
-    with pytest.raises(ValueError, match="specimen seed 0 with n = 60"):
+def test_a_specimen_the_library_cannot_generate_is_named_at_the_first_reset(monkeypatch):
+    paper = episode_mod.Specimen.paper
+
+    def jams_for_seed_0(n, seed, **kw):   # as the relaxation does for some seeds below 80 discs
+        if seed == 0:
+            raise RuntimeError("specimen generation did not converge in 5 draws")
+        return paper(n=n, seed=seed, **kw)
+    monkeypatch.setattr(episode_mod.Specimen, "paper", jams_for_seed_0)
+    env = make(n=80, specimen_seeds=(1, 0))
+    with pytest.raises(ValueError, match="specimen seed 0 with n = 80"):
         env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"n = 60: must be an integer in \[80, 5443\]"):
+        make(n=60)
 
 
 def test_reset_options_set_the_initial_state():
