@@ -77,7 +77,8 @@ class Bound:
     def interval(self) -> str:
         """``(0, 100000] kPa``."""
         u = f" {self.unit}" if self.unit else ""
-        return f"{'(' if self.lo_open else '['}{_num(self.lo)}, {_num(self.hi)}{')' if self.hi_open else ']'}{u}"
+        close = ")" if self.hi_open or self.hi == math.inf else "]"
+        return f"{'(' if self.lo_open else '['}{_num(self.lo)}, {_num(self.hi)}{close}{u}"
 
     def range_text(self) -> str:
         return f"must be {'an integer' if self.integer else 'a number'} in {self.interval()}"
@@ -145,18 +146,17 @@ DURATION_S = Bound(0.0, 60.0, "s", lo_open=True, why=(
     "60 s of physical time are 3e8 steps at the paper's dt = 2e-7 s; the cell also refuses a duration "
     "that needs more than Fidelity.max_stage_steps steps"))
 REPLICATES = Bound(1, 1000, integer=True, why="result files per test")
-E0 = Bound(0.15, 2.0, lo_open=True, hi_open=True, why=(
-    "the generator's void ratios: below 0.15 random discs cannot be relaxed free of overlaps"))
+E0 = Bound(0.15, 2.0, lo_open=True, hi_open=True, why="the void ratios the specimen generator supports")
 
 # ----------------------------------------------------------------------------- numerics (Fidelity)
 DT_S = Bound(0.0, 1e-3, "s", lo_open=True, why="the cell also refuses any dt above its stability limit")
 DT_FRACTION = Bound(0.0, 1.0, lo_open=True, why="of the single-contact critical step")
 LOCAL_DAMPING = Bound(0.0, 1.0, hi_open=True, why="Cundall's alpha: 1 would remove every unbalanced force")
-MASS_SCALE = Bound(0.0, 1e4, lo_open=True, why="density scaling; x 1e4 loads 100 x faster at the same inertial number")
+MASS_SCALE = Bound(0.0, 1e4, lo_open=True, why="density scaling; x 1e4 already makes the critical step 100 x longer")
 INERTIAL_NUMBER = Bound(0.0, 1.0, lo_open=True, why="I = 1 is a rapid granular flow, not a quasi-static test")
 STRESS_TOL = Bound(0.0, 1.0, lo_open=True, hi_open=True, why="relative stress error (1 = 100 %)")
 UNBALANCED_TOL = Bound(0.0, 10.0, lo_open=True, why="mean net force / mean contact force")
-SERVO_GAIN = Bound(0.0, 4.0, lo_open=True, why="above 4 the wall servo overshoots (dem_lab.cell.servo)")
+SERVO_GAIN = Bound(0.0, 4.0, lo_open=True, why="proportional gain of the wall servo (dem_lab.cell.servo)")
 SERVO_INTEGRAL_GAIN = Bound(0.0, 1.0, why="per servo update")
 
 # ----------------------------------------------------------------------------- material (Table I overrides)
@@ -206,8 +206,8 @@ def _gb(nbytes: float) -> str:
 
 
 DISCS = Bound(DISCS_MIN, DISCS_MAX, "discs", integer=True, why=(
-    f"smallest: the smallest specimen that generates for every seed tried; largest: "
-    f"{_gb(MEMORY_BUDGET)} of memory per test (fixed {_gb(MEMORY_FIXED)} + {MEMORY_PER_DISC} bytes per disc)"))
+    f"smallest: the smallest specimen that generates for every seed tried; largest: {_gb(MEMORY_BUDGET)} of "
+    f"memory per test ({MEMORY_FIXED // 2**20} MiB + {MEMORY_PER_DISC} bytes per disc)"))
 
 
 def refusal(bound: Bound, value) -> str | None:

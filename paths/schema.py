@@ -96,7 +96,8 @@ def check_value(key: Key, value, where: str, problems: Problems):
                for i, v in enumerate(value)]
         return None if any(v is None for v in out) else out
     if t == "number|numbers" and not _is_number(value):
-        return problems.add(where, value, f"must be a number or a list of numbers (in {key.unit})")
+        return problems.add(where, value, ("a boolean is not a number; " if isinstance(value, bool) else "")
+                            + f"must be a number or a list of numbers (in {key.unit})")
     if t in ("int", "number") and key.bound is None:   # a free number (material constants checked by Material)
         if t == "int" and not bounds.is_integer(value) or not _is_number(value) or not math.isfinite(value):
             return problems.add(where, value, f"must be {'an integer' if t == 'int' else 'a finite number'}")

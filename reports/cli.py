@@ -16,7 +16,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """Exit 0: report written from every file; 1: written, but a file could not be read (named on
-    stderr); 2: nothing to report (no readable result file), a bad lab CSV or an unusable directory."""
+    stderr); 2: nothing to report (no readable result file and no lab file), a bad lab CSV or an
+    unusable directory."""
     from .labdata import LabDataError
     from .load import load_programme
     from .report import build_report
@@ -28,8 +29,9 @@ def main(args: argparse.Namespace) -> int:
     prog = load_programme(directory)
     for problem in prog.unreadable:
         print(f"dem-lab report: {directory / problem}", file=sys.stderr)
-    if not prog.tests:
-        print(f"dem-lab report: {directory}: nothing to report: no readable result file (*.nc)", file=sys.stderr)
+    if not prog.tests and not args.lab:
+        print(f"dem-lab report: {directory}: nothing to report: no readable result file (*.nc) and no --lab file",
+              file=sys.stderr)
         return 2
     try:
         page = build_report(directory, args.lab, args.out, programme=prog)

@@ -20,6 +20,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from .. import bounds
+
 
 def bonding_stress(p_s: float, r_m: float, e: float) -> float:
     """Seed Eq. 4: bonding stress (kPa) of an adhesive force ``p_s`` (N); ``r_m`` in m."""
@@ -39,10 +41,8 @@ class SuctionModel:
     b: float = 0.008582
 
     def __post_init__(self):
-        if not (math.isfinite(self.a) and self.a > 0):
-            raise ValueError(f"suction model a = {self.a!r}: must be finite and > 0")
-        if not (math.isfinite(self.b) and self.b >= 0):
-            raise ValueError(f"suction model b = {self.b!r} 1/kPa: must be finite and >= 0")
+        bounds.SUCTION_A.check("suction model a", self.a)
+        bounds.SUCTION_B_PER_KPA.check("suction model b", self.b)
 
     def suction_stress(self, s_kpa: float) -> float:
         """``sigma_0`` (kPa) at suction ``s`` (kPa)."""
