@@ -102,6 +102,10 @@ class WettingPathEnv(gym.Env):
        `TimeLimit`, `gym.make_vec` passes it to the vector env; change it with
        `gym.make(..., max_episode_steps=N)`).
 
+    After termination or truncation (the `EpisodeEnd` wrapper that `gym.make` puts outside
+    `TimeLimit` tells the env), `step()` warns and returns the last observation without running
+    the DEM until `reset()`.
+
     ## Arguments
 
     ```python
@@ -131,8 +135,8 @@ class WettingPathEnv(gym.Env):
     | `goal_tol`, `e_tol` | 0.05, 0.002 | relative stress and absolute void ratio tolerances |
     | `render_mode`, `render_px` | None, (240, 400) | `"rgb_array"` and its frame size (pixels) |
 
-    Bad keywords, unknown tasks, impossible goals and bad reset options raise `ValueError` naming
-    the value.
+    Bad keywords (a misspelt one names the nearest keyword), unknown tasks, impossible goals, bad
+    reset options and boolean, complex or string actions raise `ValueError` naming the value.
 
     ## Vectorized environment
 

@@ -44,8 +44,8 @@ def fmt(value) -> str:
 
 def check_sweep(sweep, where: str, problems: Problems) -> dict[str, list]:
     """``{name: [values]}`` with identifier names and non-empty lists of scalars."""
-    if not isinstance(sweep, dict):
-        problems.add(where, sweep, "must be a table of name = [values]")
+    if not isinstance(sweep, dict) or not sweep:
+        problems.add(where, sweep, "must be a table of name = [values], at least one")
         return {}
     out = {}
     for name, values in sweep.items():

@@ -175,6 +175,13 @@ def test_programme_checker_refuses_what_the_api_refuses(text, words):
     assert words in problems(text)
 
 
+def test_an_empty_sweep_is_refused_not_dropped():
+    """Found by tests/test_properties.py: an empty [test.sweep] table used to drop the test silently,
+    leaving a programme of no tests."""
+    text = programme() + "[test.sweep]\n"
+    assert "test[0].sweep = {}: must be a table of name = [values], at least one" in problems(text)
+
+
 @settings(max_examples=300, deadline=None)
 @given(st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(min_value=-10**30, max_value=10**30),
                  st.booleans(), st.none(), st.text(max_size=5)))

@@ -1,0 +1,265 @@
+"""Every command-line failure a user can cause exits 2 with one line naming the file, key or path and
+the value; ``dem-lab report`` exits non-zero when it has nothing to report or cannot read a file
+(docs/limits.md, "Exit codes"). Plus the readers behind them: lab CSV, manifest, ``restore``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+
+import pytest
+import xarray as xr
+from dem_lab.paths import manifest as manifest_mod
+from dem_lab.reports import read_lab_csv
+from dem_lab.reports.labdata import LabDataError
+
+from dem_lab.cell import Fidelity, TriaxialCell
+from dem_lab.cli import main as cli
+from dem_lab.specimen import Specimen
+
+PROGRAMME = """
+[programme]
+name = "tiny"
+[specimen]
+n = 80
+seed = 1
+[fidelity]
+record_interval_steps = 500
+[[test]]
+id = "a"
+figures = "6a"
+stages = [{ stage = "set_adhesion", P_s_N = 5 }, { stage = "compress", p_kPa = [1, 5] }]
+[[test]]
+id = "b"
+figures = "6a"
+stages = [{ stage = "set_adhesion", P_s_N = 0 }, { stage = "compress", p_kPa = [1, 5] }]
+"""
+HEADER = "test_id,stage,p [kPa],q [kPa],s [kPa],e [1],eps1 [%],eps3 [%],epsv [%]"
+ROW = "T1,compress,20,0,147,1.35,0.1,0.1,0.3"
+
+
+@pytest.fixture(scope="module")
+def library(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cli_errors")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("DEM_LAB_SPECIMENS", str(d / "specimens"))
+        yield d
+
+
+@pytest.fixture(scope="module")
+def programme(library):
+    f = library / "tiny.toml"
+    f.write_text(PROGRAMME)
+    return f
+
+
+@pytest.fixture(scope="module")
+def done(programme, library):
+    """A finished run directory."""
+    out = library / "done"
+    assert cli(["run", str(programme), "--out", str(out), "--workers", "1", "--no-progress"]) == 0
+    return out
+
+
+def one_line(capsys) -> str:
+    err = capsys.readouterr().err
+    assert "Traceback" not in err, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+# -- dem-lab run / resume --------------------------------------------------------------------------------
+def test_out_naming_a_file_or_under_a_file(programme, tmp_path, capsys):
+    """Used to be a bare ``[Errno 17] File exists`` / a NotADirectoryError traceback."""
+    f = tmp_path / "a_file"
+    f.write_text("")
+    assert cli(["run", str(programme), "--out", str(f), "--workers", "1"]) == 2
+    assert one_line(capsys) == f"dem-lab run: {f}: exists and is not a directory"
+    assert cli(["run", str(programme), "--out", str(f / "sub"), "--workers", "1"]) == 2
+    assert one_line(capsys) == f"dem-lab run: {f / 'sub'}: Not a directory"
+
+
+def test_unwritable_out(programme, tmp_path, capsys, monkeypatch):
+    """PermissionError on --out: a one-line message naming the path (root may write anywhere, so the
+    refusal is simulated at the mkdir the lock makes)."""
+    target = tmp_path / "locked_out"
+    real_mkdir = type(target).mkdir
+
+    def refuse(self, *a, **k):
+        if self == target:
+            raise PermissionError(13, "Permission denied", str(self))
+        return real_mkdir(self, *a, **k)
+    monkeypatch.setattr(type(target), "mkdir", refuse)
+    assert cli(["run", str(programme), "--out", str(target), "--workers", "1"]) == 2
+    assert one_line(capsys) == f"dem-lab run: {target}: Permission denied"
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only directories")
+def test_read_only_out(programme, tmp_path, capsys):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    assert cli(["run", str(programme), "--out", str(ro / "run"), "--workers", "1"]) == 2
+    assert "Permission denied" in one_line(capsys)
+
+
+def test_directory_that_becomes_unwritable_mid_run(programme, tmp_path, capsys, monkeypatch):
+    """The manifest cannot be written after the first test (a directory made read-only mid-run):
+    exit 2, one line naming the file, the finished test kept, and resume completes the run."""
+    out = tmp_path / "run"
+    save, calls = manifest_mod.Manifest.save, []
+
+    def save_until_read_only(self):
+        calls.append(1)
+        if len(calls) > 4:   # create, start_run, running (a), done (a); then running (b) fails
+            tmp = self.path.with_name(f"manifest.json.{os.getpid()}.tmp")
+            raise PermissionError(13, "Permission denied", str(tmp))
+        return save(self)
+    monkeypatch.setattr(manifest_mod.Manifest, "save", save_until_read_only)
+    assert cli(["run", str(programme), "--out", str(out), "--workers", "1", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith(f"dem-lab run: {out}/manifest.json.{os.getpid()}.tmp: Permission denied") and \
+        f"dem-lab resume {out}" in last, err
+    monkeypatch.setattr(manifest_mod.Manifest, "save", save)
+    assert (out / "a.nc").exists()
+    assert cli(["resume", str(out), "--workers", "1", "--no-progress"]) == 0
+
+
+def test_non_utf8_programme(tmp_path, capsys):
+    f = tmp_path / "latin1.toml"
+    f.write_bytes('[programme]\nname = "K\xe4olin"\n'.encode("latin-1"))
+    assert cli(["run", str(f), "--check"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and f"{f}: not UTF-8 text (byte 0xe4 at offset 21)" in err, err
+
+
+def test_corrupt_manifest_names_the_file(done, tmp_path, capsys):
+    out = tmp_path / "copy"
+    shutil.copytree(done, out)
+    (out / "manifest.json").write_text('{"format": ')
+    assert cli(["resume", str(out), "--workers", "1"]) == 2
+    assert one_line(capsys).startswith(f"dem-lab resume: {out / 'manifest.json'}: not valid JSON (")
+    (out / "manifest.json").write_text('{"format": "dem-lab programme run, version 1", "tests": {}}')
+    assert cli(["resume", str(out), "--workers", "1"]) == 2
+    assert one_line(capsys).startswith(f"dem-lab resume: {out / 'manifest.json'}: programme must be an object")
+
+
+def test_resume_refuses_a_programme_that_does_not_match_its_sha256(done, tmp_path, capsys):
+    """A hand-edited programme text in manifest.json used to run."""
+    out = tmp_path / "copy"
+    shutil.copytree(done, out)
+    m = json.loads((out / "manifest.json").read_text())
+    recorded = m["programme"]["sha256"]
+    m["programme"]["text"] = m["programme"]["text"].replace("p_kPa = [1, 5]", "p_kPa = [1, 50]")
+    m["tests"]["a"]["status"] = "pending"
+    (out / "manifest.json").write_text(json.dumps(m))
+    before = (out / "a.nc").stat().st_mtime_ns
+    assert cli(["resume", str(out), "--workers", "1", "--no-progress"]) == 2
+    line = one_line(capsys)
+    assert f"programme.text does not match programme.sha256 (recorded {recorded}, the text hashes to " in line
+    assert (out / "a.nc").stat().st_mtime_ns == before
+
+
+def test_specimen_command_refuses_bad_counts(capsys):
+    assert cli(["specimen", "--n", "2"]) == 2
+    assert one_line(capsys).startswith("dem-lab specimen: n = 2 discs: must be an integer in [80, ")
+    assert cli(["specimen", "--n", "10000000"]) == 2
+    assert "needs about 37.4 GiB of memory per test" in one_line(capsys)
+
+
+# -- dem-lab report ---------------------------------------------------------------------------------------
+def test_report_with_nothing_to_report_exits_2(tmp_path, capsys):
+    """An empty directory used to give exit 0 and an empty report."""
+    assert cli(["report", str(tmp_path)]) == 2
+    assert one_line(capsys) == f"dem-lab report: {tmp_path}: nothing to report: no readable result file (*.nc) " \
+        "and no --lab file"
+    assert not (tmp_path / "report").exists()
+
+
+def test_report_of_unreadable_files(done, tmp_path, capsys):
+    """A corrupt or foreign .nc is named on stderr: exit 2 when it is the only file, 1 beside good files."""
+    only = tmp_path / "only"
+    only.mkdir()
+    (only / "broken.nc").write_bytes((done / "a.nc").read_bytes()[:2000])
+    xr.Dataset({"x": ("i", [1.0, 2.0])}).to_netcdf(only / "foreign.nc")
+    assert cli(["report", str(only)]) == 2
+    err = capsys.readouterr().err
+    assert f"{only / 'broken.nc'}: not a readable result file (OSError" in err
+    assert f"{only / 'foreign.nc'}: not a readable result file (KeyError" in err and "nothing to report" in err
+    mixed = tmp_path / "mixed"
+    shutil.copytree(done, mixed)
+    shutil.copy(only / "broken.nc", mixed / "broken.nc")
+    assert cli(["report", str(mixed)]) == 1
+    err = capsys.readouterr().err
+    assert err.strip() == f"dem-lab report: {mixed / 'broken.nc'}: " + err.strip().split(": ", 2)[2]
+    assert (mixed / "report" / "index.html").exists()
+
+
+def test_report_of_a_good_directory_exits_0(done, capsys):
+    assert cli(["report", str(done)]) == 0
+
+
+# -- lab CSV ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("text, words", [
+    (HEADER + ",e [-]\n" + ROW + ",1.20\n", "row 1, column 'e [-]': duplicate column: 'e [1]' is the same quantity"),
+    (HEADER.replace("test_id", "stage,test_id", 1) + "\n", "row 1, column 'stage': duplicate column"),
+    (HEADER + "\n" + ROW + ",5\n", "row 2, column 'field 10': row has 10 fields, header has 9"),
+    (HEADER + "\n" + ROW + "\n" + ROW + ",,\n", "row 3, column 'field 10': row has 11 fields, header has 9"),
+])
+def test_lab_csv_refuses_duplicate_columns_and_long_rows(tmp_path, text, words):
+    """A repeated column used to overwrite the first silently; a longer row was accepted."""
+    f = tmp_path / "lab.csv"
+    f.write_text(text)
+    with pytest.raises(LabDataError, match="lab.csv: " + words.replace("[", r"\[").replace("]", r"\]")
+                       .replace("(", r"\(").replace(")", r"\)")):
+        read_lab_csv(f)
+
+
+def test_lab_csv_that_is_not_utf8_or_not_csv(tmp_path, capsys):
+    f = tmp_path / "latin1.csv"
+    f.write_bytes((HEADER + "\n" + ROW.replace("T1", "Tä") + "\n").encode("latin-1"))
+    with pytest.raises(LabDataError, match=r"latin1.csv: not UTF-8 text \(invalid continuation byte at byte offset"):
+        read_lab_csv(f)
+    g = tmp_path / "nul.csv"
+    g.write_text(HEADER + "\n" + ROW.replace("T1", "T\0") + "\n")
+    try:
+        read_lab_csv(g)   # a NUL inside a field is only text to the csv module of some Pythons
+    except LabDataError as exc:
+        assert "nul.csv" in str(exc)
+    assert cli(["report", str(tmp_path), "--lab", str(f)]) == 2
+    assert "latin1.csv: not UTF-8 text" in one_line(capsys)
+
+
+# -- restore ---------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def saved(library):
+    cell = TriaxialCell(Specimen.generate(n=80, seed=0), fidelity=Fidelity.quick(), progress=False)
+    cell.set_adhesion(5.0)
+    path = library / "cell.nc"
+    cell.save(path)
+    return path
+
+
+def test_restore_of_a_truncated_file_names_it(saved, tmp_path):
+    """Used to be a bare ``OSError: NetCDF: HDF error``."""
+    bad = tmp_path / "truncated.nc"
+    bad.write_bytes(saved.read_bytes()[: saved.stat().st_size // 2])
+    with pytest.raises(ValueError, match=rf"{bad}: cannot read a saved cell: OSError"):
+        TriaxialCell.restore(bad)
+    with pytest.raises(ValueError, match=rf"{tmp_path / 'missing.nc'}: cannot read a saved cell"):
+        TriaxialCell.restore(tmp_path / "missing.nc")
+
+
+def test_restore_of_a_file_missing_a_variable_names_it(saved, tmp_path):
+    """Used to be a ``KeyError``."""
+    with xr.open_dataset(saved) as ds:
+        partial = ds.load().drop_vars("state_omega")
+    bad = tmp_path / "partial.nc"
+    partial.to_netcdf(bad)
+    with pytest.raises(ValueError, match=rf"{bad}: not a complete saved cell: no variable state_omega"):
+        TriaxialCell.restore(bad)

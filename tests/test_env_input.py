@@ -1,0 +1,74 @@
+"""The env's input handling: actions of the wrong type, misspelt keywords, stepping after truncation."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from dem_lab.envs.vector import WettingPathVectorEnv
+from dem_lab.envs.wetting_path import WettingPathEnv
+
+import dem_lab  # noqa: F401  registers the env
+
+ENV_ID = "dem_lab/WettingPath-v0"
+TINY = {"n": 80, "specimen_seeds": (0,), "max_dem_steps": 20_000}
+LOAD = np.array([0.2, 0.2, 0.0], dtype=np.float32)
+
+
+def test_stepping_after_truncation_warns_and_runs_no_dem():
+    """After TimeLimit truncates, a further step used to keep simulating without a warning."""
+    env = gym.make(ENV_ID, max_episode_steps=1, **TINY)
+    env.reset(seed=0)
+    obs, _, terminated, truncated, _ = env.step(LOAD)
+    assert truncated and not terminated
+    steps = env.unwrapped.cell.sim.step_count
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        obs2, reward, terminated, truncated, info = env.step(LOAD)
+    messages = [str(w.message) for w in caught]
+    assert any("step() called after the episode ended (terminated or truncated)" in m for m in messages), messages
+    assert not any("share an object" in m for m in messages), messages
+    assert env.unwrapped.cell.sim.step_count == steps and info == {"error": "episode has ended"}
+    np.testing.assert_array_equal(obs2, obs)
+    assert reward == 0.0 and truncated
+    env.reset(seed=0)   # a new episode steps again
+    env.step(LOAD)
+    assert env.unwrapped.cell.sim.step_count > 0
+
+
+@pytest.mark.parametrize("action", [
+    np.array([0.1 + 0.5j, 0.0, 0.0]), [True, False, True], np.ones(3, dtype=bool), ["0.5", "0", "0"],
+    np.array(["1", "1", "1"]), [0.1, None, 0.2], [0.1, "a", 0.2],
+])
+def test_non_real_actions_are_refused(action):
+    """Complex, boolean and string actions used to be converted silently (True -> 1, '0.5' -> 0.5)."""
+    env = WettingPathEnv(**TINY)
+    env.reset(seed=0)
+    steps = env.cell.sim.step_count
+    with pytest.raises(ValueError, match=r"action .*: must be real numbers \(float or integer\), not dtype"):
+        env.step(action)
+    assert env.cell.sim.step_count == steps   # no DEM run happened
+    env.step(np.array([1, 1, 0], dtype=np.int64))   # integers are numbers
+    assert env.cell.sim.step_count > steps
+
+
+def test_vector_env_refuses_boolean_actions():
+    env = WettingPathVectorEnv(num_envs=2, **TINY)
+    env.reset(seed=0)
+    steps = [c.sim.step_count for c in env.cells]
+    with pytest.raises(ValueError, match="not dtype bool"):
+        env.step(np.ones((2, 3), dtype=bool))
+    assert [c.sim.step_count for c in env.cells] == steps
+
+
+@pytest.mark.parametrize("make", [
+    lambda: WettingPathEnv(nn=80),
+    lambda: gym.make(ENV_ID, max_dem_step=10),
+    lambda: WettingPathVectorEnv(num_envs=1, specimen_seed=(0,)),
+])
+def test_misspelt_keyword_is_a_value_error(make):
+    """The docstring promises ValueError for bad keywords; a misspelt one used to be a TypeError."""
+    with pytest.raises(ValueError, match=r"unknown keyword \(did you mean '(n|max_dem_steps|specimen_seeds)'\?\)"):
+        make()
