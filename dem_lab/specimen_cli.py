@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 import time
 
 from .specimen import PAPER_E0, PAPER_N, Specimen
@@ -17,7 +18,11 @@ def add_arguments(p) -> None:
 
 def main(args) -> int:
     t0 = time.perf_counter()
-    spec = Specimen.paper(n=args.n, seed=args.seed, e0=args.e0)
+    try:
+        spec = Specimen.paper(n=args.n, seed=args.seed, e0=args.e0)
+    except RuntimeError as exc:   # the relaxation did not converge for this draw
+        print(f"dem-lab specimen: n = {args.n}, seed = {args.seed}, e0 = {args.e0:g}: {exc}", file=sys.stderr)
+        return 2
     out = {
         "n": spec.n, "seed": args.seed, "void_ratio": spec.void_ratio,
         "coordination": spec.coordination(), "box_m": [float(v) for v in spec.wall_pos],

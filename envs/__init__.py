@@ -8,7 +8,7 @@ Registration uses string entry points only, so importing ``dem_lab`` does not im
 modules (or matplotlib).
 """
 
-from gymnasium.envs.registration import WrapperSpec, register, registry
+from gymnasium.envs.registration import register, registry
 
 WETTING_PATH_ID = "dem_lab/WettingPath-v0"
 
@@ -18,8 +18,6 @@ if WETTING_PATH_ID not in registry:
         entry_point="dem_lab.envs.wetting_path:WettingPathEnv",
         vector_entry_point="dem_lab.envs.vector:WettingPathVectorEnv",
         max_episode_steps=40,
-        # outside TimeLimit: a truncated episode has ended for the env too (wetting_path.EpisodeEnd)
-        additional_wrappers=(WrapperSpec("EpisodeEnd", "dem_lab.envs.wetting_path:EpisodeEnd", {}),),
     )
 
 _LAZY = {"WettingPathEnv": "wetting_path", "WettingPathVectorEnv": "vector", "EnvConfig": "config", "TASKS": "tasks"}

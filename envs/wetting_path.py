@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+import sys
+
 import gymnasium as gym
 
 from ..cell.batch import drive_batch
@@ -102,9 +105,8 @@ class WettingPathEnv(gym.Env):
        `TimeLimit`, `gym.make_vec` passes it to the vector env; change it with
        `gym.make(..., max_episode_steps=N)`).
 
-    After termination or truncation (the `EpisodeEnd` wrapper that `gym.make` puts outside
-    `TimeLimit` tells the env), `step()` warns and returns the last observation without running
-    the DEM until `reset()`.
+    After termination, or after the `TimeLimit` wrapper of `gym.make` truncated the episode,
+    `step()` warns and returns the last observation without running the DEM until `reset()`.
 
     ## Arguments
 
@@ -160,6 +162,7 @@ class WettingPathEnv(gym.Env):
         self.observation_space = self._episode.observation_space
         self.action_space = spaces.action_space()
         self.observation_names = tuple(f[0] for f in spaces.observation_fields(self._episode.n_bins))
+        self._time_limit = None
 
     @property
     def cell(self):
@@ -168,12 +171,16 @@ class WettingPathEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
+        self._time_limit = _time_limit_wrapping(self)
         return self._episode.reset(self.np_random, options)
 
     def step(self, action):
         ep = self._episode
         if ep.cell is None:
             raise RuntimeError("call reset() before step()")
+        if not ep.done and _truncated(self._time_limit):
+            ep.done = True   # TimeLimit truncated the last step: the episode has ended, as after termination
+            ep.last = (*ep.last[:3], True)
         if ep.done:
             gym.logger.warn("step() called after the episode ended (terminated or truncated); call reset(). "
                             "Returning the last observation.")
@@ -181,15 +188,6 @@ class WettingPathEnv(gym.Env):
             return obs.copy(), reward, terminated, truncated, {"error": "episode has ended"}
         outcome = drive_batch([ep.cell], [ep.begin(action)])[0]
         return ep.end(outcome)
-
-    def end_episode(self, truncated: bool = True) -> None:
-        """Mark the episode as ended from outside (``EpisodeEnd`` does on truncation): the next
-        :meth:`step` warns and returns the last observation, as after termination."""
-        ep = self._episode
-        if ep.cell is not None and not ep.done:
-            ep.done = True
-            obs, _, terminated, _ = ep.last
-            ep.last = (obs, 0.0, terminated, bool(truncated))
 
     def render(self):
         if self.render_mode is None:
@@ -200,16 +198,28 @@ class WettingPathEnv(gym.Env):
         return self._episode.render()
 
 
-class EpisodeEnd(gym.Wrapper, gym.utils.RecordConstructorArgs):
-    """Outermost wrapper of ``gym.make``: a step that ``TimeLimit`` truncates ends the episode for
-    the env too, so stepping on warns and runs no DEM, as after termination (``WettingPathEnv.step``)."""
 
-    def __init__(self, env: gym.Env):
-        gym.utils.RecordConstructorArgs.__init__(self)
-        gym.Wrapper.__init__(self, env)
+def _time_limit_wrapping(env):
+    """The ``TimeLimit`` wrapper whose ``reset`` is calling ``env.reset`` (``gym.make`` puts one outside
+    the env), found on the call stack; None when the env is used without one. (A plain reference: the
+    cycle env <-> wrapper pickles and is collected like any other.)
 
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        if truncated and not terminated and hasattr(self.env.unwrapped, "end_episode"):
-            self.env.unwrapped.end_episode(truncated=True)
-        return obs, reward, terminated, truncated, info
+    A truncation is the wrapper's decision, taken after the env's ``step`` returns, and Gymnasium
+    gives the env no link to its wrappers; the env reads the wrapper's step count to know that the
+    episode it is asked to continue has ended.
+    """
+    frame = sys._getframe(1)
+    for _ in range(16):
+        frame = frame.f_back
+        if frame is None:
+            return None
+        owner = frame.f_locals.get("self")
+        if isinstance(owner, gym.wrappers.TimeLimit) and owner.unwrapped is env:
+            return owner
+    return None
+
+
+def _truncated(limit) -> bool:
+    """The ``TimeLimit`` wrapper ``limit`` has used its step budget (its last step returned truncated)."""
+    steps = getattr(limit, "_elapsed_steps", None)
+    return steps is not None and steps >= getattr(limit, "_max_episode_steps", math.inf)

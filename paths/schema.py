@@ -246,7 +246,7 @@ def check_stage(stage, where: str, problems: Problems) -> dict | None:
     if kind is None:
         problems.missing(f"{where}.stage", f"the stage kind, one of {', '.join(STAGE_KEYS)}")
         return None
-    if kind not in STAGE_KEYS:
+    if not isinstance(kind, str) or kind not in STAGE_KEYS:
         problems.add(f"{where}.stage", kind, f"unknown stage (allowed: {', '.join(STAGE_KEYS)})")
         return None
     n = len(problems)

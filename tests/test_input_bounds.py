@@ -175,6 +175,12 @@ def test_programme_checker_refuses_what_the_api_refuses(text, words):
     assert words in problems(text)
 
 
+def test_a_stage_kind_that_is_not_a_string_is_a_problem():
+    """Found by tests/test_properties.py: ``stage = []`` raised TypeError (unhashable) in the checker."""
+    text = programme().replace('{ stage = "set_adhesion", P_s_N = 5 }', '{ stage = [], P_s_N = 5 }')
+    assert "test[0].stages[0].stage = []: unknown stage" in problems(text)
+
+
 def test_an_empty_sweep_is_refused_not_dropped():
     """Found by tests/test_properties.py: an empty [test.sweep] table used to drop the test silently,
     leaving a programme of no tests."""

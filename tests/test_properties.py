@@ -11,6 +11,7 @@ the env's action handling each give a valid result or the documented error, neve
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 from dem_lab.envs import spaces
@@ -26,7 +27,10 @@ from hypothesis.extra import numpy as hnp
 
 from dem_lab import bounds
 
-SETTINGS = settings(max_examples=250, deadline=None, derandomize=True, database=None,
+# The default run is derandomized (the same examples every time, so CI never fails at random);
+# DEM_LAB_HYPOTHESIS_EXAMPLES=N searches N fresh random examples per property instead.
+_SEARCH = int(os.environ.get("DEM_LAB_HYPOTHESIS_EXAMPLES", "0"))
+SETTINGS = settings(max_examples=_SEARCH or 250, deadline=None, derandomize=not _SEARCH, database=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 
 # ----------------------------------------------------------------------------- a tiny TOML writer
