@@ -18,6 +18,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -74,15 +75,24 @@ def reference(programme):
 
 
 def start(args, env):
-    return subprocess.Popen([sys.executable, "-m", "dem_lab", *args, "--no-progress"], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    """``dem-lab ARGS`` as a process; its stderr goes to a file (a pipe nobody reads could fill up)."""
+    err = tempfile.TemporaryFile()
+    proc = subprocess.Popen([sys.executable, "-m", "dem_lab", *args, "--no-progress"], env=env,
+                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err)
+    proc.err = err
+    return proc
+
+
+def stderr_of(proc) -> str:
+    proc.err.seek(0)
+    return proc.err.read().decode(errors="replace")
 
 
 def wait_until(condition, timeout: float, proc=None, what: str = "") -> None:
     deadline = time.monotonic() + timeout
     while not condition():
         if proc is not None and proc.poll() is not None:
-            pytest.fail(f"dem-lab ended (rc {proc.returncode}) before {what}: {proc.stderr.read().decode()}")
+            pytest.fail(f"dem-lab ended (rc {proc.returncode}) before {what}: {stderr_of(proc)}")
         if time.monotonic() > deadline:
             pytest.fail(f"timed out after {timeout} s waiting for {what}")
         time.sleep(0.05)
@@ -174,7 +184,7 @@ def test_sigterm_ends_the_run_within_a_bound(programme, env, tmp_path, workers, 
         proc.kill()
         pytest.fail(f"dem-lab run --workers {workers} still running {STOP_BOUND_S} s after SIGTERM")
     stopped = time.monotonic() - t0
-    err = proc.stderr.read().decode()
+    err = stderr_of(proc)
     if rc == 0:   # the run ended on its own before the signal was handled
         assert set(statuses(out).values()) == {"done"}
         return
