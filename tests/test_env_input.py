@@ -17,9 +17,11 @@ TINY = {"n": 80, "specimen_seeds": (0,), "max_dem_steps": 20_000}
 LOAD = np.array([0.2, 0.2, 0.0], dtype=np.float32)
 
 
-def test_stepping_after_truncation_warns_and_runs_no_dem():
+@pytest.mark.parametrize("make", [lambda: gym.make(ENV_ID, max_episode_steps=1, **TINY),
+                                  lambda: gym.wrappers.TimeLimit(WettingPathEnv(**TINY), max_episode_steps=1)])
+def test_stepping_after_truncation_warns_and_runs_no_dem(make):
     """After TimeLimit truncates, a further step used to keep simulating without a warning."""
-    env = gym.make(ENV_ID, max_episode_steps=1, **TINY)
+    env = make()
     env.reset(seed=0)
     obs, _, terminated, truncated, _ = env.step(LOAD)
     assert truncated and not terminated

@@ -168,21 +168,24 @@ def test_sigkill_of_the_run_leaves_no_process_and_a_resumable_directory(programm
 
 
 @needs_proc
-@pytest.mark.parametrize("workers, delay", [(1, 0.0), (1, 0.6), (2, 0.0), (2, 0.6)])
-def test_sigterm_ends_the_run_within_a_bound(programme, env, tmp_path, workers, delay):
-    """Repeated at two moments per worker count: at the first checkpoint and a little after."""
+@pytest.mark.parametrize("workers, delay, sig", [(1, 0.0, signal.SIGTERM), (1, 0.6, signal.SIGTERM),
+                                                (2, 0.0, signal.SIGTERM), (2, 0.6, signal.SIGTERM),
+                                                (2, 0.3, signal.SIGINT)])
+def test_sigterm_ends_the_run_within_a_bound(programme, env, tmp_path, workers, delay, sig):
+    """Repeated at two moments per worker count: at the first checkpoint and a little after; and
+    Ctrl-C (SIGINT) once."""
     out = tmp_path / "run"
     proc = start(["run", str(programme), "--out", str(out), "--workers", str(workers)], env)
     wait_until(checkpoint_written(out), 180, proc, "the first checkpoint")
     time.sleep(delay)
     family = descendants(proc.pid)
     t0 = time.monotonic()
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(sig)
     try:
         rc = proc.wait(STOP_BOUND_S)
     except subprocess.TimeoutExpired:
         proc.kill()
-        pytest.fail(f"dem-lab run --workers {workers} still running {STOP_BOUND_S} s after SIGTERM")
+        pytest.fail(f"dem-lab run --workers {workers} still running {STOP_BOUND_S} s after {sig.name}")
     stopped = time.monotonic() - t0
     err = stderr_of(proc)
     if rc == 0:   # the run ended on its own before the signal was handled

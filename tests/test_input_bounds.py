@@ -188,7 +188,7 @@ def test_an_empty_sweep_is_refused_not_dropped():
     assert "test[0].sweep = {}: must be a table of name = [values], at least one" in problems(text)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300, deadline=None, derandomize=True, database=None)
 @given(st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(min_value=-10**30, max_value=10**30),
                  st.booleans(), st.none(), st.text(max_size=5)))
 def test_a_bound_accepts_exactly_the_typed_values_in_its_range(value):
