@@ -6,9 +6,9 @@ refused in a programme file is refused by the API with the same range, and the o
 
 Types: a number is an ``int`` or ``float`` (or a NumPy scalar of either kind), never a boolean
 (``True`` is not 1 kPa); an integer is an ``int`` (or NumPy integer), never a float such as ``2.0``
-nor a boolean. Every range is finite. Upper limits are physical (stresses, suction, ``P_s``) or
-practical (step counts, durations, disc counts from a memory budget); each one's reason is in
-``why`` and in docs/limits.md.
+nor a boolean (NumPy booleans included). Every value must be finite. Upper limits are physical
+(stresses, suction, ``P_s``) or practical (step counts, durations, disc counts from a memory
+budget); material constants have none. Each limit's reason is in ``why`` and in docs/limits.md.
 """
 
 from __future__ import annotations
@@ -27,11 +27,6 @@ class InputError(ValueError):
 
 class BoundsError(InputError):
     """A value of the wrong type or outside its range."""
-
-
-def show(value) -> str:
-    """A value as the message shows it: ``repr`` for strings, ``True``/``1.5``/``None`` as written."""
-    return repr(value)
 
 
 def _num(x: float) -> str:
@@ -55,6 +50,10 @@ def _as_float(value) -> float:
 def is_number(value) -> bool:
     """A real number that is not a boolean (``int``, ``float``, NumPy scalars of those kinds)."""
     return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def _is_bool(value) -> bool:
+    return isinstance(value, bool) or getattr(getattr(value, "dtype", None), "kind", "") == "b"
 
 
 def is_integer(value) -> bool:
@@ -95,7 +94,7 @@ class Bound:
 
     def reason(self, value) -> str:
         """Why ``value`` is refused (for a value :meth:`accepts` refuses)."""
-        if isinstance(value, bool):
+        if _is_bool(value):
             return f"a boolean is not a number; {self.range_text()}"
         if self.integer and is_number(value) and not is_integer(value):
             return f"{self.range_text()} (not a float)"
@@ -111,7 +110,7 @@ class Bound:
         """``value`` as ``int`` or ``float``; raises :class:`BoundsError` naming ``name``, the value and the range."""
         if not self.accepts(value):
             u = f" {self.unit}" if self.unit and is_number(value) else ""
-            raise BoundsError(f"{name} = {show(value)}{u}: {self.reason(value)}")
+            raise BoundsError(f"{name} = {value!r}{u}: {self.reason(value)}")
         return int(value) if self.integer else float(value)
 
 
@@ -178,7 +177,7 @@ def check_duration(name: str, value):
         return value
     why = DURATION_S.refusal(value)
     if why:
-        raise BoundsError(f"{name} = {show(value)}: a stage duration {why} of physical time, or {EQUILIBRIUM!r}")
+        raise BoundsError(f"{name} = {value!r}: a stage duration {why} of physical time, or {EQUILIBRIUM!r}")
     return float(value)
 
 
@@ -223,5 +222,5 @@ def check_discs(name: str, value) -> int:
     """A disc count in :data:`DISCS`; a count above it is refused with its estimated memory."""
     why = refusal(DISCS, value)
     if why:
-        raise BoundsError(f"{name} = {show(value)}{' discs' if is_number(value) else ''}: {why}")
+        raise BoundsError(f"{name} = {value!r}{' discs' if is_number(value) else ''}: {why}")
     return int(value)

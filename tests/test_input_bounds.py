@@ -222,9 +222,9 @@ def test_a_bound_accepts_exactly_the_typed_values_in_its_range(value):
 def test_docs_list_every_bound_with_its_interval():
     """docs/limits.md has one table row per Bound of dem_lab.bounds with the module's interval."""
     text = (ROOT / "docs" / "limits.md").read_text()
-    rows = dict(re.findall(r"^\| `([A-Z_0-9]+)` \| [^|]+\| `([^`]+)` \|", text, flags=re.M))
+    rows = {m[0]: m[1:] for m in re.findall(r"^\| `([A-Z_0-9]+)` \| [^|]+\| `([^`]+)` \| (.*) \|$", text, flags=re.M)}
     declared = {name: b for name, b in vars(bounds).items() if isinstance(b, bounds.Bound)}
     assert set(rows) == set(declared)
     for name, b in declared.items():
-        assert rows[name] == b.interval(), name
+        assert rows[name] == (b.interval(), b.why or "no physical upper limit; must be finite"), name
     assert f"{bounds.MEMORY_PER_DISC} bytes per disc" in text and f"{bounds.DISCS_MIN} discs" in text
