@@ -67,10 +67,6 @@ class Key:
     field: str = ""           # target field name (material and fidelity keys)
 
 
-def _is_number(v) -> bool:
-    return bounds.is_number(v)
-
-
 def check_value(key: Key, value, where: str, problems: Problems):
     """Type and range of one value; returns it (floats as float) or None after adding a problem."""
     t = key.type
@@ -95,13 +91,9 @@ def check_value(key: Key, value, where: str, problems: Problems):
         out = [check_value(Key("number", key.unit, bound=key.bound), v, f"{where}[{i}]", problems)
                for i, v in enumerate(value)]
         return None if any(v is None for v in out) else out
-    if t == "number|numbers" and not _is_number(value):
+    if t == "number|numbers" and not bounds.is_number(value):
         return problems.add(where, value, ("a boolean is not a number; " if isinstance(value, bool) else "")
                             + f"must be a number or a list of numbers (in {key.unit})")
-    if t in ("int", "number") and key.bound is None:   # a free number (material constants checked by Material)
-        if t == "int" and not bounds.is_integer(value) or not _is_number(value) or not math.isfinite(value):
-            return problems.add(where, value, f"must be {'an integer' if t == 'int' else 'a finite number'}")
-        return value if t == "int" else float(value)
     why = bounds.refusal(key.bound, value)
     if why:
         return problems.add(where, value, why)
