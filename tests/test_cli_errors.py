@@ -21,12 +21,10 @@ from dem_lab.specimen import Specimen
 
 PROGRAMME = """
 [programme]
-name = "tiny"
+name = "cli"
 [specimen]
 n = 80
-seed = 1
-[fidelity]
-record_interval_steps = 500
+seed = 3
 [[test]]
 id = "a"
 figures = "6a"
