@@ -45,7 +45,7 @@ stages = [{ stage = "set_adhesion", P_s_N = "{P_s}" }, { stage = "compress", p_k
 P_s = [0, 5, 10, 20]
 """
 TESTS = ("iso0", "iso5", "iso10", "iso20")
-STOP_BOUND_S = 20.0   # from the signal to the exit of dem-lab; typically well under a second
+STOP_BOUND_S = 20.0   # from the signal to the exit of dem-lab; about 1 s measured (docs/limits.md)
 GONE_BOUND_S = 20.0   # from the end of dem-lab to the end of its last child process
 
 
