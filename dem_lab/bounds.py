@@ -1,8 +1,11 @@
 """The type and range of every input, in one place (docs/limits.md).
 
-The lab API (``TriaxialCell``, ``Fidelity``), the specimen generator and the programme checker
-(``dem_lab.paths.schema``) check their inputs against the same :class:`Bound` objects, so a value
-refused in a programme file is refused by the API with the same range, and the other way round.
+The lab API (``TriaxialCell``, ``Fidelity``, ``Material``, ``SuctionModel``), the specimen generator and
+the programme checker (``dem_lab.paths.schema``) check their inputs against the same :class:`Bound`
+objects, so a value refused in a programme file is refused by the API with the same range, and the
+other way round. ``Fidelity.BOUNDS`` and ``Material.BOUNDS`` map each of their fields to its bound here;
+their constructors check them and the programme checker builds its ``[fidelity]`` and ``[material]``
+keys from them.
 
 Types: a number is an ``int`` or ``float`` (or a NumPy scalar of either kind), never a boolean
 (``True`` is not 1 kPa); an integer is an ``int`` (or NumPy integer), never a float such as ``2.0``
@@ -159,7 +162,9 @@ SERVO_GAIN = Bound(0.0, 4.0, lo_open=True, why="proportional gain of the wall se
 SERVO_INTEGRAL_GAIN = Bound(0.0, 1.0, why="per servo update")
 
 # ----------------------------------------------------------------------------- material (Table I overrides)
-STIFFNESS = Bound(0.0, math.inf, "N/m/m", why="Material refuses 0 for the normal stiffnesses")
+NORMAL_STIFFNESS = Bound(0.0, math.inf, "N/m/m", lo_open=True, why=(
+    "no physical upper limit; 0 would let discs pass through each other"))
+SHEAR_STIFFNESS = Bound(0.0, math.inf, "N/m/m")
 DAMPING = Bound(0.0, math.inf, "N s/m/m")
 FRICTION_DEG = Bound(0.0, 90.0, "deg", hi_open=True, why="tan(90 deg) is infinite")
 DENSITY = Bound(0.0, math.inf, "kg/m^3", lo_open=True)

@@ -3,14 +3,20 @@
 Each test is independent (its own specimen from the library, its own cell) and is a pure
 function of its task, so the three ways of running give identical result files. A test
 checkpoints through ``TriaxialCell(autosave=...)`` into ``DIR/checkpoints/<test_id>.nc`` after
-every stage (``set_suction`` / ``set_adhesion`` do not autosave, so the runner saves after them);
+every stage (the cell autosaves after each, ``set_suction`` and ``set_adhesion`` included);
 ``TriaxialCell.restore`` continues bit-identically, so an interrupted programme resumed with
 ``dem-lab resume DIR`` gives the same files as an uninterrupted one. A checkpoint that does not
 end on a closed stage (written by a failing stage) is discarded and the test restarts.
 
 Finished tests are written atomically to ``DIR/<test_id>.nc`` (temporary file, then
-``os.replace``); the manifest (``paths.manifest``) is written by the scheduling process only,
-which holds the directory's lock (``paths.lock``) while it runs.
+``os.replace``, ``dem_lab.cell.persistence.write_atomic``); the manifest (``paths.manifest``) is
+written by the scheduling process only, which holds the directory's lock (``paths.lock``) while it
+runs.
+
+Checkpoints (docs/programmes.md): a test's checkpoint lives while the test is not done - kept when
+it fails or the run is interrupted, so that ``resume`` continues it - and is removed once its result
+file is written; ``DIR/checkpoints`` itself is removed when it is left empty, so after a run in
+which every test finished there is none.
 
 Ctrl-C or SIGTERM asks the run to stop: the signal handler only records the request, and the
 scheduler acts on it at the next safe point (between two DEM step calls of a serial test, or
@@ -20,9 +26,9 @@ running tests ``pending`` and leaves every finished file and checkpoint on disk.
 stops at once.
 
 Worker processes load the Numba kernels from the on-disk cache, which the scheduling process
-warms once before the pool starts (DESIGN.md section 4); they ignore SIGINT (the scheduler stops
-them) and die with the scheduling process however it ends: a parent-death signal (Linux) and a
-watchdog thread on the parent's pid.
+warms once before the pool starts (each process compiling the kernels anew would cost more than
+a small test); they ignore SIGINT (the scheduler stops them) and die with the scheduling process
+however it ends: a parent-death signal (Linux) and a watchdog thread on the parent's pid.
 """
 
 from __future__ import annotations
@@ -54,7 +60,7 @@ from .manifest import Manifest, now
 from .programme import Programme
 
 CHECKPOINTS = "checkpoints"
-NO_AUTOSAVE = ("set_suction", "set_adhesion")   # stages of TriaxialCell that do not write autosave
+BOND_STAGES = ("set_suction", "set_adhesion")   # stages of TriaxialCell that set the bond
 
 
 class WorkersLost(RuntimeError):
@@ -134,6 +140,8 @@ def run_test(task: dict, emit=None, check=None) -> dict:
     failing test (``status`` is ``done`` or ``failed`` with the error). ``emit`` receives
     progress messages ``("start", id, first_stage, n)``, ``("stage", id, k, n, label)``;
     ``check()`` is called between DEM step calls (:func:`run_stage`) and may raise to stop."""
+    from dem_lab.cell.persistence import saved_dataset, write_atomic
+
     emit = emit or (lambda msg: None)
     tid, stages = task["test_id"], task["stages"]
     out = Path(task["out"])
@@ -148,10 +156,8 @@ def run_test(task: dict, emit=None, check=None) -> dict:
             run_stage(cell, kind, kwargs, check)
             if cell.stage_index != k:
                 raise RuntimeError(f"the cell counted stage {cell.stage_index} where the programme is at stage {k}")
-            if kind in NO_AUTOSAVE:
-                cell.save(ckpt)
         k = len(stages)
-        ds = cell.results
+        ds = saved_dataset(cell)   # the result holds the full state: any result file restarts
         ds.attrs.update(result_attrs(ds, task))
         write_atomic(ds, out / f"{tid}.nc")
         ckpt.unlink(missing_ok=True)
@@ -203,7 +209,10 @@ def result_attrs(ds, task: dict) -> dict:
     stage = ds["stage"].values.astype(str)
     out = {"test_id": task["test_id"], "programme": task["programme"], "programme_file": task["programme_file"],
            "scale": task["scale"], "figures": a["figures"], "path": a["path"],
-           "test_json": task["test_json"], "sweep_json": json.dumps(task["sweep"])}
+           "test_json": task["test_json"], "sweep_json": json.dumps(task["sweep"]),
+           "title": f"dem-lab programme {task['programme']}, test {task['test_id']}",
+           "history": f"{now()} dem-lab run {task['programme_file']} --scale {task['scale']}: test "
+                      f"{task['test_id']}\n{ds.attrs.get('history', '')}".rstrip()}
     if a.get("description"):
         out["description"] = a["description"]
     for key in ("replicate", "replicates", "replicate_of"):
@@ -213,7 +222,7 @@ def result_attrs(ds, task: dict) -> dict:
         else f"duration {a['stage_duration']:g} s"
     initial = a.get("initial_P_s")
     if initial is None:
-        bonded = np.flatnonzero(np.isin(stage, NO_AUTOSAVE))
+        bonded = np.flatnonzero(np.isin(stage, BOND_STAGES))
         initial = float(ds["P_s"].values[bonded[0]]) if bonded.size else 0.0
     out["initial_P_s"] = float(initial)
     wet = np.flatnonzero(stage == "wet")
@@ -225,17 +234,6 @@ def result_attrs(ds, task: dict) -> dict:
             r = a.get("wet_stress_ratio")
             out["wet_stress_ratio"] = float(r if r is not None else ds["stress_ratio"].values[before])
     return out
-
-
-def write_atomic(ds, path: Path) -> None:
-    """netCDF4 file via a temporary file in the same directory and ``os.replace``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    try:
-        ds.to_netcdf(tmp, engine="netcdf4")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def warm_up(check=None) -> None:
@@ -424,6 +422,7 @@ def execute(manifest: Manifest, prog: Programme, workers: int | None = 1, dask=N
             workers = max(min(workers or os.cpu_count() or 1, len(todo)), 1)
         manifest.start_run(command, workers, None if dask is None else str(dask))
         if not todo:
+            _tidy_checkpoints(out)
             return manifest
         _prepare_specimens(prog, todo, stop.check)
         show = sys.stderr.isatty() if progress is None else bool(progress)
@@ -437,6 +436,7 @@ def execute(manifest: Manifest, prog: Programme, workers: int | None = 1, dask=N
                 _run_serial(manifest, prog, todo, bars, stop.check)
         finally:
             bars.close()
+            _tidy_checkpoints(out)
     return manifest
 
 
@@ -450,6 +450,14 @@ def _run_serial(manifest, prog, todo, bars, check) -> None:
             _set_quietly(manifest, t.test_id, "pending", note="interrupted; continue with dem-lab resume")
             raise
         _record(manifest, bars, result)
+
+
+def _tidy_checkpoints(out: Path) -> None:
+    """Remove ``out/checkpoints`` when no checkpoint is left in it (module docstring)."""
+    try:
+        (out / CHECKPOINTS).rmdir()
+    except OSError:   # absent, or holds the checkpoints of tests that are not done
+        pass
 
 
 def _set_quietly(manifest: Manifest, tid: str, status: str, **info) -> None:

@@ -18,8 +18,10 @@ from dataclasses import dataclass
 
 from dem_lab import bounds
 from dem_lab.bounds import Bound
+from dem_lab.cell.fidelity import Fidelity
+from dem_lab.cell.triaxial import PATHS
+from dem_lab.core.material import Material
 
-PATHS = ("constant_p", "constant_sigma3")
 TEST_PATHS = ("isotropic",) + PATHS
 SCALES = ("quick", "paper")
 PRESETS = ("quick", "paper")
@@ -160,38 +162,25 @@ DURATION_STAGES = ("compress", "load", "hold", "wet")
 PROGRAMME_KEYS = {"name": Key("str"), "description": Key("str"), "stage_duration_s": DURATION,
                   "replicates": REPLICATES}
 SPECIMEN_KEYS = {"n": _num(B.DISCS), "seed": _num(B.SEED), "e0": _num(B.E0)}
-# Material fields (dem_lab.core.Material, seed Table I, values per unit out-of-plane length)
-_MATERIAL_UNITS = {"kn": (B.STIFFNESS, "N_per_m2"), "ks": (B.STIFFNESS, "N_per_m2"),
-                   "etan": (B.DAMPING, "Ns_per_m2"), "etas": (B.DAMPING, "Ns_per_m2")}
+# Material fields (dem_lab.core.Material, seed Table I, values per unit out-of-plane length); their
+# bounds are Material.BOUNDS
+_MATERIAL_SUFFIX = {"N/m/m": "N_per_m2", "N s/m/m": "Ns_per_m2", "deg": "deg", "kg/m^3": "kg_per_m3", "m": "m"}
 MATERIAL_KEYS = {}
-for _kind, (_bound, _suffix) in _MATERIAL_UNITS.items():
-    for _side in ("pp", "pw"):
-        MATERIAL_KEYS[f"{_kind}_{_side}_{_suffix}"] = _num(_bound, _suffix, field=f"{_kind}_{_side}")
-for _f in ("phi_pp_deg", "phi_pw_deg", "phi_lateral_deg"):
-    MATERIAL_KEYS[_f] = _num(B.FRICTION_DEG, "deg", field=_f)
-MATERIAL_KEYS["density_kg_per_m3"] = _num(B.DENSITY, "kg_per_m3", field="density")
-MATERIAL_KEYS["thickness_m"] = _num(B.THICKNESS_M, "m", field="thickness")
+for _field, _bound in Material.BOUNDS.items():
+    _suffix = _MATERIAL_SUFFIX[_bound.unit]
+    _key = _field if _field.endswith("_deg") else f"{_field}_{_suffix}"
+    MATERIAL_KEYS[_key] = _num(_bound, _suffix, field=_field)
 
 SUCTION_KEYS = {"a": _num(B.SUCTION_A), "b_per_kPa": _num(B.SUCTION_B_PER_KPA, "per_kPa"),
                 "track_void_ratio": Key("bool")}
-# Fidelity fields (dem_lab.cell.Fidelity); preset quick() or paper(), the rest overrides
-FIDELITY_KEYS = {
-    "preset": Key("str", choices=PRESETS),
-    "dt_s": _num(B.DT_S, "s", field="dt"),
-    "dt_fraction": _num(B.DT_FRACTION, field="dt_fraction"),
-    "local_damping": _num(B.LOCAL_DAMPING, field="local_damping"),
-    "mass_scale": _num(B.MASS_SCALE, field="mass_scale"),
-    "inertial_number": _num(B.INERTIAL_NUMBER, field="inertial_number"),
-    "stress_tol": _num(B.STRESS_TOL, field="stress_tol"),
-    "unbalanced_tol": _num(B.UNBALANCED_TOL, field="unbalanced_tol"),
-    "servo_gain": _num(B.SERVO_GAIN, field="servo_gain"),
-    "servo_integral_gain": _num(B.SERVO_INTEGRAL_GAIN, field="servo_integral_gain"),
-    "servo_interval_steps": _num(B.STEPS, "steps", field="servo_interval"),
-    "record_interval_steps": _num(B.STEPS, "steps", field="record_interval"),
-    "max_stage_steps": _num(B.STEPS, field="max_stage_steps"),
-    "wet_increments": _num(B.WET_INCREMENTS, field="wet_increments"),
-    "n_angle_bins": _num(B.ANGLE_BINS, field="n_angle_bins"),
-}
+# Fidelity fields (dem_lab.cell.Fidelity); preset quick() or paper(), the rest overrides; their
+# bounds are Fidelity.BOUNDS. A field's key is its name, or the name with its unit suffix:
+_FIDELITY_KEY = {"dt": ("dt_s", "s"), "servo_interval": ("servo_interval_steps", "steps"),
+                 "record_interval": ("record_interval_steps", "steps")}
+FIDELITY_KEYS = {"preset": Key("str", choices=PRESETS)}
+for _field, _bound in Fidelity.BOUNDS.items():
+    _key, _suffix = _FIDELITY_KEY.get(_field, (_field, ""))
+    FIDELITY_KEYS[_key] = _num(_bound, _suffix, field=_field)
 SCALE_TABLES = {"specimen": SPECIMEN_KEYS, "material": MATERIAL_KEYS, "fidelity": FIDELITY_KEYS,
                 "suction_model": SUCTION_KEYS}
 TOP_KEYS = ("programme", *SCALE_TABLES, "scale", "test")

@@ -10,18 +10,10 @@ the results; the presets are chosen from it (docs/fidelity.md).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
+from typing import ClassVar
 
 from .. import bounds
-
-#: number fields and their bounds (docs/limits.md)
-_RANGES = {"dt_fraction": bounds.DT_FRACTION, "local_damping": bounds.LOCAL_DAMPING, "mass_scale": bounds.MASS_SCALE,
-           "inertial_number": bounds.INERTIAL_NUMBER, "stress_tol": bounds.STRESS_TOL,
-           "unbalanced_tol": bounds.UNBALANCED_TOL, "servo_gain": bounds.SERVO_GAIN,
-           "servo_integral_gain": bounds.SERVO_INTEGRAL_GAIN}
-#: integer fields and their bounds (docs/limits.md)
-_COUNTS = {"servo_interval": bounds.STEPS, "record_interval": bounds.STEPS, "max_stage_steps": bounds.STEPS,
-           "wet_increments": bounds.WET_INCREMENTS, "n_angle_bins": bounds.ANGLE_BINS}
 
 
 @dataclass(frozen=True)
@@ -60,11 +52,21 @@ class Fidelity:
     wet_increments: int = 10
     n_angle_bins: int = 18
 
+    #: bound of each field (docs/limits.md), read by the programme checker too; ``dt`` may also be None
+    BOUNDS: ClassVar[dict[str, bounds.Bound]] = {
+        "dt": bounds.DT_S, "dt_fraction": bounds.DT_FRACTION, "local_damping": bounds.LOCAL_DAMPING,
+        "mass_scale": bounds.MASS_SCALE, "inertial_number": bounds.INERTIAL_NUMBER, "stress_tol": bounds.STRESS_TOL,
+        "unbalanced_tol": bounds.UNBALANCED_TOL, "servo_gain": bounds.SERVO_GAIN,
+        "servo_integral_gain": bounds.SERVO_INTEGRAL_GAIN, "servo_interval": bounds.STEPS,
+        "record_interval": bounds.STEPS, "max_stage_steps": bounds.STEPS, "wet_increments": bounds.WET_INCREMENTS,
+        "n_angle_bins": bounds.ANGLE_BINS,
+    }
+
     def __post_init__(self):
-        for name, bound in {**_RANGES, **_COUNTS}.items():
-            bound.check(f"Fidelity.{name}", getattr(self, name))
-        if self.dt is not None:
-            bounds.DT_S.check("Fidelity.dt", self.dt)
+        for name, bound in self.BOUNDS.items():
+            value = getattr(self, name)
+            if not (name == "dt" and value is None):
+                bound.check(f"Fidelity.{name}", value)
 
     @classmethod
     def paper(cls, **changes) -> Fidelity:
@@ -96,7 +98,8 @@ class Fidelity:
     @classmethod
     def from_attrs(cls, attrs: dict, prefix: str = "cell_") -> Fidelity:
         kw = {}
-        for name, f in cls.__dataclass_fields__.items():
+        for f in fields(cls):
+            name = f.name
             v = attrs[prefix + name]
             v = v.item() if hasattr(v, "item") else v
             if name == "dt":

@@ -24,9 +24,12 @@ paper's ``P_s = 5, 10, 20 N`` act on the same scale as ``sigma_s = 65, 130, 260 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
+from typing import ClassVar
 
 import numpy as np
+
+from .. import bounds
 
 #: Mean particle radius R_m (m) that reproduces the paper's P_s -> sigma_s numbers (Eq. 4):
 #: the arithmetic mean of the two disc radii, (2.5 mm + 4.5 mm) / 2.
@@ -65,21 +68,18 @@ class Material:
     density: float = 2700.0
     thickness: float = DEFAULT_THICKNESS
 
-    def __post_init__(self):
-        for name, value in asdict(self).items():
-            if not math.isfinite(value) or value < 0.0:
-                raise ValueError(f"Material.{name} = {value!r}: must be finite and >= 0")
-        for name in ("kn_pp", "kn_pw", "density", "thickness"):
-            if getattr(self, name) <= 0.0:
-                raise ValueError(f"Material.{name} = {getattr(self, name)!r}: must be > 0")
-        for name in ("phi_pp_deg", "phi_pw_deg", "phi_lateral_deg"):
-            if getattr(self, name) >= 90.0:
-                raise ValueError(f"Material.{name} = {getattr(self, name)!r}: must be in [0, 90) deg")
+    #: bound of each field (docs/limits.md), read by the programme checker too
+    BOUNDS: ClassVar[dict[str, bounds.Bound]] = {
+        **{f"{k}_{side}": b for side in ("pp", "pw")
+           for k, b in (("kn", bounds.NORMAL_STIFFNESS), ("ks", bounds.SHEAR_STIFFNESS), ("etan", bounds.DAMPING),
+                        ("etas", bounds.DAMPING))},
+        **{f"phi_{k}_deg": bounds.FRICTION_DEG for k in ("pp", "pw", "lateral")},
+        "density": bounds.DENSITY, "thickness": bounds.THICKNESS_M,
+    }
 
-    @classmethod
-    def table1(cls, thickness: float = DEFAULT_THICKNESS) -> Material:
-        """The seed's Table I material with the given out-of-plane thickness (m)."""
-        return cls(thickness=thickness)
+    def __post_init__(self):
+        for name, bound in self.BOUNDS.items():
+            bound.check(f"Material.{name}", getattr(self, name))
 
     @property
     def mu_pp(self) -> float:
@@ -124,5 +124,5 @@ class Material:
     @classmethod
     def from_attrs(cls, attrs: dict, prefix: str = "material_") -> Material:
         """Inverse of :meth:`to_attrs`."""
-        names = cls.__dataclass_fields__.keys()
+        names = [f.name for f in fields(cls)]
         return cls(**{k: float(attrs[prefix + k]) for k in names})
