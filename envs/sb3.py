@@ -30,6 +30,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env import VecEnv
 
+from . import spaces
 from .vector import WettingPathVectorEnv
 
 
@@ -66,7 +67,8 @@ class SB3VecEnv(VecEnv):
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = np.asarray(actions, dtype=np.float32).reshape(self.venv.action_space.shape)
+        # refused as the env refuses them (envs/spaces.py), before a cast would turn True into 1
+        self._actions = spaces.check_action_type(actions).astype(np.float32).reshape(self.venv.action_space.shape)
 
     def step_wait(self):
         obs, rewards, terminated, truncated, infos = self.venv.step(self._actions)

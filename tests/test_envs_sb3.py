@@ -95,3 +95,15 @@ def test_refuses_a_same_step_vector_env():
     venv.metadata = {**venv.metadata, "autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}
     with pytest.raises(ValueError, match="NEXT_STEP"):
         SB3VecEnv(venv)
+
+
+@pytest.mark.parametrize("bad", [np.ones((2, 3), dtype=bool), np.full((2, 3), 0.5 + 1j), np.full((2, 3), "0.5")],
+                         ids=["bool", "complex", "str"])
+def test_refuses_boolean_complex_and_string_actions(bad):
+    """As the env refuses them (tests/test_env_input.py): the adapter's cast to float32 would turn True
+    into 1, drop an imaginary part and parse "0.5"."""
+    env = SB3VecEnv(WettingPathVectorEnv(num_envs=2, **TINY))
+    with pytest.raises(ValueError, match=r"must be real numbers \(float or integer\), not dtype"):
+        env.step_async(bad)
+    env.step_async(np.zeros((2, 3), dtype=np.int64))   # integers are numbers
+    assert env._actions.dtype == np.float32
