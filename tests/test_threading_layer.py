@@ -97,7 +97,7 @@ from dem_lab import Fidelity, Specimen, TriaxialCell
 from dem_lab.bench.machine import machine_info
 from dem_lab.core import Simulation
 from dem_lab.core.simulation import serial_kernel
-spec = Specimen.generate(n=60, seed=2)
+spec = Specimen.generate(n=80, seed=2)
 def sim(threads):
     s = Simulation(spec.pos, spec.radius, spec.wall_pos, p_s=5.0, threads=threads)
     s.wall_vel[:] = [0.05, -0.05, 0.05, -0.05]
