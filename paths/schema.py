@@ -16,7 +16,8 @@ import math
 import re
 from dataclasses import dataclass
 
-from dem_lab.bounds import describe, within
+from dem_lab import bounds
+from dem_lab.bounds import Bound
 from dem_lab.cell.fidelity import Fidelity
 from dem_lab.cell.triaxial import PATHS
 from dem_lab.core.material import Material
@@ -24,7 +25,7 @@ from dem_lab.core.material import Material
 TEST_PATHS = ("isotropic",) + PATHS
 SCALES = ("quick", "paper")
 PRESETS = ("quick", "paper")
-EQUILIBRIUM = "equilibrium"   # stage_duration_s value: end stages at equilibrium (dem_lab.cell.EQUILIBRIUM)
+EQUILIBRIUM = bounds.EQUILIBRIUM   # stage_duration_s value: end stages at equilibrium
 ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 
 
@@ -57,23 +58,15 @@ def _show(value) -> str:
 
 @dataclass(frozen=True)
 class Key:
-    """One allowed key: its type, unit (the key's suffix), whether required, its range."""
+    """One allowed key: its type, unit (the key's suffix), whether required, its bounds (``dem_lab.bounds``)."""
 
     type: str                 # number, int, str, bool, numbers, number|numbers, duration (s or "equilibrium")
     unit: str = ""            # unit of the value, e.g. "kPa"; "" for strings and counts
     suffix: str = ""          # unit suffix of the key name, e.g. "kPa" in p_kPa
     required: bool = False
-    check: str = ""           # ">0", ">=0", ">=1", "(0,0.5)", "(0.15,2)", "[0,1)", "<=4"
+    bound: Bound | None = None   # type and range of a number or integer, shared with the lab API
     choices: tuple = ()
     field: str = ""           # target field name (material and fidelity keys)
-
-
-def _is_number(v) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool)
-
-
-_in_range = within
-_range_text = describe
 
 
 def check_value(key: Key, value, where: str, problems: Problems):
@@ -82,8 +75,9 @@ def check_value(key: Key, value, where: str, problems: Problems):
     if t == "duration":
         if value == EQUILIBRIUM:
             return value
-        if not _is_number(value) or not _in_range(float(value), ">0"):
-            return problems.add(where, value, f"must be a time > 0 in s of physical time, or \"{EQUILIBRIUM}\"")
+        why = bounds.refusal(bounds.DURATION_S, value)
+        if why:
+            return problems.add(where, value, f"{why} of physical time, or \"{EQUILIBRIUM}\"")
         return float(value)
     if t == "str":
         if not isinstance(value, str):
@@ -93,24 +87,19 @@ def check_value(key: Key, value, where: str, problems: Problems):
         return value
     if t == "bool":
         return value if isinstance(value, bool) else problems.add(where, value, "must be true or false")
-    if t == "int":
-        if not isinstance(value, int) or isinstance(value, bool):
-            return problems.add(where, value, "must be an integer")
-        if key.check and not _in_range(value, key.check):
-            return problems.add(where, value, _range_text(key.check, key.unit))
-        return value
     if t == "numbers" or (t == "number|numbers" and isinstance(value, list)):
         if not isinstance(value, list) or not value:
             return problems.add(where, value, f"must be a non-empty list of numbers ({key.unit})")
-        out = [check_value(Key("number", key.unit, check=key.check), v, f"{where}[{i}]", problems)
+        out = [check_value(Key("number", key.unit, bound=key.bound), v, f"{where}[{i}]", problems)
                for i, v in enumerate(value)]
         return None if any(v is None for v in out) else out
-    if not _is_number(value):
-        kind = "a number or a list of numbers" if t == "number|numbers" else "a number"
-        return problems.add(where, value, f"must be {kind}" + (f" (in {key.unit})" if key.unit else ""))
-    if key.check and not _in_range(float(value), key.check):
-        return problems.add(where, value, _range_text(key.check, key.unit))
-    return float(value)
+    if t == "number|numbers" and not bounds.is_number(value):
+        return problems.add(where, value, ("a boolean is not a number; " if isinstance(value, bool) else "")
+                            + f"must be a number or a list of numbers (in {key.unit})")
+    why = bounds.refusal(key.bound, value)
+    if why:
+        return problems.add(where, value, why)
+    return int(value) if key.bound.integer else float(value)
 
 
 def check_table(table, keys: dict[str, Key], where: str, problems: Problems, what: str,
@@ -157,50 +146,41 @@ def unknown_key_reason(name: str, keys: dict[str, Key], what: str) -> str:
 
 
 # ----------------------------------------------------------------------------- tables of keys
-def _num(unit, suffix="", required=False, check="", field=""):
-    return Key("number", unit, suffix, required, check, field=field)
+# Every number and integer is checked against a dem_lab.bounds.Bound: the same rule the lab API applies.
+B = bounds
+
+
+def _num(bound: Bound, suffix="", required=False, field=""):
+    return Key("int" if bound.integer else "number", bound.unit, suffix, required, bound, field=field)
 
 
 # stage control (docs/programmes.md): a stress-controlled stage ends at equilibrium, or after holding its
 # target for stage_duration_s (physical time); replicates = k runs a test on k specimens (seeds seed .. seed+k-1)
 DURATION = Key("duration", "s", "s")
-REPLICATES = Key("int", check=">=1")
+REPLICATES = _num(B.REPLICATES)
 DURATION_STAGES = ("compress", "load", "hold", "wet")
 PROGRAMME_KEYS = {"name": Key("str"), "description": Key("str"), "stage_duration_s": DURATION,
                   "replicates": REPLICATES}
-SPECIMEN_KEYS = {
-    "n": Key("int", "discs", check=">=2"),
-    "seed": Key("int", check=">=0"),
-    "e0": _num("1", check="(0.15,2)"),
-}
+SPECIMEN_KEYS = {"n": _num(B.DISCS), "seed": _num(B.SEED), "e0": _num(B.E0)}
 # Material fields (dem_lab.core.Material, seed Table I, values per unit out-of-plane length); their
 # bounds are Material.BOUNDS
 _MATERIAL_SUFFIX = {"N/m/m": "N_per_m2", "N s/m/m": "Ns_per_m2", "deg": "deg", "kg/m^3": "kg_per_m3", "m": "m"}
 MATERIAL_KEYS = {}
-for _field, (_bound, _unit) in Material.BOUNDS.items():
-    _suffix = _MATERIAL_SUFFIX[_unit]
+for _field, _bound in Material.BOUNDS.items():
+    _suffix = _MATERIAL_SUFFIX[_bound.unit]
     _key = _field if _field.endswith("_deg") else f"{_field}_{_suffix}"
-    MATERIAL_KEYS[_key] = _num(_unit, _suffix, check=_bound, field=_field)
+    MATERIAL_KEYS[_key] = _num(_bound, _suffix, field=_field)
 
-SUCTION_KEYS = {
-    "a": _num("1", check=">0"),
-    "b_per_kPa": _num("1/kPa", "per_kPa", check=">=0"),
-    "track_void_ratio": Key("bool"),
-}
+SUCTION_KEYS = {"a": _num(B.SUCTION_A), "b_per_kPa": _num(B.SUCTION_B_PER_KPA, "per_kPa"),
+                "track_void_ratio": Key("bool")}
 # Fidelity fields (dem_lab.cell.Fidelity); preset quick() or paper(), the rest overrides; their
-# bounds are Fidelity.BOUNDS
-_FB = Fidelity.BOUNDS
-FIDELITY_KEYS = {
-    "preset": Key("str", choices=PRESETS),
-    "dt_s": _num("s", "s", check=_FB["dt"], field="dt"),
-    **{f: _num("1", check=_FB[f], field=f) for f in ("dt_fraction", "local_damping", "mass_scale", "inertial_number",
-                                                      "stress_tol", "unbalanced_tol", "servo_gain",
-                                                      "servo_integral_gain")},
-    "servo_interval_steps": Key("int", "steps", "steps", check=_FB["servo_interval"], field="servo_interval"),
-    "record_interval_steps": Key("int", "steps", "steps", check=_FB["record_interval"], field="record_interval"),
-    "max_stage_steps": Key("int", "steps", check=_FB["max_stage_steps"], field="max_stage_steps"),
-    **{f: Key("int", check=_FB[f], field=f) for f in ("wet_increments", "n_angle_bins")},
-}
+# bounds are Fidelity.BOUNDS. A field's key is its name, or the name with its unit suffix:
+_FIDELITY_KEY = {"dt": ("dt_s", "s"), "servo_interval": ("servo_interval_steps", "steps"),
+                 "record_interval": ("record_interval_steps", "steps")}
+FIDELITY_KEYS = {"preset": Key("str", choices=PRESETS)}
+for _field, _bound in Fidelity.BOUNDS.items():
+    _key, _suffix = _FIDELITY_KEY.get(_field, (_field, ""))
+    FIDELITY_KEYS[_key] = _num(_bound, _suffix, field=_field)
 SCALE_TABLES = {"specimen": SPECIMEN_KEYS, "material": MATERIAL_KEYS, "fidelity": FIDELITY_KEYS,
                 "suction_model": SUCTION_KEYS}
 TOP_KEYS = ("programme", *SCALE_TABLES, "scale", "test")
@@ -209,29 +189,29 @@ TEST_KEYS = {
     "id": Key("str", required=True),
     "figures": Key("str", required=True),
     "description": Key("str"),
-    "seed": Key("int", check=">=0"),
+    "seed": _num(B.SEED),
     "path": Key("str", choices=TEST_PATHS),
-    "initial_P_s_N": _num("N", "N", check=">=0"),
-    "wet_p_kPa": _num("kPa", "kPa", check=">0"),
-    "wet_stress_ratio": _num("1", check=">=1"),
+    "initial_P_s_N": _num(B.P_S_N, "N"),
+    "wet_p_kPa": _num(B.STRESS_KPA, "kPa"),
+    "wet_stress_ratio": _num(B.STRESS_RATIO),
     "stage_duration_s": DURATION,
     "replicates": REPLICATES,
 }
 TEST_SPECIAL = ("sweep", "stages")
 
+_STRESS = Key("number", "kPa", "kPa", False, B.STRESS_KPA)
 STAGE_KEYS = {
-    "set_adhesion": {"P_s_N": _num("N", "N", True, ">=0")},
-    "set_suction": {"suction_kPa": _num("kPa", "kPa", True, ">=0")},
-    "compress": {"p_kPa": Key("number|numbers", "kPa", "kPa", True, ">0"),
-                 "via_kPa": Key("numbers", "kPa", "kPa", False, ">0")},
-    "load": {"sigma1_kPa": _num("kPa", "kPa", True, ">0"), "sigma3_kPa": _num("kPa", "kPa", True, ">0")},
-    "hold": {"stress_ratio": _num("1", "", True, ">=1"), "path": Key("str", required=True, choices=PATHS),
-             "p_kPa": _num("kPa", "kPa", False, ">0"), "sigma3_kPa": _num("kPa", "kPa", False, ">0")},
-    "wet": {"increments": Key("int", check=">=1"), "rate_N_per_s": _num("N/s", "N_per_s", False, ">0"),
-            "rate_kPa_per_s": _num("kPa/s", "kPa_per_s", False, ">0")},
-    "shear": {"path": Key("str", required=True, choices=PATHS), "axial_strain": _num("1", "", True, "(0,0.5)"),
-              "p_kPa": _num("kPa", "kPa", False, ">0"), "sigma3_kPa": _num("kPa", "kPa", False, ">0"),
-              "strain_rate_per_s": _num("1/s", "per_s", False, ">0")},
+    "set_adhesion": {"P_s_N": _num(B.P_S_N, "N", True)},
+    "set_suction": {"suction_kPa": _num(B.SUCTION_KPA, "kPa", True)},
+    "compress": {"p_kPa": Key("number|numbers", "kPa", "kPa", True, B.STRESS_KPA),
+                 "via_kPa": Key("numbers", "kPa", "kPa", False, B.STRESS_KPA)},
+    "load": {"sigma1_kPa": _num(B.STRESS_KPA, "kPa", True), "sigma3_kPa": _num(B.STRESS_KPA, "kPa", True)},
+    "hold": {"stress_ratio": _num(B.STRESS_RATIO, "", True), "path": Key("str", required=True, choices=PATHS),
+             "p_kPa": _STRESS, "sigma3_kPa": _STRESS},
+    "wet": {"increments": _num(B.WET_INCREMENTS), "rate_N_per_s": _num(B.RELEASE_RATE_N_PER_S, "N_per_s"),
+            "rate_kPa_per_s": _num(B.RELEASE_RATE_KPA_PER_S, "kPa_per_s")},
+    "shear": {"path": Key("str", required=True, choices=PATHS), "axial_strain": _num(B.AXIAL_STRAIN, "", True),
+              "p_kPa": _STRESS, "sigma3_kPa": _STRESS, "strain_rate_per_s": _num(B.STRAIN_RATE_PER_S, "per_s")},
 }
 
 for _kind in DURATION_STAGES:
@@ -247,7 +227,7 @@ def check_stage(stage, where: str, problems: Problems) -> dict | None:
     if kind is None:
         problems.missing(f"{where}.stage", f"the stage kind, one of {', '.join(STAGE_KEYS)}")
         return None
-    if kind not in STAGE_KEYS:
+    if not isinstance(kind, str) or kind not in STAGE_KEYS:
         problems.add(f"{where}.stage", kind, f"unknown stage (allowed: {', '.join(STAGE_KEYS)})")
         return None
     n = len(problems)

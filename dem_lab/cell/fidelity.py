@@ -13,7 +13,7 @@ import math
 from dataclasses import asdict, dataclass, fields, replace
 from typing import ClassVar
 
-from ..bounds import describe, within
+from .. import bounds
 
 
 @dataclass(frozen=True)
@@ -52,22 +52,21 @@ class Fidelity:
     wet_increments: int = 10
     n_angle_bins: int = 18
 
-    #: allowed range of each field (``dem_lab.bounds``; ``dt`` may also be None)
-    BOUNDS: ClassVar[dict] = {
-        "dt": ">0", "dt_fraction": "(0,1]", "local_damping": "[0,1)", "mass_scale": ">0", "inertial_number": ">0",
-        "stress_tol": "(0,1)", "unbalanced_tol": ">0", "servo_gain": "(0,4]", "servo_integral_gain": "[0,1]",
-        "servo_interval": ">=1", "record_interval": ">=1", "max_stage_steps": ">=1", "wet_increments": ">=1",
-        "n_angle_bins": ">=2",
+    #: bound of each field (docs/limits.md), read by the programme checker too; ``dt`` may also be None
+    BOUNDS: ClassVar[dict[str, bounds.Bound]] = {
+        "dt": bounds.DT_S, "dt_fraction": bounds.DT_FRACTION, "local_damping": bounds.LOCAL_DAMPING,
+        "mass_scale": bounds.MASS_SCALE, "inertial_number": bounds.INERTIAL_NUMBER, "stress_tol": bounds.STRESS_TOL,
+        "unbalanced_tol": bounds.UNBALANCED_TOL, "servo_gain": bounds.SERVO_GAIN,
+        "servo_integral_gain": bounds.SERVO_INTEGRAL_GAIN, "servo_interval": bounds.STEPS,
+        "record_interval": bounds.STEPS, "max_stage_steps": bounds.STEPS, "wet_increments": bounds.WET_INCREMENTS,
+        "n_angle_bins": bounds.ANGLE_BINS,
     }
 
     def __post_init__(self):
         for name, bound in self.BOUNDS.items():
             value = getattr(self, name)
-            if name == "dt" and value is None:
-                continue
-            if not within(value, bound):
-                unit = " s" if name == "dt" else ""
-                raise ValueError(f"Fidelity.{name} = {value!r}{unit} is outside its allowed range: {describe(bound)}")
+            if not (name == "dt" and value is None):
+                bound.check(f"Fidelity.{name}", value)
 
     @classmethod
     def paper(cls, **changes) -> Fidelity:

@@ -46,6 +46,8 @@ from pathlib import Path
 import xarray as xr
 from tqdm.auto import tqdm
 
+from .. import bounds
+from ..bounds import EQUILIBRIUM, check_duration
 from ..core import Material, Simulation, SimulationError
 from ..core.material import DEFAULT_THICKNESS
 from ..specimen import Specimen
@@ -61,7 +63,6 @@ __all__ = ["EQUILIBRIUM", "PATHS", "STAGES", "THICKNESS_CONVENTION", "StageError
 
 
 STAGES = ("set_suction", "set_adhesion", "compress", "load", "hold", "wet", "shear")
-EQUILIBRIUM = "equilibrium"   # ``duration=EQUILIBRIUM``: end the stage at equilibrium whatever the cell default
 END_REASONS = ("set", "equilibrium", "duration", "strain", "step_limit", "failed")
 
 
@@ -106,20 +107,16 @@ def _check_network_dt(sim: Simulation) -> None:
             f"{sim.dt_critical:.4g} s at local_damping = {sim.local_damping:g})")
 
 
-def check_duration(name: str, value):
-    """A stage duration: ``None`` / ``"equilibrium"`` (to equilibrium) or finite seconds > 0."""
-    if value is None or value == EQUILIBRIUM:
-        return value
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
-        raise ValueError(f"{name} = {value!r}: a stage duration is a finite time > 0 in s of physical time, "
-                         f"or {EQUILIBRIUM!r}")
-    return float(value)
-
-
 def _check_stress(name: str, value: float) -> float:
-    if value is None or not math.isfinite(value) or value <= 0.0:
-        raise ValueError(f"{name} = {value!r} kPa: a net stress must be finite and > 0")
-    return float(value)
+    return bounds.STRESS_KPA.check(name, value)
+
+
+def _refuse_other_path_stress(path, p, sigma3) -> None:
+    """``p`` applies on ``constant_p`` only and ``sigma3`` on ``constant_sigma3`` only: refused, not ignored."""
+    other = ("sigma3", sigma3) if path == "constant_p" else ("p", p) if path == "constant_sigma3" else (None, None)
+    if other[1] is not None:
+        raise ValueError(f"{other[0]} = {other[1]!r} kPa: does not apply on path {path!r} "
+                         f"(give {'p' if path == 'constant_p' else 'sigma3'} instead)")
 
 
 class TriaxialCell:
@@ -202,9 +199,7 @@ class TriaxialCell:
         ``P_s = pi^2 R_m^2 (1 + e) sigma_0(s) / 2`` (Eq. 4 inverted) with the hyperbolic
         ``sigma_0(s) = s / (a + b s)`` at the specimen's current void ratio.
         """
-        if suction is None or not math.isfinite(suction) or suction < 0:
-            raise ValueError(f"suction = {suction!r} kPa: must be finite and >= 0")
-        self._apply_suction(float(suction))
+        self._apply_suction(bounds.SUCTION_KPA.check("suction", suction))
         self._begin("set_suction")
         self._record(end=True, reason="set")
         self._autosave()
@@ -212,9 +207,7 @@ class TriaxialCell:
 
     def set_adhesion(self, p_s: float) -> None:
         """Set the adhesive force ``P_s`` (N) directly (the paper's mode; suction becomes NaN)."""
-        if p_s is None or not math.isfinite(p_s) or p_s < 0:
-            raise ValueError(f"P_s = {p_s!r} N: must be finite and >= 0")
-        self.sim.p_s = float(p_s)
+        self.sim.p_s = bounds.P_S_N.check("P_s", p_s)
         self.suction = math.nan
         self._begin("set_adhesion")
         self._record(end=True, reason="set")
@@ -256,8 +249,8 @@ class TriaxialCell:
         ``sigma3 = 2p/(1+R)``; ``constant_sigma3`` keeps ``sigma3`` (default the current target)
         with ``sigma1 = R sigma3``.
         """
-        if stress_ratio is None or not math.isfinite(stress_ratio) or stress_ratio < 1.0:
-            raise ValueError(f"stress_ratio = {stress_ratio!r}: must be finite and >= 1 on a compression path")
+        stress_ratio = bounds.STRESS_RATIO.check("stress_ratio", stress_ratio)
+        _refuse_other_path_stress(path, p, sigma3)
         self._need_stress_state("hold")
         s1, s3 = self._path_targets(path, stress_ratio, p, sigma3)
         hold = self._hold_time(duration)
@@ -280,13 +273,13 @@ class TriaxialCell:
         if self.sim.p_s <= 0.0 and not (self.suction > 0.0):
             raise ValueError(f"wet: nothing to release (P_s = {self.sim.p_s!r} N, suction = {self.suction!r} kPa); "
                              "call set_suction() or set_adhesion() first")
-        if increments is not None and (int(increments) != increments or increments < 1):
-            raise ValueError(f"increments = {increments!r}: must be an integer >= 1")
-        if rate is not None and not (math.isfinite(rate) and rate > 0):
-            raise ValueError(f"rate = {rate!r}: must be finite and > 0")
+        suction_mode = math.isfinite(self.suction)
+        if increments is not None:
+            increments = bounds.WET_INCREMENTS.check("increments", increments)
+        if rate is not None:
+            rate = (bounds.RELEASE_RATE_KPA_PER_S if suction_mode else bounds.RELEASE_RATE_N_PER_S).check("rate", rate)
         self._need_stress_state("wet")
         hold = self._hold_time(duration)
-        suction_mode = math.isfinite(self.suction)
         start = self.suction if suction_mode else self.sim.p_s
         self._begin("wet")
         self.recorder.snapshot("start:wet")
@@ -315,13 +308,13 @@ class TriaxialCell:
         ``sigma3 = 2p - sigma1``; ``constant_sigma3`` holds ``sigma3`` (default the current
         target, e.g. 98 kPa). ``strain_rate`` (1/s) defaults to the inertial-number cap.
         """
-        if axial_strain is None or not math.isfinite(axial_strain) or not 0 < axial_strain < 0.5:
-            raise ValueError(f"axial_strain = {axial_strain!r}: must be in (0, 0.5)")
-        if strain_rate is not None and not (math.isfinite(strain_rate) and strain_rate > 0):
-            raise ValueError(f"strain_rate = {strain_rate!r} 1/s: must be finite and > 0")
+        axial_strain = bounds.AXIAL_STRAIN.check("axial_strain", axial_strain)
+        if strain_rate is not None:
+            strain_rate = bounds.STRAIN_RATE_PER_S.check("strain_rate", strain_rate)
         self._need_stress_state("shear")
         if path not in PATHS:
             raise ValueError(f"path = {path!r}: must be one of {PATHS}")
+        _refuse_other_path_stress(path, p, sigma3)
         p_hold = _check_stress("p", p) if p is not None else 0.5 * (self.target["sigma1"] + self.target["sigma3"])
         s3_hold = _check_stress("sigma3", sigma3) if sigma3 is not None else self.target["sigma3"]
         rate = strain_rate or servo.max_strain_rate(self.fidelity.inertial_number, p_hold * 1e3,

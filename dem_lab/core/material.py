@@ -29,7 +29,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..bounds import describe, within
+from .. import bounds
 
 #: Mean particle radius R_m (m) that reproduces the paper's P_s -> sigma_s numbers (Eq. 4):
 #: the arithmetic mean of the two disc radii, (2.5 mm + 4.5 mm) / 2.
@@ -68,20 +68,18 @@ class Material:
     density: float = 2700.0
     thickness: float = DEFAULT_THICKNESS
 
-    #: allowed range of each field (``dem_lab.bounds``) and its unit
-    BOUNDS: ClassVar[dict] = {
-        **{f"{k}_{side}": (b, u) for side in ("pp", "pw")
-           for k, b, u in (("kn", ">0", "N/m/m"), ("ks", ">=0", "N/m/m"), ("etan", ">=0", "N s/m/m"),
-                           ("etas", ">=0", "N s/m/m"))},
-        **{f"phi_{k}_deg": ("[0, 90)", "deg") for k in ("pp", "pw", "lateral")},
-        "density": (">0", "kg/m^3"), "thickness": (">0", "m"),
+    #: bound of each field (docs/limits.md), read by the programme checker too
+    BOUNDS: ClassVar[dict[str, bounds.Bound]] = {
+        **{f"{k}_{side}": b for side in ("pp", "pw")
+           for k, b in (("kn", bounds.NORMAL_STIFFNESS), ("ks", bounds.SHEAR_STIFFNESS), ("etan", bounds.DAMPING),
+                        ("etas", bounds.DAMPING))},
+        **{f"phi_{k}_deg": bounds.FRICTION_DEG for k in ("pp", "pw", "lateral")},
+        "density": bounds.DENSITY, "thickness": bounds.THICKNESS_M,
     }
 
     def __post_init__(self):
-        for name, (bound, unit) in self.BOUNDS.items():
-            value = getattr(self, name)
-            if not within(value, bound):
-                raise ValueError(f"Material.{name} = {value!r}: {describe(bound, unit)}")
+        for name, bound in self.BOUNDS.items():
+            bound.check(f"Material.{name}", getattr(self, name))
 
     @property
     def mu_pp(self) -> float:
