@@ -7,7 +7,8 @@ control (attr ``stage_control``) and writes, per control, as Markdown and JSON:
 * the collapse de on wetting against the wetting stress, per P_s: mean [interval];
 * coordination before and after wetting (record variables ``coordination``, ``coordination_mech``);
 * the claims of the seed scored over the replicates (``reports.ensemble``): the claims x control matrix;
-* the CPU time of each control (the tests' ``seconds`` in ``manifest.json``; a test ran on one core).
+* the time of each control: the tests' wall times (``seconds`` in ``manifest.json``) summed; each test
+  ran on one core, so on an idle machine this is its CPU time, on a shared one an upper bound.
 
 With ``--reports`` each control also gets its own report (figures and claims) in
 ``DIR/by_control/<control>/report`` over links to its result files. Usage::
@@ -82,7 +83,7 @@ def collapses(tests) -> dict:
     return out
 
 
-def cpu_seconds(directory: Path, tests) -> float:
+def test_seconds(directory: Path, tests) -> float:
     manifest = json.loads((directory / "manifest.json").read_text())["tests"]
     return sum(float(manifest.get(t.test_id, {}).get("seconds", math.nan)) for t in tests)
 
@@ -101,8 +102,8 @@ def tables(directory: Path, write_reports: bool) -> tuple[str, dict]:
         reps = max(int(t.attrs.get("replicates", 1)) for t in tests)
         verdicts[ctl] = evaluate_ensemble(claims, tests)
         cur, col = curves(tests), collapses(tests)
-        secs = cpu_seconds(directory, tests)
-        md.append(f"\n### Control: {ctl} ({len(tests)} tests, {reps} replicates, {secs / 3600:.2f} CPU hours)\n")
+        secs = test_seconds(directory, tests)
+        md.append(f"\n### Control: {ctl} ({len(tests)} tests, {reps} replicates, {secs / 3600:.2f} test-hours)\n")
         stresses = sorted({p for by in cur.values() for p in by})
         md.append("e at the end of each loading stage (and the p measured there, kPa), mean [95 % t interval] "
                   "over the replicates:\n")
@@ -123,7 +124,7 @@ def tables(directory: Path, write_reports: bool) -> tuple[str, dict]:
                 rows = np.array(col[b][p])
                 md.append(f"| {b:g} | {p:g} | " + " | ".join(interval(rows[:, k]) for k in range(5)) + " |")
         data["per_control"][ctl] = {
-            "tests": len(tests), "replicates": reps, "cpu_seconds": secs,
+            "tests": len(tests), "replicates": reps, "test_seconds": secs,
             "curves": {f"{b:g}": {f"{p:g}": v for p, v in by.items()} for b, by in cur.items()},  # (e, p)
             "collapses": {f"{b:g}": {f"{p:g}": v for p, v in by.items()} for b, by in col.items()},
             "claims": {k: {"verdict": v.verdict, "margin": v.margin, "low": v.margin_low, "high": v.margin_high,

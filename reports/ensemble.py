@@ -1,9 +1,9 @@
 """Claims scored over replicates: the margin of each claim with a 95 % Student-t interval.
 
 A DEM answer from one specimen is one draw. A programme test with ``replicates = k`` runs on ``k``
-specimens (docs/programmes.md); replicate ``r`` of every test is made on the same specimen, so a
-claim that compares tests (P_s = 0 against 20 N, p = 10 against 2000 kPa) is evaluated on each
-replicate's tests as a paired comparison. Every evaluator of ``reports.claims`` returns a *margin*
+specimens (docs/programmes.md); replicate ``r`` of every test is made on the same specimen (seed), so
+a claim that compares tests (P_s = 0 against 20 N, p = 10 against 2000 kPa) is evaluated on each
+specimen's tests as a paired comparison. Every evaluator of ``reports.claims`` returns a *margin*
 that is > 0 exactly when its criterion holds on those tests; over the replicates that ran, the margin
 has a mean ``m`` and the 95 % interval ``m +- t_{0.975, n-1} s / sqrt(n)`` (Student t, ``s`` the sample
 standard deviation). The ensemble verdict is
@@ -111,15 +111,27 @@ def replicate_index(test) -> tuple[int, int]:
 
 
 def replicate_pools(tests) -> list[list]:
-    """The tests of each replicate ``r = 0 .. K-1`` (``K`` the largest ``replicates``); a test run once
-    (``replicates = 1``) belongs to every pool."""
-    k = max((replicate_index(t)[1] for t in tests), default=1)
-    pools = [[] for _ in range(k)]
+    """The tests of each replicated specimen: one pool per specimen seed (attr ``seed``) among the tests
+    run with ``replicates > 1``, in seed order; a test run once (``replicates = 1``) belongs to every
+    pool. Within one programme run replicate ``r`` is the seed ``seed + r`` of every test, so the pools
+    are the replicates; keyed by seed, the files of two runs on different seeds (more replicates of the
+    same tests) pool together."""
+    seeds = sorted({_seed(t) for t in tests if replicate_index(t)[1] > 1})
+    if not seeds:
+        return [list(tests)]
+    pools = {s: [] for s in seeds}
     for t in tests:
-        r, reps = replicate_index(t)
-        for pool in (pools if reps == 1 else [pools[r]] if r < k else []):
-            pool.append(t)
-    return pools
+        for s in (seeds if replicate_index(t)[1] == 1 else [_seed(t)]):
+            pools[s].append(t)
+    return [pools[s] for s in seeds]
+
+
+def _seed(test) -> int:
+    a = getattr(test, "attrs", {}) or {}
+    try:
+        return int(a.get("seed", replicate_index(test)[0]))
+    except (TypeError, ValueError):
+        return replicate_index(test)[0]
 
 
 def evaluate_ensemble(claims: list[Claim], tests) -> dict[str, EnsembleVerdict]:

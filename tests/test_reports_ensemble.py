@@ -95,7 +95,7 @@ def sources(tmp_path_factory):
 
 def _as_replicate(test, r: int, k: int):
     attrs = {**test.attrs, "test_id": f"{test.test_id}_r{r}", "replicate": r, "replicates": k,
-             "replicate_of": test.test_id}
+             "replicate_of": test.test_id, "seed": r}
     return replace(test, test_id=attrs["test_id"], rec=dict(test.rec), attrs=attrs)
 
 
@@ -114,7 +114,7 @@ def _replicate_dir(sources, out: Path, trends: list[int]) -> Path:
             shutil.copyfile(f, target)
             with netCDF4.Dataset(target, "a") as nc:
                 nc.setncatts({"test_id": f"{f.stem}_r{r}", "replicate": r, "replicates": len(trends),
-                              "replicate_of": f.stem})
+                              "replicate_of": f.stem, "seed": r})
     return out
 
 
@@ -158,3 +158,13 @@ def test_report_of_replicates_shows_ensemble_verdicts(sources, tmp_path):
     assert len(claims["f6b_collapse_max_intermediate_p"]["per_replicate"]) == 3
     html = page.read_text()
     assert "inconclusive" in html and "95 % t interval over 3 replicates" in html
+
+
+def test_two_runs_on_different_seeds_pool_by_specimen(sources):
+    """More replicates of the same tests from a second run (its own replicate numbers 0..k-1, other
+    seeds) join the first run's: one pool per specimen seed."""
+    first = _replicates(sources, [1, 1])
+    second = [replace(t, attrs={**t.attrs, "seed": t.attrs["seed"] + 2}) for t in _replicates(sources, [1, 1])]
+    pools = replicate_pools(first + second)
+    assert len(pools) == 4 and sorted(len(p) for p in pools) == [len(first) // 2] * 4
+    assert evaluate_ensemble(CLAIMS, first + second)["c1"].n == 4
