@@ -1,6 +1,7 @@
 """Tables of the protocol study (docs/reproduction.md) from a run of ``study_protocol.toml``.
 
-Reads the result files of a programme run (nothing is simulated), groups them by their stage
+Reads the result files of one or more programme runs (nothing is simulated; the tests of several runs
+pool by specimen seed, e.g. ``study_protocol_1ms_more.toml``'s further specimens), groups them by their stage
 control (attr ``stage_control``) and writes, per control, as Markdown and JSON:
 
 * the compression curves e(p) at the end of each loading stage, per P_s: mean [95 % t interval];
@@ -13,7 +14,7 @@ control (attr ``stage_control``) and writes, per control, as Markdown and JSON:
 With ``--reports`` each control also gets its own report (figures and claims) in
 ``DIR/by_control/<control>/report`` over links to its result files. Usage::
 
-    python benchmarks/protocol_study.py runs/study --md runs/study/tables.md --reports
+    python benchmarks/protocol_study.py runs/study [runs/study_more] --md runs/study/tables.md --reports
 """
 
 from __future__ import annotations
@@ -83,27 +84,41 @@ def collapses(tests) -> dict:
     return out
 
 
-def test_seconds(directory: Path, tests) -> float:
-    manifest = json.loads((directory / "manifest.json").read_text())["tests"]
-    return sum(float(manifest.get(t.test_id, {}).get("seconds", math.nan)) for t in tests)
+def test_seconds(tests, where: dict) -> float:
+    """The tests' wall times summed, from the ``manifest.json`` of each test's run directory
+    (``where``: id(test) -> directory)."""
+    manifests = {}
+    total = 0.0
+    for t in tests:
+        d = where[id(t)]
+        if d not in manifests:
+            manifests[d] = json.loads((d / "manifest.json").read_text())["tests"]
+        total += float(manifests[d].get(t.test_id, {}).get("seconds", math.nan))
+    return total
 
 
-def tables(directory: Path, write_reports: bool) -> tuple[str, dict]:
-    prog = load_programme(directory)
-    groups = defaultdict(list)
-    for t in prog.tests:
-        groups[control_key(t)].append(t)
+def specimens(tests) -> int:
+    """How many specimens (seeds) the tests ran on."""
+    return len({int(t.attrs.get("seed", 0)) for t in tests})
+
+
+def tables(directories: list[Path], write_reports: bool) -> tuple[str, dict]:
+    groups, where = defaultdict(list), {}
+    for directory in directories:
+        for t in load_programme(directory).tests:
+            groups[control_key(t)].append(t)
+            where[id(t)] = directory
     controls = sorted(groups, key=_order)
     claims = load_claims()
     md, data = [], {"controls": controls, "per_control": {}}
     verdicts = {}
     for ctl in controls:
         tests = groups[ctl]
-        reps = max(int(t.attrs.get("replicates", 1)) for t in tests)
+        reps = specimens(tests)
         verdicts[ctl] = evaluate_ensemble(claims, tests)
         cur, col = curves(tests), collapses(tests)
-        secs = test_seconds(directory, tests)
-        md.append(f"\n### Control: {ctl} ({len(tests)} tests, {reps} replicates, {secs / 3600:.2f} test-hours)\n")
+        secs = test_seconds(tests, where)
+        md.append(f"\n### Control: {ctl} ({len(tests)} tests, {reps} specimens, {secs / 3600:.2f} test-hours)\n")
         stresses = sorted({p for by in cur.values() for p in by})
         md.append("e at the end of each loading stage (and the p measured there, kPa), mean [95 % t interval] "
                   "over the replicates:\n")
@@ -124,19 +139,19 @@ def tables(directory: Path, write_reports: bool) -> tuple[str, dict]:
                 rows = np.array(col[b][p])
                 md.append(f"| {b:g} | {p:g} | " + " | ".join(interval(rows[:, k]) for k in range(5)) + " |")
         data["per_control"][ctl] = {
-            "tests": len(tests), "replicates": reps, "test_seconds": secs,
+            "tests": len(tests), "specimens": reps, "test_seconds": secs,
             "curves": {f"{b:g}": {f"{p:g}": v for p, v in by.items()} for b, by in cur.items()},  # (e, p)
             "collapses": {f"{b:g}": {f"{p:g}": v for p, v in by.items()} for b, by in col.items()},
             "claims": {k: {"verdict": v.verdict, "margin": v.margin, "low": v.margin_low, "high": v.margin_high,
                            "n": v.n, "values": v.values} for k, v in verdicts[ctl].items()},
         }
         if write_reports:
-            sub = directory / "by_control" / ctl.replace(" ", "_")
+            sub = directories[0] / "by_control" / ctl.replace(" ", "_")
             sub.mkdir(parents=True, exist_ok=True)
             for t in tests:
-                link = sub / f"{t.test_id}.nc"
+                link = sub / f"{t.test_id}_seed{t.attrs.get('seed', 0)}.nc"
                 if not link.exists():
-                    link.symlink_to((directory / f"{t.test_id}.nc").resolve())
+                    link.symlink_to((where[id(t)] / f"{t.test_id}.nc").resolve())
             build_report(sub)
     md.append("\n### Claims x control (ensemble verdicts; margin mean [95 % t interval])\n")
     md.append("| claim | " + " | ".join(controls) + " |")
@@ -153,12 +168,13 @@ def tables(directory: Path, write_reports: bool) -> tuple[str, dict]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("directory", type=Path)
+    ap.add_argument("directories", type=Path, nargs="+", metavar="DIR",
+                    help="run directories; their tests pool by specimen seed")
     ap.add_argument("--md", type=Path, default=None, help="write the Markdown tables here (default: print)")
     ap.add_argument("--json", type=Path, default=None, help="write the numbers as JSON here")
     ap.add_argument("--reports", action="store_true", help="a report per control under DIR/by_control/")
     args = ap.parse_args()
-    md, data = tables(args.directory, args.reports)
+    md, data = tables(args.directories, args.reports)
     if args.md:
         args.md.write_text(md)
     else:
