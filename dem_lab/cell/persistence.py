@@ -69,9 +69,11 @@ def save_cell(cell, path) -> None:
     write_atomic(saved_dataset(cell), path)
 
 
-def restore_cell(cls, path, autosave=None, progress: bool | None = None, threads: int | None = None):
+def restore_cell(cls, path, autosave=None, progress: bool | None = None, threads: int | None = None,
+                 on_record=None, every_n_steps=None):
     """The cell of class ``cls`` saved in ``path`` by :func:`save_cell`, continuing exactly as the
-    original would (on any ``threads``: a performance setting, not saved)."""
+    original would (on any ``threads``: a performance setting, not saved). The hooks ``on_record``
+    and ``every_n_steps`` are not saved either (functions cannot be) and are given again here."""
     try:
         with xr.open_dataset(path, engine="netcdf4") as ds:
             ds = ds.load()
@@ -97,7 +99,8 @@ def restore_cell(cls, path, autosave=None, progress: bool | None = None, threads
     model = SuctionModel(float(attrs["suction_a"]), float(attrs["suction_b"]))
     duration = float(attrs.get("stage_duration", math.nan))
     cell = cls(spec, material, fidelity, model, bool(attrs["suction_track_void_ratio"]), autosave=autosave,
-               progress=progress, threads=threads, stage_duration=None if math.isnan(duration) else duration, sim=sim)
+               progress=progress, threads=threads, stage_duration=None if math.isnan(duration) else duration, sim=sim,
+               on_record=on_record, every_n_steps=every_n_steps)
     cell.suction, cell.target, cell.stage_index = (st[k] for k in _CELL_KEYS)
     cell.records = RecordBuffer.from_dataset(ds)
     return cell

@@ -23,7 +23,14 @@ held its target stresses for that long after first reaching them. Under density 
 simulated hold is ``duration * sqrt(mass_scale)``: the rearrangement time ``d sqrt(rho / p)``
 grows with the square root of the density. Every record says what ended its stage
 (``end_reason``: ``set``, ``equilibrium``, ``duration``, ``strain``, ``step_limit``,
-``failed``).
+``failed``, ``hook_error``).
+
+Hooks (``hooks``; docs/results.md, "Hooks"): ``on_record(view)`` runs after each record is
+appended and ``every_n_steps=(n, fn)`` runs ``fn(view)`` at the first servo update at or after
+each multiple of ``n`` DEM steps, with a read-only :class:`~dem_lab.cell.hooks.CellView` of the
+state. They run between the servo loop's chunks of steps, so results are bit-identical with and
+without them. An exception in a hook stops the stage: the records so far are kept, the stage's
+records end with ``hook_error`` and the cell raises :class:`HookError` (a :class:`StageError`).
 
 The cell's other jobs each have their room: the wall servo (``servo.WallServo``), the
 equilibrium test (``equilibrium``), the measurements (``measurements.CellMeasurements``), the
@@ -53,21 +60,35 @@ from ..core.material import DEFAULT_THICKNESS
 from ..specimen import Specimen
 from . import equilibrium, persistence, servo
 from .fidelity import Fidelity
+from .hooks import Hooks, cell_view, hook_name
 from .measurements import CellMeasurements, Geometry
 from .recording import THICKNESS_CONVENTION, Recorder, result_attrs
 from .records import RecordBuffer
 from .suction import SuctionModel, bonding_stress
 
 PATHS = ("constant_p", "constant_sigma3")
-__all__ = ["EQUILIBRIUM", "PATHS", "STAGES", "THICKNESS_CONVENTION", "StageError", "TriaxialCell"]
+__all__ = ["EQUILIBRIUM", "PATHS", "STAGES", "THICKNESS_CONVENTION", "HookError", "StageError", "TriaxialCell"]
 
 
 STAGES = ("set_suction", "set_adhesion", "compress", "load", "hold", "wet", "shear")
-END_REASONS = ("set", "equilibrium", "duration", "strain", "step_limit", "failed")
+END_REASONS = ("set", "equilibrium", "duration", "strain", "step_limit", "failed", "hook_error")
 
 
 class StageError(RuntimeError):
     """A stage could not reach its target (or the DEM failed); the records so far are kept."""
+
+
+class HookError(StageError):
+    """A user hook raised; the stage stopped there with the records so far kept.
+
+    ``hook`` is ``"on_record"`` or ``"every_n_steps"``, ``step`` the DEM step count at which it
+    raised; the hook's own exception is the ``__cause__``.
+    """
+
+    def __init__(self, message: str, hook: str, step: int):
+        super().__init__(message)
+        self.hook = hook
+        self.step = step
 
 
 def _stepping(gen_method):
@@ -139,12 +160,16 @@ class TriaxialCell:
         free cores and with OpenMP as Numba's threading layer (docs/benchmarks.md).
     sim : a simulation of this specimen to continue (:meth:`restore` passes the saved one);
         default a new one at the fidelity's time step.
+    on_record : ``on_record(view)`` is called after each record is appended (module docstring).
+    every_n_steps : ``(n, fn)``: ``fn(view)`` is called at the first servo update at or after each
+        multiple of ``n`` DEM steps (at most once per ``Fidelity.servo_interval`` steps).
     """
 
     def __init__(self, specimen: Specimen, material: Material | None = None, fidelity: Fidelity | None = None,
                  suction_model: SuctionModel | None = None, track_void_ratio: bool = False,
                  autosave=None, progress: bool | None = None, threads: int | None = None,
-                 stage_duration: float | None = None, sim: Simulation | None = None):
+                 stage_duration: float | None = None, sim: Simulation | None = None,
+                 on_record=None, every_n_steps=None):
         self.specimen = specimen
         self.material = material or Material(thickness=DEFAULT_THICKNESS)
         f = self._fidelity = fidelity or Fidelity.paper()
@@ -171,6 +196,7 @@ class TriaxialCell:
         self.servo = servo.WallServo(f, self.material, self.geometry.d_mean)
         self.records = RecordBuffer(f.n_angle_bins)
         self._reading = (-1, 0.0, 0.0)  # (step, sigma1, sigma3 kPa) of the servo loop's last reading
+        self.hooks = Hooks(on_record, every_n_steps, sim.step_count)
 
     @property
     def fidelity(self) -> Fidelity:
@@ -371,10 +397,14 @@ class TriaxialCell:
         persistence.save_cell(self, path)
 
     @classmethod
-    def restore(cls, path, autosave=None, progress: bool | None = None, threads: int | None = None) -> TriaxialCell:
+    def restore(cls, path, autosave=None, progress: bool | None = None, threads: int | None = None,
+                on_record=None, every_n_steps=None) -> TriaxialCell:
         """Rebuild a cell saved by :meth:`save`; it continues exactly as the original would (on any
-        ``threads``: a performance setting, not saved)."""
-        return persistence.restore_cell(cls, path, autosave=autosave, progress=progress, threads=threads)
+        ``threads``: a performance setting, not saved). Hooks are not saved (functions cannot be):
+        pass ``on_record`` and ``every_n_steps`` again; ``every_n_steps`` then runs at the steps
+        it would have run at in the original cell."""
+        return persistence.restore_cell(cls, path, autosave=autosave, progress=progress, threads=threads,
+                                        on_record=on_record, every_n_steps=every_n_steps)
 
     # ================================================================== internals
     def _need_stress_state(self, stage: str) -> None:
@@ -494,6 +524,8 @@ class TriaxialCell:
                 if sim.step_count >= next_record:
                     self._record()
                     next_record += f.record_interval
+                if self.hooks.every_due(sim.step_count):
+                    self._call_hook("every_n_steps", self.hooks.every_fn)
                 if progress_value is not None:
                     bar.n = min(progress_value(), progress_total)
                     bar.refresh()
@@ -518,6 +550,24 @@ class TriaxialCell:
 
     def _record(self, end: bool = False, reason: str = "") -> None:
         self.recorder.record(self._stage, self.stage_index, self.suction, end, reason)
+        if self.hooks.on_record is not None:
+            self._call_hook("on_record", self.hooks.on_record)
+
+    def _call_hook(self, which: str, fn) -> None:
+        """Call a user hook with the cell's view; if it raises, stop the stage: close its records with
+        ``hook_error`` (a stage already closed keeps its reason), write ``autosave`` and raise
+        :class:`HookError`."""
+        view = cell_view(self)
+        try:
+            fn(view)
+        except Exception as exc:
+            step = self.sim.step_count
+            self.records.close_stage(self.stage_index, "hook_error")
+            self._autosave()
+            raise HookError(f"{which} hook {hook_name(fn)} raised {type(exc).__name__}: {exc} at step {step} "
+                            f"(t = {self.sim.time:.6g} s) in stage {self.stage_index} ({self._stage}); the stage "
+                            f"stopped there, the cell's {len(self.records)} records so far are kept",
+                            which, step) from exc
 
     def bonding_stress(self) -> float:
         """Seed Eq. 4 bonding stress (kPa) of the current ``P_s`` at the current void ratio."""
