@@ -65,6 +65,11 @@ def curves(tests) -> dict:
     return out
 
 
+def _triple(mlh) -> str:
+    m, lo, hi = mlh
+    return f"{m:.4f} [{lo:.4f}, {hi:.4f}]"
+
+
 def _mean_range(values) -> str:
     v = np.asarray(values, float)
     return "-" if v.size == 0 else f"{v.mean():.3g} ({v.min():.3g}-{v.max():.3g})"
@@ -81,6 +86,35 @@ def collapses(tests) -> dict:
         zm = t.ds["coordination_mech"].values
         out[t.initial_bond][float(t.wet_p)].append(
             (float(c["de"]), float(z[c["start"]]), float(z[c["end"]]), float(zm[c["start"]]), float(zm[c["end"]])))
+    return out
+
+
+def held_out_maximum(tests) -> dict:
+    """The interior maximum of the collapse as a property of the material, tested on held-out specimens.
+
+    Per P_s: the wetting stress ``p*`` of the largest mean collapse is chosen on the first half of the
+    specimen seeds (sorted); on the other half the paired differences ``de(p*) - de(p_low)`` and
+    ``de(p*) - de(p_high)`` (lowest and highest wetting stress, same specimen) get their mean and 95 %
+    t interval. Both intervals above zero (and ``p*`` inside the range): the maximum is interior beyond
+    the noise; either below zero: it is not. Choosing ``p*`` and testing it on the same specimens would
+    favour the noise that made it the maximum, hence the split.
+    Returns P_s -> {"p_star", "p_low", "p_high", "n_select", "n_test", "low": (m, lo, hi), "high": ...}."""
+    de = defaultdict(dict)                                   # (P_s, seed) -> {p: de}
+    for t in tests:
+        if t.wets and t.path == "isotropic":
+            de[(t.initial_bond, int(t.attrs.get("seed", 0)))][float(t.wet_p)] = float(t.collapse()["de"])
+    out = {}
+    for b in sorted({k[0] for k in de}):
+        seeds = sorted(s for (bb, s), by in de.items() if bb == b)
+        ps = sorted(set.intersection(*(set(de[(b, s)]) for s in seeds))) if seeds else []
+        if len(seeds) < 4 or len(ps) < 3:
+            continue
+        select, test = seeds[: len(seeds) // 2], seeds[len(seeds) // 2:]
+        p_star = max(ps, key=lambda p: np.mean([de[(b, s)][p] for s in select]))
+        row = {"p_star": p_star, "p_low": ps[0], "p_high": ps[-1], "n_select": len(select), "n_test": len(test)}
+        for end, p_end in (("low", ps[0]), ("high", ps[-1])):
+            row[end] = t_interval([de[(b, s)][p_star] - de[(b, s)][p_end] for s in test])
+        out[b] = row
     return out
 
 
@@ -138,7 +172,17 @@ def tables(directories: list[Path], write_reports: bool) -> tuple[str, dict]:
             for p in sorted(col[b]):
                 rows = np.array(col[b][p])
                 md.append(f"| {b:g} | {p:g} | " + " | ".join(interval(rows[:, k]) for k in range(5)) + " |")
+        held = held_out_maximum(tests)
+        if held:
+            md.append("\nInterior maximum on held-out specimens (p* chosen on the first half of the seeds, the "
+                      "paired differences tested on the other half; mean [95 % t interval]):\n")
+            md.append("| P_s (N) | p* (kPa) | specimens select / test | de(p*) - de(p_low) | de(p*) - de(p_high) |")
+            md.append("|---|---|---|---|---|")
+            for b, r in held.items():
+                md.append(f"| {b:g} | {r['p_star']:g} | {r['n_select']} / {r['n_test']} | {_triple(r['low'])} "
+                          f"(p_low {r['p_low']:g}) | {_triple(r['high'])} (p_high {r['p_high']:g}) |")
         data["per_control"][ctl] = {
+            "held_out_maximum": {f"{b:g}": r for b, r in held.items()},
             "tests": len(tests), "specimens": reps, "test_seconds": secs,
             "curves": {f"{b:g}": {f"{p:g}": v for p, v in by.items()} for b, by in cur.items()},  # (e, p)
             "collapses": {f"{b:g}": {f"{p:g}": v for p, v in by.items()} for b, by in col.items()},
