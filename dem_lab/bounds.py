@@ -169,6 +169,10 @@ DAMPING = Bound(0.0, math.inf, "N s/m/m")
 FRICTION_DEG = Bound(0.0, 90.0, "deg", hi_open=True, why="tan(90 deg) is infinite")
 DENSITY = Bound(0.0, math.inf, "kg/m^3", lo_open=True)
 THICKNESS_M = Bound(0.0, math.inf, "m", lo_open=True)
+CAPILLARY_RANGE_M = Bound(0.0, 1.25e-3, "m", why=(
+    "half the paper's smallest disc radius (2.5 mm): a pendular bridge ruptures at a gap of order the cube "
+    "root of its liquid volume (Lian, Thornton & Adams 1993), a small fraction of the radius; a "
+    "Simulation also refuses a range above half its own smallest radius"))
 SUCTION_A = Bound(0.0, math.inf, lo_open=True, why="sigma_0 = s / (a + b s): initial slope 1/a")
 SUCTION_B_PER_KPA = Bound(0.0, math.inf, "1/kPa", why="asymptote 1/b kPa; 0: no asymptote")
 

@@ -7,7 +7,7 @@ and no cleverness, so that a disagreement with a kernel points at the kernel; on
 * :func:`naive_pairs` - O(N^2) Verlet pair search.
 * :func:`naive_contact` / :func:`naive_pair_forces` / :func:`naive_wall_contact` - the contact law
   of seed section 3.1 and Eq. 5, 7-8 for one pair, with the sign conventions of
-  ``dem_lab/core/contact_law.py``.
+  ``dem_lab/core/contact_law.py`` and its capillary-range option (a bridge across a small gap).
 * :func:`collision_reference` / :func:`integrate_collision` - the head-on collision of the linear
   spring-dashpot with the no-tension clip, closed form (Schwager & Poeschel 2007) and by RK4.
 * :func:`leapfrog_with_external_force` - the integrator of ``dem_lab/core/integrator.py`` for a
@@ -60,7 +60,7 @@ def naive_transfer(old_pairs, old_fs, new_pairs):
 
 
 # -- contact law ---------------------------------------------------------------------------------
-def naive_contact(xi, xj, vi, vj, wi, wj, ri, rj, fs_old, kn, ks, etan, etas, mu, p_s, dt):
+def naive_contact(xi, xj, vi, vj, wi, wj, ri, rj, fs_old, kn, ks, etan, etas, mu, p_s, dt, capillary_range=0.0):
     """One particle-particle contact (seed section 3.1, Eq. 5, 7-8); returns a dict.
 
     ``n`` points from i to j, ``t = (-n_y, n_x)``; overlap ``delta = r_i + r_j - |x_j - x_i|``;
@@ -69,7 +69,8 @@ def naive_contact(xi, xj, vi, vj, wi, wj, ri, rj, fs_old, kn, ks, etan, etas, mu
     ``s = s_old + ks v_t dt``, trial ``T = s + etas v_t``; if ``|T| > mu (N + P_s)`` (Eq. 8)
     then ``T = s = sign(T) mu (N + P_s)``. Force on i ``-(N - P_s) n + T t`` (Eq. 5: P_s
     along the line of centres), on j the opposite; torques ``r_i T`` and ``r_j T``.
-    An open pair (``delta <= 0``) carries nothing and forgets its spring.
+    An open pair (``delta <= 0``) carries nothing and forgets its spring, except a bridged one: gap
+    ``-delta`` in ``[0, capillary_range)`` pulls i towards j with ``P_s n`` (j: ``-P_s n``), nothing else.
     """
     dx, dy = xj[0] - xi[0], xj[1] - xi[1]
     dist = math.sqrt(dx * dx + dy * dy)
@@ -77,6 +78,9 @@ def naive_contact(xi, xj, vi, vj, wi, wj, ri, rj, fs_old, kn, ks, etan, etas, mu
     zero = {"fi": (0.0, 0.0), "fj": (0.0, 0.0), "ti": 0.0, "tj": 0.0, "fs": 0.0, "N": 0.0, "T": 0.0,
             "slip": False}
     if overlap <= 0.0:
+        if -overlap < capillary_range:
+            fi = (p_s * dx / dist, p_s * dy / dist)
+            return {**zero, "fi": fi, "fj": (-fi[0], -fi[1])}
         return zero
     n = (dx / dist, dy / dist)
     t = (-n[1], n[0])
@@ -97,7 +101,7 @@ def naive_contact(xi, xj, vi, vj, wi, wj, ri, rj, fs_old, kn, ks, etan, etas, mu
             "slip": slip}
 
 
-def naive_pair_forces(pos, vel, omega, radius, pairs, fs, kn, ks, etan, etas, mu, p_s, dt):
+def naive_pair_forces(pos, vel, omega, radius, pairs, fs, kn, ks, etan, etas, mu, p_s, dt, capillary_range=0.0):
     """Apply :func:`naive_contact` to every pair; return ``(force, torque, fs_new, N, T, slip)``."""
     n = len(radius)
     force = np.zeros((n, 2))
@@ -105,7 +109,7 @@ def naive_pair_forces(pos, vel, omega, radius, pairs, fs, kn, ks, etan, etas, mu
     fs_new, fn, ft, slip = [], [], [], []
     for (i, j), s in zip(pairs, fs, strict=True):
         c = naive_contact(pos[i], pos[j], vel[i], vel[j], omega[i], omega[j], radius[i], radius[j], s,
-                          kn, ks, etan, etas, mu, p_s, dt)
+                          kn, ks, etan, etas, mu, p_s, dt, capillary_range)
         force[i] += c["fi"]
         force[j] += c["fj"]
         torque[i] += c["ti"]
@@ -218,7 +222,7 @@ def integrate_collision(k, eta, m_eff, v0, dt):
 
 # -- a small integrator harness with an external force --------------------------------------------
 def leapfrog_with_external_force(pos, vel, omega, radius, inv_mass, inv_inertia, f_ext, params, p_s, dt, n_steps,
-                                 pair_fs=None):
+                                 pair_fs=None, capillary_range=0.0):
     """Advance free discs (no walls) ``n_steps`` leap-frog steps with a constant external force.
 
     The same update as ``integrator.advance_disc`` (forces at ``x_n`` with dashpots at
@@ -226,10 +230,11 @@ def leapfrog_with_external_force(pos, vel, omega, radius, inv_mass, inv_inertia,
     that with ``f_ext = 0`` it reproduces ``Simulation.run`` to round-off), with contact forces from the real
     :func:`dem_lab.core.contact_law.pair_forces` kernel over *all* pairs (no Verlet list, so no
     neighbour search is involved) plus ``f_ext`` (N, shape (N, 2)) on every disc. ``params`` is
-    ``Material.contact_params()``. Arrays change in place; returns the pair table
+    ``Material.contact_params()``, ``capillary_range`` (m) the bridge range. Arrays change in place; returns the
+    pair table
     ``(pair_i, pair_j, pair_fs, pair_fn, pair_ft)``.
     """
-    law = (*params[:5], p_s)
+    law = (*params[:5], p_s, capillary_range)
     n = len(radius)
     pi_, pj_ = np.triu_indices(n, 1)
     pair_i = np.ascontiguousarray(pi_, dtype=np.int64)
@@ -281,7 +286,8 @@ def reference_wall_forces(discs, walls, contacts, wall_law, dt):
 @kernel
 def run_steps_reference(discs, walls, contacts, params, n_steps, force_rebuild, info):
     """``stepping.run_steps`` (same arguments, less ``n_ranges``), one step at a time: rebuild,
-    every pair, every disc against every wall, the wall sums, then every disc's update."""
+    every pair, every disc against every wall, the wall sums, then every disc's update. The Verlet list
+    holds the pairs within ``skin + capillary_range`` of touching (``pair_law[6]``)."""
     pos, vel, omega, radius, inv_mass, inv_inertia, pos_ref, force, torque = discs
     wall_pos, wall_vel, wall_axis, wall_side, wall_load, wall_shear, wall_contacts, wall_load_mean = walls
     pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs_io, wall_fs, wall_fn, wall_ft = contacts
@@ -294,7 +300,8 @@ def run_steps_reference(discs, walls, contacts, params, n_steps, force_rebuild, 
     load_sum = np.zeros(4)
     for step in range(n_steps + 1):
         if need_rebuild:
-            count = rebuild_verlet(pos, radius, skin, pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs, pos_ref)
+            count = rebuild_verlet(pos, radius, skin + pair_law[6], pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs,
+                                   pos_ref)
             if count < 0:
                 info[1] = STATUS_OVERFLOW
                 info[2] = -count

@@ -238,6 +238,7 @@ def dataset(spec: dict, thickness: float = 0.011) -> xr.Dataset:
         "suction": _var(np.full(n, np.nan), rec, "kPa", "matric suction"),
         "coordination": _var(np.full(n, 4.0), rec, "1", "contacts per disc"),
         "coordination_mech": _var(np.full(n, 4.2), rec, "1", "contacts per disc without rattlers"),
+        "bridges": _var(np.zeros(n), rec, "1", "capillary bridges across a gap per disc"),
         "fabric_anisotropy": _var(np.array([f[2] for f in fab]), rec, "1", "fabric anisotropy"),
         "unbalanced_force": _var(np.full(n, 1e-3), rec, "1", "unbalanced force ratio"),
         "inertial_number": _var(np.full(n, 1e-5), rec, "1", "inertial number"),

@@ -141,7 +141,7 @@ def test_action_equals_reaction(make_random_assembly):
         fs = rng.normal(0.0, 1.0, k)
         fn, ft = np.zeros(k), np.zeros(k)
         force, torque = np.zeros_like(pos), np.zeros(radius.size)
-        pair_forces(pos, vel, omega, radius, pi_, pj_, fs, fn, ft, k, (kn, ks, etan, etas, mu, 5.0), 2e-7,
+        pair_forces(pos, vel, omega, radius, pi_, pj_, fs, fn, ft, k, (kn, ks, etan, etas, mu, 5.0, 0.0), 2e-7,
                     force, torque)
         assert np.count_nonzero(fn) > radius.size  # a real contact network
         total = force.sum(axis=0)

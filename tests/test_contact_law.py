@@ -135,7 +135,8 @@ def _spin_shear(material, p_s, overlap, n_steps, dt=2e-7):
     for _ in range(n_steps):
         force = np.zeros((2, 2))
         torque = np.zeros(2)
-        pair_forces(pos, vel, omega, radius, pi_, pj_, fs, fn, ft, 1, (kn, ks, etan, etas, mu, p_s), dt, force, torque)
+        pair_forces(pos, vel, omega, radius, pi_, pj_, fs, fn, ft, 1, (kn, ks, etan, etas, mu, p_s, 0.0), dt, force,
+                    torque)
         out_t.append(ft[0])
         out_ti.append(torque[0])
         out_tj.append(torque[1])
@@ -206,7 +207,7 @@ def _random_path_check(n_discs, seed, p_s):
         vel = rng.normal(0.0, 0.05, (n_discs, 2))
         omega = rng.normal(0.0, 200.0, n_discs)
         force, torque = np.zeros((n_discs, 2)), np.zeros(n_discs)
-        pair_forces(pos, vel, omega, radius, pi_, pj_, fs, fn, ft, len(pairs), (kn, ks, etan, etas, mu, p_s), dt,
+        pair_forces(pos, vel, omega, radius, pi_, pj_, fs, fn, ft, len(pairs), (kn, ks, etan, etas, mu, p_s, 0.0), dt,
                     force, torque)
         f_ref, t_ref, fs_ref, fn_ref, ft_ref, slip = naive_pair_forces(pos, vel, omega, radius, pairs, fs_ref,
                                                                  kn, ks, etan, etas, mu, p_s, dt)

@@ -3,9 +3,9 @@
 A record (docs/results.md) holds the cell's measurements (``CellMeasurements``) at one step:
 wall and contact stresses, ``p = (sigma1 + sigma3) / 2``, ``q = sigma1 - sigma3``, strains with
 ``epsv = eps1 + eps3``, void ratio, ``P_s`` and suction, coordination (``2 N_pp / N`` and the
-mechanical coordination without rattlers), fabric anisotropy, unbalanced force, inertial number,
-kinetic energy, the mean stability index ``rho`` (seed Eq. 6) and the contact-normal and
-``rho`` histograms. Rows and snapshots go into the cell's ``RecordBuffer``.
+mechanical coordination without rattlers; capillary bridges across a gap apart), fabric anisotropy,
+unbalanced force, inertial number, kinetic energy, the mean stability index ``rho`` (seed Eq. 6) and
+the contact-normal and ``rho`` histograms. Rows and snapshots go into the cell's ``RecordBuffer``.
 """
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ class Recorder:
             "p": p, "q": s1 - s3, "stress_ratio": s1 / s3 if s3 > 0 else math.nan,
             "eps1": eps1, "eps3": eps3, "epsv": eps1 + eps3, "e": view.void_ratio(), "P_s": sim.p_s,
             "suction": suction, "coordination": 2.0 * net.n_pp / sim.n,
-            "coordination_mech": mechanical_coordination(net.per_disc),
+            "coordination_mech": mechanical_coordination(net.per_disc), "bridges": 2.0 * net.n_bridges / sim.n,
             "fabric_anisotropy": fabric_anisotropy(net.fabric), "unbalanced_force": view.unbalanced(),
             "inertial_number": view.inertial_number(p), "kinetic_energy": sim.kinetic_energy(),
             "rho_mean": net.rho_total / net.rho_n if net.rho_n else math.nan, "max_overlap": view.max_overlap(),

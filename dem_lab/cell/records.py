@@ -34,6 +34,8 @@ RECORD_VARS = {
     "suction": ("kPa", "matric suction (NaN in paper mode)"),
     "coordination": ("1", "particle-particle contacts per disc"),
     "coordination_mech": ("1", "mechanical coordination number, rattlers excluded"),
+    "bridges": ("1", "capillary bridges across a gap per disc, 2 N_bridges / N (not contacts; 0 unless "
+                     "material_capillary_range > 0)"),
     "fabric_anisotropy": ("1", "fabric anisotropy 2 (l1 - l2) / (l1 + l2) of contact normals"),
     "unbalanced_force": ("1", "mean |net force| / mean contact normal force"),
     "inertial_number": ("1", "inertial number eps_dot d_mean sqrt(rho / p)"),
@@ -45,6 +47,8 @@ RECORD_VARS = {
                        "(empty while the stage runs)"),
 }
 STRING_VARS = ("stage", "end_reason")
+#: the value of a record variable in a file written before it existed (``from_dataset``; default "")
+ADDED_VARS = {"bridges": 0.0}   # such files come from code without bridges
 RECORD_COORDS = ("time", "eps1")   # coordinates of ``record``: what a record is plotted or aligned against
 #: disc velocities of a snapshot: name -> (units, long_name); single precision (pictures, VTK export)
 SNAP_VELOCITIES = {"vx": ("m/s", "disc velocity x"), "vy": ("m/s", "disc velocity y"),
@@ -157,7 +161,7 @@ class RecordBuffer:
             row = {}
             for name in RECORD_VARS:
                 if name not in ds:   # files written before the variable existed
-                    row[name] = ""
+                    row[name] = ADDED_VARS.get(name, "")
                     continue
                 v = ds[name].values[k]
                 row[name] = str(v) if name in STRING_VARS else v.item()

@@ -42,14 +42,15 @@ from .state import contacts_of, discs_of, walls_of
 from .stepping import run_steps
 
 #: a row of ``run_steps_batch``'s ``params``: ``Material.contact_params()`` without ``mu_w``, then these
-PARAM_ROW = ("kn", "ks", "etan", "etas", "mu", "kn_w", "ks_w", "etan_w", "etas_w", "p_s", "dt", "alpha", "skin")
+PARAM_ROW = ("kn", "ks", "etan", "etas", "mu", "kn_w", "ks_w", "etan_w", "etas_w", "p_s", "dt", "alpha", "skin",
+             "capillary_range")
 
 
 @kernel(inline="always")
 def params_of(row, mu_w):
     """``stepping.run_steps``' ``params`` from a row of ``PARAM_ROW`` and the four wall frictions."""
-    return (row[0], row[1], row[2], row[3], row[4], row[9]), (row[5], row[6], row[7], row[8], mu_w), row[10], \
-        row[11], row[12]
+    return (row[0], row[1], row[2], row[3], row[4], row[9], row[13]), (row[5], row[6], row[7], row[8], mu_w), \
+        row[10], row[11], row[12]
 
 
 @kernel(nogil=True)
@@ -181,7 +182,7 @@ def step_batch(sims, steps) -> list:
         for b, s in enumerate(group):
             *c, mu = s.material.contact_params()
             params[b, :9] = c
-            params[b, 9:] = s.p_s, s.dt, s.local_damping, s.skin
+            params[b, 9:] = s.p_s, s.dt, s.local_damping, s.skin, s.material.capillary_range
             mu_w[b] = mu
         rebuild = np.array([bool(s.needs_build) for s in group])
         info = np.zeros((len(group), 4), dtype=np.int64)

@@ -14,14 +14,22 @@ Sign conventions (documented once, used by every kernel):
 * the force on i is ``F_i = -(N - P_s) n + T t`` and ``F_j = -F_i``; the torque on i is
   ``r_i T`` and on j is ``r_j T`` (Eq. 5: ``P_s`` adds no moment).
 
-Adhesion acts only while the discs overlap (``delta > 0``); a contact that opens loses its
-capillary force and its tangential history. The paper leaves rupture open; this is our
-choice (no rupture distance), documented in docs/physics.md.
+Rupture (the paper leaves it open; docs/physics.md, a model option): with the default
+``capillary_range = 0`` adhesion acts only while the discs overlap (``delta > 0``); a contact
+that opens loses its capillary force and its tangential history. With ``capillary_range = c > 0``
+a capillary bridge also acts across a small gap: while ``0 <= gap < c``
+(``gap = |x_j - x_i| - r_i - r_j = -delta``) the pair feels only the adhesive pull ``P_s`` along
+the line of centres (no spring, dashpot or tangential force; ``N = 0``; its tangential history is
+reset to 0 as for an open pair). Bridges act across small gaps and rupture at a separation of
+the order of the cube root of the liquid volume (Lian, Thornton & Adams 1993; Willett et al.
+2000); here the bridge forms and ruptures at the same distance ``c`` (no hysteresis) and pulls
+with the constant ``P_s`` of Eq. 5 over the whole range.
 
 :func:`pair_contact` is the contact of two discs, inlined into every kernel that evaluates a
 pair (:func:`pair_forces` here, the border pairs of ``parallel``), so a pair gives the same bits
-in every kernel. Its parameters come as one tuple ``law = (kn, ks, etan, etas, mu, p_s)``
-(slab values, ``Material.contact_params``, and ``P_s`` in N).
+in every kernel. Its parameters come as one tuple
+``law = (kn, ks, etan, etas, mu, p_s, capillary_range)`` (slab values,
+``Material.contact_params``, ``P_s`` in N and ``Material.capillary_range`` in m).
 """
 
 from __future__ import annotations
@@ -67,17 +75,23 @@ def pair_contact(pos, vel, omega, radius, i, j, spring_old, law, dt):
 
     Returns ``(touching, fx, fy, T, spring, N)``: the force ``(fx, fy)`` on ``i`` (``-(fx, fy)``
     on ``j``), the tangential force ``T`` (torque ``r T`` on each disc), the new tangential
-    history and the normal force without ``P_s``; all zero for an open pair. Every kernel
-    computes a pair through this one function, so a pair evaluated twice (by the two threads
-    owning its discs, ``parallel``) gives the same bits. Signs: module docstring.
+    history and the normal force without ``P_s``; all zero for an open pair. A bridged pair
+    (gap in ``[0, capillary_range)``, module docstring) is ``touching`` with the force
+    ``P_s n`` on ``i`` and ``T``, spring and ``N`` zero. Every kernel computes a pair through this
+    one function, so a pair evaluated twice (by the two threads owning its discs, ``parallel``)
+    gives the same bits. Signs: module docstring.
     """
-    kn, ks, etan, etas, mu, p_s = law
+    kn, ks, etan, etas, mu, p_s, capillary_range = law
     dx = pos[j, 0] - pos[i, 0]
     dy = pos[j, 1] - pos[i, 1]
     dist2 = dx * dx + dy * dy
     reach = radius[i] + radius[j]
     if dist2 >= reach * reach:
-        return False, 0.0, 0.0, 0.0, 0.0, 0.0
+        bridge = reach + capillary_range
+        if dist2 >= bridge * bridge:  # always so for capillary_range = 0: the seed's rule
+            return False, 0.0, 0.0, 0.0, 0.0, 0.0
+        dist = math.sqrt(dist2)
+        return True, p_s * (dx / dist), p_s * (dy / dist), 0.0, 0.0, 0.0
     dist = math.sqrt(dist2)
     nx = dx / dist
     ny = dy / dist

@@ -52,6 +52,12 @@ class Material:
     membrane of a biaxial apparatus and are frictionless by default. With 16 deg lateral friction
     the walls carry part of the axial load (measured: top and bottom wall loads 126 N and 378 N
     at p = 196 kPa on 800 discs) and the wall stress is no longer the specimen's stress.
+
+    ``capillary_range`` (m) is the rupture rule of the adhesion ``P_s`` (a model option,
+    ``contact_law`` and docs/physics.md): 0 (default, the seed's rule) - adhesion only while discs
+    overlap; ``c > 0`` - a capillary bridge also pulls with ``P_s`` across a surface gap below
+    ``c`` (Lian, Thornton & Adams 1993; Willett et al. 2000). At most half the smallest radius
+    (``bounds.CAPILLARY_RANGE_M``, and ``Simulation`` checks its own radii).
     """
 
     kn_pp: float = 9.0e9
@@ -67,6 +73,7 @@ class Material:
     phi_lateral_deg: float = 0.0
     density: float = 2700.0
     thickness: float = DEFAULT_THICKNESS
+    capillary_range: float = 0.0
 
     #: bound of each field (docs/limits.md), read by the programme checker too
     BOUNDS: ClassVar[dict[str, bounds.Bound]] = {
@@ -74,8 +81,10 @@ class Material:
            for k, b in (("kn", bounds.NORMAL_STIFFNESS), ("ks", bounds.SHEAR_STIFFNESS), ("etan", bounds.DAMPING),
                         ("etas", bounds.DAMPING))},
         **{f"phi_{k}_deg": bounds.FRICTION_DEG for k in ("pp", "pw", "lateral")},
-        "density": bounds.DENSITY, "thickness": bounds.THICKNESS_M,
+        "density": bounds.DENSITY, "thickness": bounds.THICKNESS_M, "capillary_range": bounds.CAPILLARY_RANGE_M,
     }
+    #: fields that files written before them lack, with the value that gives those files' behaviour
+    ADDED_FIELDS: ClassVar[dict[str, float]] = {"capillary_range": 0.0}
 
     def __post_init__(self):
         for name, bound in self.BOUNDS.items():
@@ -123,6 +132,8 @@ class Material:
 
     @classmethod
     def from_attrs(cls, attrs: dict, prefix: str = "material_") -> Material:
-        """Inverse of :meth:`to_attrs`."""
+        """Inverse of :meth:`to_attrs`; a field of ``ADDED_FIELDS`` missing from ``attrs`` (an older
+        file) takes its value there."""
         names = [f.name for f in fields(cls)]
-        return cls(**{k: float(attrs[prefix + k]) for k in names})
+        return cls(**{k: float(attrs[prefix + k] if prefix + k in attrs or k not in cls.ADDED_FIELDS
+                               else cls.ADDED_FIELDS[k]) for k in names})

@@ -12,7 +12,10 @@ record times, never inside the time-step loop.
 * Love-Weber average stress, compression positive, per unit thickness: for a slab of thickness
   ``t`` and area ``A``, ``sigma = -(1 / (A t)) sum_p sum_c f^c (x) (x^c - x^p)``; a
   particle-particle contact contributes ``F_i (x) (x_j - x_i)`` (F_i the force on i) and a wall
-  contact ``F (x) (r - delta/2) n``.
+  contact ``F (x) (r - delta/2) n``. A capillary bridge across a gap (``Material.capillary_range``,
+  ``contact_law``) carries the force ``P_s n`` on i and adds to this sum like a contact.
+* Contacts are overlapping pairs (coordination, fabric, normals, ``rho``); bridges across a gap
+  are counted apart (``n_bridges``) and enter only the Love-Weber stress.
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ class NetworkSums(NamedTuple):
     n_sum: float             #: sum of their normal forces ``N`` (N, without ``P_s``)
     rho_total: float         #: sum of rho over all contacts with ``f_n > 0``
     rho_n: int               #: their number
+    n_bridges: int           #: capillary bridges across a gap, ``0 <= gap < capillary_range`` (not contacts)
 
 
 def network_sums(sim, mu: float, n_bins: int) -> NetworkSums:
@@ -46,12 +50,12 @@ def network_sums(sim, mu: float, n_bins: int) -> NetworkSums:
     c = sim.contacts
     return NetworkSums(*contact_network(sim.pos, sim.radius, c.pair_i, c.pair_j, c.pair_fn, c.pair_ft,
                                         int(c.n_pairs[0]), c.wall_fn, c.wall_ft, sim.wall_axis, sim.wall_side,
-                                        sim.wall_pos, sim.p_s, mu, n_bins))
+                                        sim.wall_pos, sim.p_s, sim.material.capillary_range, mu, n_bins))
 
 
 @kernel
 def contact_network(pos, radius, pair_i, pair_j, pair_fn, pair_ft, n_pairs, wall_fn, wall_ft,
-                    wall_axis, wall_side, wall_pos, p_s, mu, n_bins):
+                    wall_axis, wall_side, wall_pos, p_s, capillary_range, mu, n_bins):
     """One pass over contacts; returns the raw sums the cell turns into a record, in the order of
     the fields of :class:`NetworkSums` (which :func:`network_sums` wraps them in)."""
     n = pos.shape[0]
@@ -65,6 +69,7 @@ def contact_network(pos, radius, pair_i, pair_j, pair_fn, pair_ft, n_pairs, wall
     n_sum = 0.0
     rho_total = 0.0
     rho_n = 0
+    n_bridges = 0
     for k in range(n_pairs):
         i = pair_i[k]
         j = pair_j[k]
@@ -73,6 +78,16 @@ def contact_network(pos, radius, pair_i, pair_j, pair_fn, pair_ft, n_pairs, wall
         d2 = dx * dx + dy * dy
         reach = radius[i] + radius[j]
         if d2 >= reach * reach:
+            bridge = reach + capillary_range
+            if d2 < bridge * bridge:  # a bridge: force P_s n on i (contact_law.pair_contact)
+                n_bridges += 1
+                d = math.sqrt(d2)
+                fx = p_s * (dx / d)
+                fy = p_s * (dy / d)
+                lw[0] += fx * dx
+                lw[1] += fx * dy
+                lw[2] += fy * dx
+                lw[3] += fy * dy
             continue
         d = math.sqrt(d2)
         nx = dx / d
@@ -121,7 +136,7 @@ def contact_network(pos, radius, pair_i, pair_j, pair_fn, pair_ft, n_pairs, wall
             lw[1] += fx * arm * ny
             lw[2] += fy * arm * nx
             lw[3] += fy * arm * ny
-    return hist, rho_sum, rho_cnt, per_disc, fabric, lw, n_pp, n_sum, rho_total, rho_n
+    return hist, rho_sum, rho_cnt, per_disc, fabric, lw, n_pp, n_sum, rho_total, rho_n, n_bridges
 
 
 def fabric_anisotropy(fabric_sums) -> float:

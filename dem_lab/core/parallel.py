@@ -312,7 +312,8 @@ def step_ranges(discs, walls, contacts, old, plan, near, params, box, blk):
     """:func:`step_range` of every disc range in parallel, range ``t`` on its own thread."""
     # a parallel loop takes arrays, scalars and tuples of arrays, not tuples of scalars: the laws
     # go in as scalars and are packed again inside
-    (kn, ks, etan, etas, mu, p_s), (kn_w, ks_w, etan_w, etas_w, mu_w), dt, alpha, skin = params
+    (kn, ks, etan, etas, mu, p_s, cap), (kn_w, ks_w, etan_w, etas_w, mu_w), dt, alpha, skin = params
     for t in prange(plan[0].shape[0] - 1):
         step_range(t, discs, walls, contacts, old, plan, near,
-                   ((kn, ks, etan, etas, mu, p_s), (kn_w, ks_w, etan_w, etas_w, mu_w), dt, alpha, skin), box, blk)
+                   ((kn, ks, etan, etas, mu, p_s, cap), (kn_w, ks_w, etan_w, etas_w, mu_w), dt, alpha, skin), box,
+                   blk)

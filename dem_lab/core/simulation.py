@@ -82,7 +82,8 @@ class Simulation:
     p_s : adhesive force per particle contact (N), seed Eq. 5.
     local_damping : Cundall non-viscous damping coefficient ``alpha`` in [0, 1) (0: paper).
     mass_scale : density scaling factor (>= 1 raises the critical step; quasi-static use only).
-    skin : Verlet skin (m); default 0.2 x the smallest radius.
+    skin : Verlet skin (m); default 0.2 x the smallest radius. The Verlet list holds the pairs within
+        ``skin + material.capillary_range`` of touching (``stepping``), so it holds every bridged pair.
     vel, omega : initial velocities (m/s) and spins (rad/s); default zero.
     threads : ``None`` (default) steps on the calling thread (:func:`serial_kernel`); an integer
         uses that many Numba threads (:func:`parallel_kernel`, bit-identical to the serial kernel
@@ -100,6 +101,10 @@ class Simulation:
         check_walls(self.wall_pos)
         check_inside(self.pos, self.radius, self.wall_pos)
         self.material = material or Material()
+        r_min = float(self.radius.min())
+        if self.material.capillary_range > 0.5 * r_min:
+            raise ValueError(f"Material.capillary_range = {self.material.capillary_range!r} m exceeds half the "
+                             f"smallest disc radius ({0.5 * r_min:.6g} m): a capillary bridge acts across a small gap")
         if not (math.isfinite(mass_scale) and mass_scale > 0):
             raise ValueError(f"mass_scale = {mass_scale!r}: must be finite and > 0")
         self.mass_scale = float(mass_scale)
@@ -225,7 +230,7 @@ class Simulation:
         """``(discs, walls, contacts, params, n_steps, force_rebuild)`` of ``stepping.run_steps`` for
         ``n_steps`` steps of this simulation."""
         c = self.material.contact_params()
-        params = ((*c[:5], self._p_s), c[5:], self._dt, self._alpha, self.skin)
+        params = ((*c[:5], self._p_s, self.material.capillary_range), c[5:], self._dt, self._alpha, self.skin)
         return discs_of(self), walls_of(self), contacts_of(self.contacts), params, n_steps, self.needs_build
 
     def account(self, steps: int, status: int, detail: int, rebuilds: int) -> int:
@@ -254,7 +259,8 @@ class Simulation:
 
     # -- views of the contact network ----------------------------------------------------------
     def active_pairs(self):
-        """Indices into the pair table of pairs in contact (overlap > 0) after the last step."""
+        """Indices into the pair table of pairs in contact (overlap > 0) after the last step (bridged
+        pairs across a gap, ``Material.capillary_range``, are not among them)."""
         c = self.contacts
         k = int(c.n_pairs[0])
         i, j = c.pair_i[:k], c.pair_j[:k]

@@ -7,7 +7,9 @@ on the calling thread or on Numba threads, the batched kernel of ``core.batch``)
 
 1. rebuild the Verlet list when a disc has moved more than ``skin / 2`` since the last build
    (``neighbours.rebuild_verlet``), and cut it into ``n_ranges`` disc ranges
-   (``parallel.partition``);
+   (``parallel.partition``); the list holds the pairs within ``capillary_range + skin`` of
+   touching, so that it holds every pair within the capillary range until the next build
+   (``contact_law``: a bridge acts across a gap below ``capillary_range``);
 2. refresh the discs that may touch a wall (centres within ``2 skin`` of it at the last build,
    or touching it now; ``walls.wall_candidates``) at every rebuild and whenever a wall has moved
    more than ``skin / 2`` since: as discs move at most ``skin / 2`` between builds, no other disc
@@ -21,8 +23,8 @@ on the calling thread or on Numba threads, the batched kernel of ``core.batch``)
 Arguments are four tuples of arrays and scalars, each field named once in ``state``:
 ``discs`` (``state.DISC_FIELDS``), ``walls`` (``state.WALL_FIELDS``), ``contacts``
 (``state.CONTACT_FIELDS``, the ``ContactTable``) and ``params = (pair_law, wall_law, dt, alpha,
-skin)`` with ``pair_law = (kn, ks, etan, etas, mu, p_s)`` and ``wall_law = (kn, ks, etan, etas,
-mu_w)`` (slab values in SI, ``Material.contact_params``; ``mu_w`` per wall). Plain tuples, not
+skin)`` with ``pair_law = (kn, ks, etan, etas, mu, p_s, capillary_range)`` and ``wall_law = (kn,
+ks, etan, etas, mu_w)`` (slab values in SI, ``Material.contact_params``; ``mu_w`` per wall). Plain tuples, not
 named ones: Numba types a plain tuple in C at each call and a named tuple in Python, which
 costs far more per call (docs/benchmarks.md, "Current figures").
 
@@ -51,7 +53,7 @@ STATUS_ESCAPED = 3    # detail = index of the first disc whose centre left the w
 
 @kernel
 def rebuild(discs, contacts, skin, n_pairs, info):
-    """``neighbours.rebuild_verlet`` with the kernel's bookkeeping: a rebuild is counted in
+    """``neighbours.rebuild_verlet`` (list distance ``skin``) with the kernel's bookkeeping: a rebuild is counted in
     ``info[3]``; an overflow sets ``info[1:3] = [STATUS_OVERFLOW, needed]``. Returns the count
     (negative on overflow)."""
     pos, radius, pos_ref = discs[0], discs[3], discs[6]
@@ -111,6 +113,9 @@ def run_steps(discs, walls, contacts, params, n_steps, force_rebuild, info, n_ra
     n = pos.shape[0]
     n_pairs = n_pairs_io[0]
     half_skin2 = 0.25 * skin * skin
+    # discs move less than skin / 2 between builds, so a pair farther than this at a build cannot
+    # come within the capillary range (gap < pair_law[6]) before the next one
+    list_skin = skin + pair_law[6]
     touch = wall_touch_bits(wall_fs, wall_fn, wall_ft)
     near = (np.zeros(n, dtype=np.int64), touch, np.zeros(n, dtype=np.int64))  # (cand, touch, touch_list)
     wall_ref = wall_pos.copy()
@@ -127,7 +132,7 @@ def run_steps(discs, walls, contacts, params, n_steps, force_rebuild, info, n_ra
     info[:] = 0
     for step in range(n_steps):
         if need_rebuild:
-            count = rebuild(discs, contacts, skin, n_pairs, info)
+            count = rebuild(discs, contacts, list_skin, n_pairs, info)
             if count < 0:
                 n_pairs_io[0] = n_pairs
                 return
@@ -174,6 +179,6 @@ def run_steps(discs, walls, contacts, params, n_steps, force_rebuild, info, n_ra
     n_pairs_io[0] = n_pairs
     if need_rebuild:
         # leave a valid list behind so measurements after the call see every contact
-        count = rebuild(discs, contacts, skin, n_pairs, info)
+        count = rebuild(discs, contacts, list_skin, n_pairs, info)
         if count >= 0:
             n_pairs_io[0] = count
