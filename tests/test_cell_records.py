@@ -83,6 +83,10 @@ def test_cell_records_equal_those_of_the_code_before_the_restructuring(tmp_path)
         after = ds.load()
     assert after.attrs.pop("threading_layer") == "serial"
     after.attrs.pop("threading_layer_note")
+    # added since: the capillary-range option, off (the seed's rule), and its bridge count
+    assert after.attrs.pop("material_capillary_range") == 0.0
+    assert float(abs(after["bridges"]).max()) == 0.0
+    after = after.drop_vars("bridges")
     for ds in (before, after):  # how long generating the specimen took differs run to run
         ds.attrs.pop("specimen_generation_seconds")
         info = json.loads(ds.attrs["specimen_json"])
