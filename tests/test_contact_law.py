@@ -181,8 +181,10 @@ def test_adhesion_raises_slip_limit_by_mu_ps():
 
 
 # -- kernels equal the naive reference along random paths ---------------------------------------------
-def _random_path_check(n_discs, seed, p_s):
-    """Drive ``n_discs`` overlapping discs along random kinematic paths; compare kernel and naive each step."""
+def _random_path_check(n_discs, seed, p_s, capillary_range=0.0):
+    """Drive ``n_discs`` overlapping discs along random kinematic paths; compare kernel and naive each step.
+
+    Returns the counts of touching, slipping and bridged (gap in ``[0, capillary_range)``) pair-steps."""
     rng = np.random.default_rng(seed)
     material = Material()
     kn, ks, etan, etas, mu = material.contact_params()[:5]
@@ -202,15 +204,15 @@ def _random_path_check(n_discs, seed, p_s):
     fs_ref = fs.copy()
     fn, ft = np.zeros(len(pairs)), np.zeros(len(pairs))
     dt = 2e-7
-    touched = slipped = 0
+    touched = slipped = bridged = 0
     for _ in range(400):
         vel = rng.normal(0.0, 0.05, (n_discs, 2))
         omega = rng.normal(0.0, 200.0, n_discs)
         force, torque = np.zeros((n_discs, 2)), np.zeros(n_discs)
-        pair_forces(pos, vel, omega, radius, pi_, pj_, fs, fn, ft, len(pairs), (kn, ks, etan, etas, mu, p_s, 0.0), dt,
-                    force, torque)
+        law = (kn, ks, etan, etas, mu, p_s, capillary_range)
+        pair_forces(pos, vel, omega, radius, pi_, pj_, fs, fn, ft, len(pairs), law, dt, force, torque)
         f_ref, t_ref, fs_ref, fn_ref, ft_ref, slip = naive_pair_forces(pos, vel, omega, radius, pairs, fs_ref,
-                                                                 kn, ks, etan, etas, mu, p_s, dt)
+                                                                 kn, ks, etan, etas, mu, p_s, dt, capillary_range)
         # round-off only: the kernel is compiled with fused multiply-add and reciprocal
         # multiplication (core.jit) and carries its own spring history; measured <= 5e-12 relative
         scale = max(1.0, np.abs(f_ref).max())
@@ -221,9 +223,11 @@ def _random_path_check(n_discs, seed, p_s):
         np.testing.assert_allclose(ft, ft_ref, rtol=1e-10, atol=1e-11 * scale)
         touched += int(np.count_nonzero(fn_ref > 0))
         slipped += int(np.count_nonzero(slip))
+        gap = np.linalg.norm(pos[pj_] - pos[pi_], axis=1) - radius[pi_] - radius[pj_]
+        bridged += int(np.count_nonzero((gap >= 0.0) & (gap < capillary_range)))
         # mean-reverting random walk of the centres: overlaps wander about 2 um +- 3 um
         pos = pos0 + 0.9 * (pos - pos0) + rng.normal(0.0, 1e-6, pos.shape)
-    return touched, slipped
+    return touched, slipped, bridged
 
 
 @pytest.mark.parametrize("n_discs, p_s", [(2, 0.0), (2, 5.0), (3, 0.0), (3, 5.0)])
@@ -233,8 +237,17 @@ def test_pair_forces_equal_naive_contact_law(n_discs, p_s):
     Random velocities and spins and a random walk of the centres exercise open, sticking and
     slipping contacts; the run must contain both contact states for the comparison to mean anything.
     """
-    touched, slipped = _random_path_check(n_discs, seed=11 * n_discs + int(p_s), p_s=p_s)
+    touched, slipped, _ = _random_path_check(n_discs, seed=11 * n_discs + int(p_s), p_s=p_s)
     assert touched > 100 and slipped > 20
+
+
+@pytest.mark.parametrize("n_discs", [2, 3])
+def test_pair_forces_equal_naive_contact_law_with_a_capillary_range(n_discs):
+    """The same with ``capillary_range = 2 um``: pairs wander between contact, bridge (gap below the
+    range: ``P_s`` only, history reset) and open beyond it."""
+    touched, slipped, bridged = _random_path_check(n_discs, seed=7 + n_discs, p_s=5.0, capillary_range=2e-6)
+    pair_steps = 400 * n_discs * (n_discs - 1) // 2
+    assert touched > 100 and slipped > 20 and bridged > 20 and touched + bridged < pair_steps - 20
 
 
 def test_wall_forces_equal_naive_wall_contact():
