@@ -11,12 +11,18 @@ Reads the result files of isotropic wetting tests (``figures`` listing 11, e.g. 
   not counted, removed until none is left);
 * ``near``: pairs whose surface gap is below ``--near-gap`` x the smaller radius (default 0.05), an
   image-analysis count that does not see tiny gaps;
+* ``capillary``: geometric contacts plus the pairs whose surface gap lies in ``[0, c)``, ``c`` the
+  capillary range in m (``--capillary-range``; default each file's ``material_capillary_range``,
+  0 for files written before the option, when it equals ``geometric``): the pairs joined by a contact
+  or a capillary bridge while ``P_s > 0`` (docs/physics.md, "Rupture"); after the release the
+  bridges carry nothing, so "after" counts the pairs a bridge would join;
 
 with the share of the orientation bins in which each count rises, and what becomes of the contacts
-held by adhesion (``N < P_s``) before the release. Per control (attr ``stage_control``), mean [95 %
-t interval] over the replicates. Usage::
+held by adhesion (``N < P_s``) before the release. Per control (attr ``stage_control``) and capillary
+range of the run (attr ``material_capillary_range``), mean [95 % t interval] over the replicates.
+Usage::
 
-    python benchmarks/contact_definitions.py runs/study [--near-gap 0.05] [--md out.md]
+    python benchmarks/contact_definitions.py runs/study [--near-gap 0.05] [--capillary-range 5e-4] [--md out.md]
 """
 
 from __future__ import annotations
@@ -30,7 +36,7 @@ import numpy as np
 import xarray as xr
 from dem_lab.reports.ensemble import t_interval
 
-DEFINITIONS = ("geometric", "compressive", "mechanical", "near")
+DEFINITIONS = ("geometric", "compressive", "mechanical", "near", "capillary")
 N_BINS = 18
 
 
@@ -63,8 +69,9 @@ def _non_rattlers(n: int, i, j) -> np.ndarray:
         alive &= ~dead
 
 
-def counts(snap: dict, radius: np.ndarray, near_gap: float) -> dict:
-    """Contacts per disc (2 x count / N) and the orientation histogram of each definition."""
+def counts(snap: dict, radius: np.ndarray, near_gap: float, capillary_range: float = 0.0) -> dict:
+    """Contacts per disc (2 x count / N) and the orientation histogram of each definition
+    (``capillary_range`` in m)."""
     x, y, i, j, fn, ps = snap["x"], snap["y"], snap["i"], snap["j"], snap["f_n"], snap["p_s"]
     n = radius.size
     spring = fn - ps                              # the snapshot stores f_n = N + P_s
@@ -76,6 +83,9 @@ def counts(snap: dict, radius: np.ndarray, near_gap: float) -> dict:
     rmin = np.minimum(radius[:, None], radius[None])
     ni, nj = np.nonzero(np.triu(d < near_gap * rmin, 1))
     out["near"] = (2.0 * ni.size / n, _hist(_angles(x, y, ni, nj)))
+    bi, bj = np.nonzero(np.triu((d >= 0.0) & (d < capillary_range), 1))  # bridged across a gap
+    out["capillary"] = (2.0 * (i.size + bi.size) / n,
+                        _hist(np.concatenate((_angles(x, y, i, j), _angles(x, y, bi, bj)))))
     out["held_by_adhesion"] = 2.0 * np.sum(spring - ps < 0) / n
     return out
 
@@ -93,7 +103,8 @@ def fate_of_adhesive_contacts(before: dict, after: dict) -> tuple[float, float]:
     return kept, share
 
 
-def study(directory: Path, near_gap: float) -> str:
+def study(directory: Path, near_gap: float, capillary_range: float | None = None) -> str:
+    """The markdown tables; ``capillary_range`` (m) overrides each file's own for ``capillary``."""
     rows = defaultdict(list)
     for f in sorted(directory.glob("*.nc")):
         with xr.open_dataset(f) as ds:
@@ -104,17 +115,20 @@ def study(directory: Path, near_gap: float) -> str:
                 continue
             ds = ds.load()
         radius = ds["radius"].values
+        run_range = float(ds.attrs.get("material_capillary_range", 0.0))
+        c = run_range if capillary_range is None else capillary_range
         before, after = _snapshot(ds, "start:wet"), _snapshot(ds, "end:wet")
-        cb, ca = counts(before, radius, near_gap), counts(after, radius, near_gap)
+        cb, ca = counts(before, radius, near_gap, c), counts(after, radius, near_gap, c)
         kept, share = fate_of_adhesive_contacts(before, after)
         key = (str(ds.attrs.get("stage_control", "equilibrium")), float(ds.attrs.get("initial_P_s", math.nan)),
-               float(ds.attrs.get("wet_p", math.nan)))
+               float(ds.attrs.get("wet_p", math.nan)), run_range, c)
         rows[key].append({"before": cb, "after": ca, "kept": kept, "lost_share": share,
                           "de": float(ds["e"].values[ds["end_of_stage"].values == 1][-2]
                                       - ds["e"].values[ds["end_of_stage"].values == 1][-1])})
     md = []
-    for (ctl, ps, p), rs in sorted(rows.items()):
-        md.append(f"\n#### {ctl}, P_s = {ps:g} N released at p = {p:g} kPa ({len(rs)} specimens)\n")
+    for (ctl, ps, p, run_range, c), rs in sorted(rows.items()):
+        md.append(f"\n#### {ctl}, P_s = {ps:g} N released at p = {p:g} kPa, capillary range of the run "
+                  f"{run_range * 1e3:g} mm, counted at {c * 1e3:g} mm ({len(rs)} specimens)\n")
         md.append("| definition | contacts per disc before | after | share of bins that rise |")
         md.append("|---|---|---|---|")
         for d in DEFINITIONS:
@@ -141,9 +155,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("directory", type=Path)
     ap.add_argument("--near-gap", type=float, default=0.05, help="near: surface gap / smaller radius below this")
+    ap.add_argument("--capillary-range", type=float, default=None, metavar="M",
+                    help="capillary: surface gap below this, in m (default: each file's material_capillary_range)")
     ap.add_argument("--md", type=Path, default=None)
     args = ap.parse_args()
-    md = study(args.directory, args.near_gap)
+    if args.capillary_range is not None and not (math.isfinite(args.capillary_range) and args.capillary_range >= 0):
+        ap.error(f"--capillary-range = {args.capillary_range!r} m: must be finite and >= 0")
+    md = study(args.directory, args.near_gap, args.capillary_range)
     if args.md:
         args.md.write_text(md)
     print(md)
