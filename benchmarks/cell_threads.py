@@ -63,8 +63,8 @@ def main() -> None:
     variants = {"serial": (None, simulation.parallel), "parallel_1": (1, simulation.parallel),
                 f"parallel_{t}": (t, simulation.parallel)}
     if args.before is not None:
-        load_core(args.before)
-        variants[f"before_parallel_{t}"] = (t, importlib.import_module("dem_lab_core_before.parallel"))
+        before = load_core(args.before)
+        variants[f"before_parallel_{t}"] = (t, importlib.import_module(before.__name__ + ".parallel"))
     runs = {k: [] for k in variants}
     for _ in range(args.repeat):
         for name, (threads, module) in variants.items():

@@ -41,6 +41,7 @@ import os
 import statistics
 import sys
 import time
+import types
 from pathlib import Path
 
 import numpy as np
@@ -53,9 +54,18 @@ INWARD = np.array([1.0, -1.0, 1.0, -1.0])
 
 
 def load_core(path):
-    """Import a copy of ``dem_lab/core`` at ``path`` as a separate package; return it."""
+    """Import a copy of ``dem_lab/core`` at ``path`` as a separate package ``dem_lab_core_before``; return it.
+
+    A core whose modules import from the package above it (``from .. import bounds``) needs the copy's
+    whole ``dem_lab`` beside it (``git archive <commit> dem_lab``): its parent is then registered as the
+    package ``dem_lab_before`` (without running its ``__init__``) for those imports to resolve there."""
     path = Path(path)
     name = "dem_lab_core_before"
+    if (path.parent / "bounds.py").exists():
+        parent = types.ModuleType("dem_lab_before")
+        parent.__path__ = [str(path.parent)]
+        sys.modules["dem_lab_before"] = parent
+        name = "dem_lab_before.core"
     spec = importlib.util.spec_from_file_location(name, path / "__init__.py", submodule_search_locations=[str(path)])
     mod = importlib.util.module_from_spec(spec)
     sys.modules[name] = mod
