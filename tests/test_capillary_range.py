@@ -162,6 +162,27 @@ def test_kernel_on_the_verlet_list_equals_the_naive_law_over_every_pair(bridged)
     assert min(n_bridged) > 50  # the scene has bridges for the comparison to mean anything
 
 
+def test_network_counts_bridges_apart_and_adds_their_pull_to_the_love_weber_sum(bridged):
+    """``measure.network_sums``: the bridges counted from every pair, contacts as without the option,
+    and the Love-Weber sum larger by ``sum P_s n (x) (x_j - x_i)`` over the bridges exactly."""
+    from dem_lab.core.measure import network_sums
+
+    sim = bridged()
+    sim.run(300)
+    on = network_sums(sim, sim.material.mu_pp, 18)
+    b = _bridges(sim)
+    sim.material = Material()  # the same state seen without bridges
+    off = network_sums(sim, sim.material.mu_pp, 18)
+    assert on.n_bridges == len(b) > 50 and off.n_bridges == 0
+    assert on.n_pp == off.n_pp
+    np.testing.assert_array_equal(on.per_disc, off.per_disc)
+    np.testing.assert_array_equal(on.normals, off.normals)
+    d = sim.pos[b[:, 1]] - sim.pos[b[:, 0]]
+    f = sim.p_s * d / np.linalg.norm(d, axis=1)[:, None]
+    pull = np.array([f[:, 0] @ d[:, 0], f[:, 0] @ d[:, 1], f[:, 1] @ d[:, 0], f[:, 1] @ d[:, 1]])
+    np.testing.assert_allclose(on.love_weber - off.love_weber, pull, rtol=1e-9, atol=1e-12 * np.abs(pull).max())
+
+
 def test_the_option_changes_the_run(bridged):
     a, b = bridged(), bridged()
     b.material = Material()  # the same state, the seed's rule

@@ -11,8 +11,8 @@ a turn is ``--turn`` steps, by default a whole round, as one simulation runs in 
 ``--turn 20`` interleaves call by call: each variant then waits some 12 ms for the others, its
 OpenMP threads fall asleep (libgomp spins for about 4 ms here, ``GOMP_SPINCOUNT``) and each call
 pays for waking them (docs/benchmarks.md). With ``--before DIR`` (a copy of
-``dem_lab/core`` from an earlier commit, e.g. ``git archive <commit> dem_lab/core | tar -x -C
-/tmp/before``, then ``--before /tmp/before/dem_lab/core``) that copy's ``Simulation`` takes its
+``dem_lab/core`` from an earlier commit, e.g. ``git archive <commit> dem_lab | tar -x -C
+/tmp/before``, then ``--before /tmp/before/dem_lab/core``; :func:`load_core`) that copy's ``Simulation`` takes its
 turn too: the serial kernel before and after, side by side. The kernels also run on a copy
 with the discs renumbered at random (``shuffled_*``; specimens of protocol ``random-jacobi-v1``
 were numbered so): what the spatial numbering of ``Specimen.generate`` buys. Two perfectly
