@@ -15,6 +15,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import shutil
+import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,6 +26,22 @@ from dem_lab.core import Material, Simulation
 
 R_SMALL = 2.5e-3  # m, the paper's small disc (seed section 3.2)
 R_LARGE = 4.5e-3  # m, the paper's large disc
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def git_archive(commit: str, dest: Path, *paths: str) -> Path:
+    """Extract ``paths`` (default everything) of ``commit`` of this repository into ``dest``; skip the
+    test when git or the commit is missing (a copy without history). Returns ``dest``."""
+    if shutil.which("git") is None or subprocess.run(["git", "-C", str(ROOT), "cat-file", "-e", commit],
+                                                     capture_output=True).returncode != 0:
+        pytest.skip(f"needs git and commit {commit}")
+    dest.mkdir(parents=True, exist_ok=True)
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", commit, *paths], capture_output=True,
+                             check=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
+    return dest
 
 
 def undamped(material: Material | None = None, **over) -> Material:

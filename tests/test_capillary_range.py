@@ -17,17 +17,16 @@ from __future__ import annotations
 
 import math
 import os
-import shutil
 import subprocess
 import sys
-from pathlib import Path
 
 import numba
 import numpy as np
 import pytest
 import xarray as xr
-from conftest import R_LARGE, R_SMALL
+from conftest import R_LARGE, R_SMALL, ROOT, git_archive
 from naive import naive_pair_forces, naive_pairs, run_steps_reference
+from test_parallel import _assert_same, _inward
 
 from dem_lab import Fidelity, Specimen, TriaxialCell
 from dem_lab.bounds import BoundsError
@@ -101,11 +100,6 @@ def test_bridged_discs_close_with_the_constant_acceleration_of_ps():
 
 
 # -- the fast kernel against the O(N^2) reference on a moving, compressed assembly -------------------
-def _inward(wall_pos, speed):
-    w = np.asarray(wall_pos)
-    return speed * np.array([1.0, -1.0, 1.0, -1.0]) * np.r_[[w[1] - w[0]] * 2, [w[3] - w[2]] * 2] / (w[3] - w[2])
-
-
 @pytest.fixture(scope="module")
 def bridged():
     """Factory: a fresh Simulation of a 300-disc specimen compressed with bridges on, walls moving in."""
@@ -192,21 +186,6 @@ def test_the_option_changes_the_run(bridged):
 
 
 # -- serial, threads, disc ranges and batch against the reference, bit for bit ----------------------
-STATE = ("pos", "vel", "omega", "force", "torque", "wall_pos", "wall_load", "wall_shear", "wall_contacts",
-         "wall_load_mean")
-TABLE = ("pair_i", "pair_j", "pair_fs", "pair_fn", "pair_ft")
-
-
-def _assert_same(a, b):
-    for name in STATE:
-        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
-    k = int(a.contacts.n_pairs[0])
-    assert k == int(b.contacts.n_pairs[0])
-    for name in TABLE:
-        np.testing.assert_array_equal(getattr(a.contacts, name)[:k], getattr(b.contacts, name)[:k], err_msg=name)
-    assert (a.step_count, a.rebuilds) == (b.step_count, b.rebuilds)
-
-
 def _run(sim, kernel=None, chunks=(800, 1200)):
     for n in chunks:
         sim.run(n) if kernel is None else sim.run_with(kernel, n)
@@ -292,20 +271,12 @@ np.savez(sys.argv[2], pos=sim.pos, vel=sim.vel, omega=sim.omega, force=sim.force
 
 @pytest.mark.validate
 def test_range_zero_equals_the_code_before_the_option(tmp_path):
-    root = Path(__file__).resolve().parents[1]
-    if shutil.which("git") is None or subprocess.run(["git", "-C", str(root), "cat-file", "-e", BEFORE],
-                                                     capture_output=True).returncode != 0:
-        pytest.skip(f"needs git and commit {BEFORE}")
-    old = tmp_path / "before"
-    old.mkdir()
-    archive = subprocess.run(["git", "-C", str(root), "archive", BEFORE, "dem_lab"], capture_output=True,
-                             check=True).stdout
-    subprocess.run(["tar", "-x", "-C", str(old)], input=archive, check=True)
+    old = git_archive(BEFORE, tmp_path / "before", "dem_lab")
     spec = Specimen.generate(n=250, seed=2)
     np.savez(tmp_path / "scene.npz", pos=spec.pos, radius=spec.radius, wall_pos=spec.wall_pos,
              wall_vel=_inward(spec.wall_pos, 0.3))
     outs = {}
-    for name, path in (("before", old), ("after", root)):
+    for name, path in (("before", old), ("after", ROOT)):
         env = dict(os.environ, PYTHONPATH=str(path), NUMBA_CACHE_DIR=str(tmp_path / f"numba_{name}"))
         code = f"import dem_lab\nassert dem_lab.__file__.startswith({str(path)!r})\n" + SCENE
         subprocess.run([sys.executable, "-c", code, str(tmp_path / "scene.npz"), str(tmp_path / f"{name}.npz")],

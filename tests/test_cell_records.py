@@ -19,13 +19,12 @@ from __future__ import annotations
 import functools
 import json
 import os
-import shutil
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 import xarray as xr
+from conftest import git_archive
 from naive import run_steps_reference
 
 from dem_lab import Fidelity, Specimen, TriaxialCell
@@ -62,14 +61,7 @@ def test_cell_records_equal_a_run_on_the_reference_kernel():
 
 @pytest.mark.validate
 def test_cell_records_equal_those_of_the_code_before_the_restructuring(tmp_path):
-    root = Path(__file__).resolve().parents[1]
-    if shutil.which("git") is None or subprocess.run(["git", "-C", str(root), "cat-file", "-e", BEFORE],
-                                                     capture_output=True).returncode != 0:
-        pytest.skip(f"needs git and commit {BEFORE}")
-    old = tmp_path / "before"
-    old.mkdir()
-    archive = subprocess.run(["git", "-C", str(root), "archive", BEFORE], capture_output=True, check=True).stdout
-    subprocess.run(["tar", "-x", "-C", str(old)], input=archive, check=True)
+    old = git_archive(BEFORE, tmp_path / "before")
     out = tmp_path / "before.nc"
     code = (f"import dem_lab\nassert dem_lab.__file__.startswith({str(old)!r}), dem_lab.__file__\n" + SETUP + PROGRAMME
             + f"cell.results.to_netcdf({str(out)!r}, engine='netcdf4')\n")
