@@ -70,6 +70,19 @@ def tangential_force(spring_old, v_t, ks, etas, limit, dt):
 
 
 @kernel(inline="always")
+def bridge_pull(dx, dy, dist2, reach, capillary_range, p_s):
+    """A pair that does not overlap (``dist2 >= reach**2``, ``d = (dx, dy)`` from ``i`` to ``j``):
+    ``(bridged, fx, fy)``, bridged when its gap is below ``capillary_range`` (module docstring),
+    with the pull ``P_s n`` on ``i`` (seed Eq. 5 across the gap); never for ``capillary_range = 0``
+    (the seed's rule). The one place of the bridge rule, for the contact law and the measurements."""
+    bridge = reach + capillary_range
+    if dist2 >= bridge * bridge:
+        return False, 0.0, 0.0
+    dist = math.sqrt(dist2)
+    return True, p_s * (dx / dist), p_s * (dy / dist)
+
+
+@kernel(inline="always")
 def pair_contact(pos, vel, omega, radius, i, j, spring_old, law, dt):
     """Contact of discs ``i`` and ``j`` (unsigned indices) from their state (seed Eq. 5, 7-8).
 
@@ -87,11 +100,8 @@ def pair_contact(pos, vel, omega, radius, i, j, spring_old, law, dt):
     dist2 = dx * dx + dy * dy
     reach = radius[i] + radius[j]
     if dist2 >= reach * reach:
-        bridge = reach + capillary_range
-        if dist2 >= bridge * bridge:  # always so for capillary_range = 0: the seed's rule
-            return False, 0.0, 0.0, 0.0, 0.0, 0.0
-        dist = math.sqrt(dist2)
-        return True, p_s * (dx / dist), p_s * (dy / dist), 0.0, 0.0, 0.0
+        bridged, fx, fy = bridge_pull(dx, dy, dist2, reach, capillary_range, p_s)
+        return bridged, fx, fy, 0.0, 0.0, 0.0
     dist = math.sqrt(dist2)
     nx = dx / dist
     ny = dy / dist

@@ -25,6 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .contact_law import bridge_pull
 from .jit import kernel
 from .walls import wall_overlap
 
@@ -78,12 +79,9 @@ def contact_network(pos, radius, pair_i, pair_j, pair_fn, pair_ft, n_pairs, wall
         d2 = dx * dx + dy * dy
         reach = radius[i] + radius[j]
         if d2 >= reach * reach:
-            bridge = reach + capillary_range
-            if d2 < bridge * bridge:  # a bridge: force P_s n on i (contact_law.pair_contact)
+            bridged, fx, fy = bridge_pull(dx, dy, d2, reach, capillary_range, p_s)
+            if bridged:
                 n_bridges += 1
-                d = math.sqrt(d2)
-                fx = p_s * (dx / d)
-                fy = p_s * (dy / d)
                 lw[0] += fx * dx
                 lw[1] += fx * dy
                 lw[2] += fy * dx
