@@ -1,18 +1,20 @@
 """Tables of the protocol study (docs/reproduction.md) from a run of ``study_protocol.toml``.
 
-Reads the result files of a programme run (nothing is simulated), groups them by their stage
+Reads the result files of one or more programme runs (nothing is simulated; the tests of several runs
+pool by specimen seed, e.g. ``study_protocol_1ms_more.toml``'s further specimens), groups them by their stage
 control (attr ``stage_control``) and writes, per control, as Markdown and JSON:
 
 * the compression curves e(p) at the end of each loading stage, per P_s: mean [95 % t interval];
 * the collapse de on wetting against the wetting stress, per P_s: mean [interval];
 * coordination before and after wetting (record variables ``coordination``, ``coordination_mech``);
 * the claims of the seed scored over the replicates (``reports.ensemble``): the claims x control matrix;
-* the CPU time of each control (the tests' ``seconds`` in ``manifest.json``; a test ran on one core).
+* the time of each control: the tests' wall times (``seconds`` in ``manifest.json``) summed; each test
+  ran on one core, so on an idle machine this is its CPU time, on a shared one an upper bound.
 
 With ``--reports`` each control also gets its own report (figures and claims) in
 ``DIR/by_control/<control>/report`` over links to its result files. Usage::
 
-    python benchmarks/protocol_study.py runs/study --md runs/study/tables.md --reports
+    python benchmarks/protocol_study.py runs/study [runs/study_more] --md runs/study/tables.md --reports
 """
 
 from __future__ import annotations
@@ -63,6 +65,11 @@ def curves(tests) -> dict:
     return out
 
 
+def _triple(mlh) -> str:
+    m, lo, hi = mlh
+    return f"{m:.4f} [{lo:.4f}, {hi:.4f}]"
+
+
 def _mean_range(values) -> str:
     v = np.asarray(values, float)
     return "-" if v.size == 0 else f"{v.mean():.3g} ({v.min():.3g}-{v.max():.3g})"
@@ -82,27 +89,70 @@ def collapses(tests) -> dict:
     return out
 
 
-def cpu_seconds(directory: Path, tests) -> float:
-    manifest = json.loads((directory / "manifest.json").read_text())["tests"]
-    return sum(float(manifest.get(t.test_id, {}).get("seconds", math.nan)) for t in tests)
+def held_out_maximum(tests) -> dict:
+    """The interior maximum of the collapse as a property of the material, tested on held-out specimens.
+
+    Per P_s: the wetting stress ``p*`` of the largest mean collapse is chosen on the first half of the
+    specimen seeds (sorted); on the other half the paired differences ``de(p*) - de(p_low)`` and
+    ``de(p*) - de(p_high)`` (lowest and highest wetting stress, same specimen) get their mean and 95 %
+    t interval. Both intervals above zero (and ``p*`` inside the range): the maximum is interior beyond
+    the noise; either below zero: it is not. Choosing ``p*`` and testing it on the same specimens would
+    favour the noise that made it the maximum, hence the split.
+    Returns P_s -> {"p_star", "p_low", "p_high", "n_select", "n_test", "low": (m, lo, hi), "high": ...}."""
+    de = defaultdict(dict)                                   # (P_s, seed) -> {p: de}
+    for t in tests:
+        if t.wets and t.path == "isotropic":
+            de[(t.initial_bond, int(t.attrs.get("seed", 0)))][float(t.wet_p)] = float(t.collapse()["de"])
+    out = {}
+    for b in sorted({k[0] for k in de}):
+        seeds = sorted(s for (bb, s), by in de.items() if bb == b)
+        ps = sorted(set.intersection(*(set(de[(b, s)]) for s in seeds))) if seeds else []
+        if len(seeds) < 4 or len(ps) < 3:
+            continue
+        select, test = seeds[: len(seeds) // 2], seeds[len(seeds) // 2:]
+        p_star = max(ps, key=lambda p: np.mean([de[(b, s)][p] for s in select]))
+        row = {"p_star": p_star, "p_low": ps[0], "p_high": ps[-1], "n_select": len(select), "n_test": len(test)}
+        for end, p_end in (("low", ps[0]), ("high", ps[-1])):
+            row[end] = t_interval([de[(b, s)][p_star] - de[(b, s)][p_end] for s in test])
+        out[b] = row
+    return out
 
 
-def tables(directory: Path, write_reports: bool) -> tuple[str, dict]:
-    prog = load_programme(directory)
-    groups = defaultdict(list)
-    for t in prog.tests:
-        groups[control_key(t)].append(t)
+def test_seconds(tests, where: dict) -> float:
+    """The tests' wall times summed, from the ``manifest.json`` of each test's run directory
+    (``where``: id(test) -> directory)."""
+    manifests = {}
+    total = 0.0
+    for t in tests:
+        d = where[id(t)]
+        if d not in manifests:
+            manifests[d] = json.loads((d / "manifest.json").read_text())["tests"]
+        total += float(manifests[d].get(t.test_id, {}).get("seconds", math.nan))
+    return total
+
+
+def specimens(tests) -> int:
+    """How many specimens (seeds) the tests ran on."""
+    return len({int(t.attrs.get("seed", 0)) for t in tests})
+
+
+def tables(directories: list[Path], write_reports: bool) -> tuple[str, dict]:
+    groups, where = defaultdict(list), {}
+    for directory in directories:
+        for t in load_programme(directory).tests:
+            groups[control_key(t)].append(t)
+            where[id(t)] = directory
     controls = sorted(groups, key=_order)
     claims = load_claims()
     md, data = [], {"controls": controls, "per_control": {}}
     verdicts = {}
     for ctl in controls:
         tests = groups[ctl]
-        reps = max(int(t.attrs.get("replicates", 1)) for t in tests)
+        reps = specimens(tests)
         verdicts[ctl] = evaluate_ensemble(claims, tests)
         cur, col = curves(tests), collapses(tests)
-        secs = cpu_seconds(directory, tests)
-        md.append(f"\n### Control: {ctl} ({len(tests)} tests, {reps} replicates, {secs / 3600:.2f} CPU hours)\n")
+        secs = test_seconds(tests, where)
+        md.append(f"\n### Control: {ctl} ({len(tests)} tests, {reps} specimens, {secs / 3600:.2f} test-hours)\n")
         stresses = sorted({p for by in cur.values() for p in by})
         md.append("e at the end of each loading stage (and the p measured there, kPa), mean [95 % t interval] "
                   "over the replicates:\n")
@@ -122,20 +172,30 @@ def tables(directory: Path, write_reports: bool) -> tuple[str, dict]:
             for p in sorted(col[b]):
                 rows = np.array(col[b][p])
                 md.append(f"| {b:g} | {p:g} | " + " | ".join(interval(rows[:, k]) for k in range(5)) + " |")
+        held = held_out_maximum(tests)
+        if held:
+            md.append("\nInterior maximum on held-out specimens (p* chosen on the first half of the seeds, the "
+                      "paired differences tested on the other half; mean [95 % t interval]):\n")
+            md.append("| P_s (N) | p* (kPa) | specimens select / test | de(p*) - de(p_low) | de(p*) - de(p_high) |")
+            md.append("|---|---|---|---|---|")
+            for b, r in held.items():
+                md.append(f"| {b:g} | {r['p_star']:g} | {r['n_select']} / {r['n_test']} | {_triple(r['low'])} "
+                          f"(p_low {r['p_low']:g}) | {_triple(r['high'])} (p_high {r['p_high']:g}) |")
         data["per_control"][ctl] = {
-            "tests": len(tests), "replicates": reps, "cpu_seconds": secs,
+            "held_out_maximum": {f"{b:g}": r for b, r in held.items()},
+            "tests": len(tests), "specimens": reps, "test_seconds": secs,
             "curves": {f"{b:g}": {f"{p:g}": v for p, v in by.items()} for b, by in cur.items()},  # (e, p)
             "collapses": {f"{b:g}": {f"{p:g}": v for p, v in by.items()} for b, by in col.items()},
             "claims": {k: {"verdict": v.verdict, "margin": v.margin, "low": v.margin_low, "high": v.margin_high,
                            "n": v.n, "values": v.values} for k, v in verdicts[ctl].items()},
         }
         if write_reports:
-            sub = directory / "by_control" / ctl.replace(" ", "_")
+            sub = directories[0] / "by_control" / ctl.replace(" ", "_")
             sub.mkdir(parents=True, exist_ok=True)
             for t in tests:
-                link = sub / f"{t.test_id}.nc"
+                link = sub / f"{t.test_id}_seed{t.attrs.get('seed', 0)}.nc"
                 if not link.exists():
-                    link.symlink_to((directory / f"{t.test_id}.nc").resolve())
+                    link.symlink_to((where[id(t)] / f"{t.test_id}.nc").resolve())
             build_report(sub)
     md.append("\n### Claims x control (ensemble verdicts; margin mean [95 % t interval])\n")
     md.append("| claim | " + " | ".join(controls) + " |")
@@ -152,12 +212,13 @@ def tables(directory: Path, write_reports: bool) -> tuple[str, dict]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("directory", type=Path)
+    ap.add_argument("directories", type=Path, nargs="+", metavar="DIR",
+                    help="run directories; their tests pool by specimen seed")
     ap.add_argument("--md", type=Path, default=None, help="write the Markdown tables here (default: print)")
     ap.add_argument("--json", type=Path, default=None, help="write the numbers as JSON here")
     ap.add_argument("--reports", action="store_true", help="a report per control under DIR/by_control/")
     args = ap.parse_args()
-    md, data = tables(args.directory, args.reports)
+    md, data = tables(args.directories, args.reports)
     if args.md:
         args.md.write_text(md)
     else:

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+import sys
+
 import gymnasium as gym
 
 from ..cell.batch import drive_batch
@@ -102,6 +105,9 @@ class WettingPathEnv(gym.Env):
        `TimeLimit`, `gym.make_vec` passes it to the vector env; change it with
        `gym.make(..., max_episode_steps=N)`).
 
+    After termination, or after the `TimeLimit` wrapper of `gym.make` truncated the episode,
+    `step()` warns and returns the last observation without running the DEM until `reset()`.
+
     ## Arguments
 
     ```python
@@ -131,8 +137,8 @@ class WettingPathEnv(gym.Env):
     | `goal_tol`, `e_tol` | 0.05, 0.002 | relative stress and absolute void ratio tolerances |
     | `render_mode`, `render_px` | None, (240, 400) | `"rgb_array"` and its frame size (pixels) |
 
-    Bad keywords, unknown tasks, impossible goals and bad reset options raise `ValueError` naming
-    the value.
+    Bad keywords (a misspelt one names the nearest keyword), unknown tasks, impossible goals, bad
+    reset options and boolean, complex or string actions raise `ValueError` naming the value.
 
     ## Vectorized environment
 
@@ -150,12 +156,13 @@ class WettingPathEnv(gym.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode = {render_mode!r}: must be None or one of {self.metadata['render_modes']}")
         self.render_mode = render_mode
-        self.config = EnvConfig(**kwargs)
+        self.config = EnvConfig.from_keywords(kwargs)
         self.task = make_task(self.config)
         self._episode = SpecimenEpisode(self.config, self.task)
         self.observation_space = self._episode.observation_space
         self.action_space = spaces.action_space()
         self.observation_names = tuple(f[0] for f in spaces.observation_fields(self._episode.n_bins))
+        self._time_limit = None
 
     @property
     def cell(self):
@@ -164,16 +171,21 @@ class WettingPathEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
+        self._time_limit = _time_limit_wrapping(self)
         return self._episode.reset(self.np_random, options)
 
     def step(self, action):
         ep = self._episode
         if ep.cell is None:
             raise RuntimeError("call reset() before step()")
+        if not ep.done and _truncated(self._time_limit):
+            ep.done = True   # TimeLimit truncated the last step: the episode has ended, as after termination
+            ep.last = (*ep.last[:3], True)
         if ep.done:
-            gym.logger.warn("step() called after the episode ended; call reset(). Returning the last observation.")
+            gym.logger.warn("step() called after the episode ended (terminated or truncated); call reset(). "
+                            "Returning the last observation.")
             obs, reward, terminated, truncated = ep.last
-            return obs, reward, terminated, truncated, {"error": "episode has ended"}
+            return obs.copy(), reward, terminated, truncated, {"error": "episode has ended"}
         outcome = drive_batch([ep.cell], [ep.begin(action)])[0]
         return ep.end(outcome)
 
@@ -184,3 +196,30 @@ class WettingPathEnv(gym.Env):
         if self._episode.cell is None:
             raise RuntimeError("call reset() before render()")
         return self._episode.render()
+
+
+
+def _time_limit_wrapping(env):
+    """The ``TimeLimit`` wrapper whose ``reset`` is calling ``env.reset`` (``gym.make`` puts one outside
+    the env), found on the call stack; None when the env is used without one. (A plain reference: the
+    cycle env <-> wrapper pickles and is collected like any other.)
+
+    A truncation is the wrapper's decision, taken after the env's ``step`` returns, and Gymnasium
+    gives the env no link to its wrappers; the env reads the wrapper's step count to know that the
+    episode it is asked to continue has ended.
+    """
+    frame = sys._getframe(1)
+    for _ in range(16):
+        frame = frame.f_back
+        if frame is None:
+            return None
+        owner = frame.f_locals.get("self")
+        if isinstance(owner, gym.wrappers.TimeLimit) and owner.unwrapped is env:
+            return owner
+    return None
+
+
+def _truncated(limit) -> bool:
+    """The ``TimeLimit`` wrapper ``limit`` has used its step budget (its last step returned truncated)."""
+    steps = getattr(limit, "_elapsed_steps", None)
+    return steps is not None and steps >= getattr(limit, "_max_episode_steps", math.inf)

@@ -74,10 +74,11 @@ def test_critical_step_scales_with_mass_scale_and_not_thickness():
 
 
 @pytest.mark.parametrize("field, value, match", [
-    ("kn_pp", 0.0, r"kn_pp = 0.0.*> 0"),
-    ("etan_pp", -1.0, r"etan_pp = -1.0.*finite and >= 0"),
-    ("phi_pp_deg", 90.0, r"phi_pp_deg = 90.0.*\[0, 90\)"),
-    ("thickness", math.nan, r"thickness = nan.*finite"),
+    ("kn_pp", 0.0, r"kn_pp = 0.0 N/m/m: must be a number in \(0, inf\) N/m/m"),
+    ("etan_pp", -1.0, r"etan_pp = -1.0 N s/m/m: must be a number in \[0, inf\) N s/m/m"),
+    ("phi_pp_deg", 90.0, r"phi_pp_deg = 90.0 deg: must be a number in \[0, 90\) deg"),
+    ("thickness", math.nan, r"thickness = nan m: must be a number in \(0, inf\) m \(not nan\)"),
+    ("density", True, r"density = True: a boolean is not a number"),
 ])
 def test_material_refuses_bad_values(field, value, match):
     with pytest.raises(ValueError, match=match):

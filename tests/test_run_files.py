@@ -42,7 +42,9 @@ figures = "6a"
 stages = [
     { stage = "set_adhesion", P_s_N = 5 },
     { stage = "compress", p_kPa = 1 },
-    { stage = "compress", p_kPa = 2, stage_duration_s = 1000 },
+    # the largest duration the checker accepts (60 s, docs/limits.md) needs more than max_stage_steps
+    # steps, so the cell refuses it when the stage begins: the test fails at run time
+    { stage = "compress", p_kPa = 2, stage_duration_s = 60 },
 ]
 """
 DONE = ("iso_r0", "iso_r1", "wet_r0", "wet_r1")

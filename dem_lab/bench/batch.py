@@ -11,8 +11,8 @@ a turn is ``--turn`` steps, by default a whole round, as one simulation runs in 
 ``--turn 20`` interleaves call by call: each variant then waits some 12 ms for the others, its
 OpenMP threads fall asleep (libgomp spins for about 4 ms here, ``GOMP_SPINCOUNT``) and each call
 pays for waking them (docs/benchmarks.md). With ``--before DIR`` (a copy of
-``dem_lab/core`` from an earlier commit, e.g. ``git archive <commit> dem_lab/core | tar -x -C
-/tmp/before``, then ``--before /tmp/before/dem_lab/core``) that copy's ``Simulation`` takes its
+``dem_lab/core`` from an earlier commit, e.g. ``git archive <commit> dem_lab | tar -x -C
+/tmp/before``, then ``--before /tmp/before/dem_lab/core``; :func:`load_core`) that copy's ``Simulation`` takes its
 turn too: the serial kernel before and after, side by side. The kernels also run on a copy
 with the discs renumbered at random (``shuffled_*``; specimens of protocol ``random-jacobi-v1``
 were numbered so): what the spatial numbering of ``Specimen.generate`` buys. Two perfectly
@@ -41,6 +41,7 @@ import os
 import statistics
 import sys
 import time
+import types
 from pathlib import Path
 
 import numpy as np
@@ -53,9 +54,18 @@ INWARD = np.array([1.0, -1.0, 1.0, -1.0])
 
 
 def load_core(path):
-    """Import a copy of ``dem_lab/core`` at ``path`` as a separate package; return it."""
+    """Import a copy of ``dem_lab/core`` at ``path`` as a separate package ``dem_lab_core_before``; return it.
+
+    A core whose modules import from the package above it (``from .. import bounds``) needs the copy's
+    whole ``dem_lab`` beside it (``git archive <commit> dem_lab``): its parent is then registered as the
+    package ``dem_lab_before`` (without running its ``__init__``) for those imports to resolve there."""
     path = Path(path)
     name = "dem_lab_core_before"
+    if (path.parent / "bounds.py").exists():
+        parent = types.ModuleType("dem_lab_before")
+        parent.__path__ = [str(path.parent)]
+        sys.modules["dem_lab_before"] = parent
+        name = "dem_lab_before.core"
     spec = importlib.util.spec_from_file_location(name, path / "__init__.py", submodule_search_locations=[str(path)])
     mod = importlib.util.module_from_spec(spec)
     sys.modules[name] = mod

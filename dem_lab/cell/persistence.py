@@ -34,6 +34,8 @@ _DIMS = {"pos": ("particle", "xy"), "vel": ("particle", "xy"), "omega": ("partic
 # state_json keys of the simulation (local_damping and mass_scale come from the fidelity) and of the cell
 _SIM_KEYS = ("step_count", "time", "rebuilds", "dt", "p_s", "needs_build", "skin")
 _CELL_KEYS = ("suction", "target", "stage_index")
+#: variables a saved cell has besides the records, all needed by :func:`restore_cell`
+SAVED_STATE = ("radius", *(f"state_{name}" for name in _DIMS))
 
 
 def write_atomic(ds: xr.Dataset, path) -> None:
@@ -67,14 +69,22 @@ def save_cell(cell, path) -> None:
     write_atomic(saved_dataset(cell), path)
 
 
-def restore_cell(cls, path, autosave=None, progress: bool | None = None, threads: int | None = None):
+def restore_cell(cls, path, autosave=None, progress: bool | None = None, threads: int | None = None,
+                 on_record=None, every_n_steps=None):
     """The cell of class ``cls`` saved in ``path`` by :func:`save_cell`, continuing exactly as the
-    original would (on any ``threads``: a performance setting, not saved)."""
-    with xr.open_dataset(path, engine="netcdf4") as ds:
-        ds = ds.load()
+    original would (on any ``threads``: a performance setting, not saved). The hooks ``on_record``
+    and ``every_n_steps`` are not saved either (functions cannot be) and are given again here."""
+    try:
+        with xr.open_dataset(path, engine="netcdf4") as ds:
+            ds = ds.load()
+    except (OSError, ValueError) as exc:   # missing, truncated or not netCDF
+        raise ValueError(f"{path}: cannot read a saved cell: {type(exc).__name__}: {exc}") from exc
     if "state_json" not in ds.attrs:
         raise ValueError(f"{path}: not a saved cell (no state_json attribute); "
                          "results-only files cannot be restored")
+    missing = [v for v in SAVED_STATE if v not in ds.variables]
+    if missing:
+        raise ValueError(f"{path}: not a complete saved cell: no variable {', '.join(missing)}")
     st = json.loads(ds.attrs["state_json"])
     attrs = ds.attrs
     material = Material.from_attrs(attrs)
@@ -89,7 +99,8 @@ def restore_cell(cls, path, autosave=None, progress: bool | None = None, threads
     model = SuctionModel(float(attrs["suction_a"]), float(attrs["suction_b"]))
     duration = float(attrs.get("stage_duration", math.nan))
     cell = cls(spec, material, fidelity, model, bool(attrs["suction_track_void_ratio"]), autosave=autosave,
-               progress=progress, threads=threads, stage_duration=None if math.isnan(duration) else duration, sim=sim)
+               progress=progress, threads=threads, stage_duration=None if math.isnan(duration) else duration, sim=sim,
+               on_record=on_record, every_n_steps=every_n_steps)
     cell.suction, cell.target, cell.stage_index = (st[k] for k in _CELL_KEYS)
     cell.records = RecordBuffer.from_dataset(ds)
     return cell

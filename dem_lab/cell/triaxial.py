@@ -23,7 +23,14 @@ held its target stresses for that long after first reaching them. Under density 
 simulated hold is ``duration * sqrt(mass_scale)``: the rearrangement time ``d sqrt(rho / p)``
 grows with the square root of the density. Every record says what ended its stage
 (``end_reason``: ``set``, ``equilibrium``, ``duration``, ``strain``, ``step_limit``,
-``failed``).
+``failed``, ``hook_error``).
+
+Hooks (``hooks``; docs/results.md, "Hooks"): ``on_record(view)`` runs after each record is
+appended and ``every_n_steps=(n, fn)`` runs ``fn(view)`` at the first servo update at or after
+each multiple of ``n`` DEM steps, with a read-only :class:`~dem_lab.cell.hooks.CellView` of the
+state. They run between the servo loop's chunks of steps, so results are bit-identical with and
+without them. An exception in a hook stops the stage: the records so far are kept, the stage's
+records end with ``hook_error`` and the cell raises :class:`HookError` (a :class:`StageError`).
 
 The cell's other jobs each have their room: the wall servo (``servo.WallServo``), the
 equilibrium test (``equilibrium``), the measurements (``measurements.CellMeasurements``), the
@@ -46,27 +53,42 @@ from pathlib import Path
 import xarray as xr
 from tqdm.auto import tqdm
 
+from .. import bounds
+from ..bounds import EQUILIBRIUM, check_duration
 from ..core import Material, Simulation, SimulationError
 from ..core.material import DEFAULT_THICKNESS
 from ..specimen import Specimen
 from . import equilibrium, persistence, servo
 from .fidelity import Fidelity
+from .hooks import Hooks, cell_view, hook_name
 from .measurements import CellMeasurements, Geometry
 from .recording import THICKNESS_CONVENTION, Recorder, result_attrs
 from .records import RecordBuffer
 from .suction import SuctionModel, bonding_stress
 
 PATHS = ("constant_p", "constant_sigma3")
-__all__ = ["EQUILIBRIUM", "PATHS", "STAGES", "THICKNESS_CONVENTION", "StageError", "TriaxialCell"]
+__all__ = ["EQUILIBRIUM", "PATHS", "STAGES", "THICKNESS_CONVENTION", "HookError", "StageError", "TriaxialCell"]
 
 
 STAGES = ("set_suction", "set_adhesion", "compress", "load", "hold", "wet", "shear")
-EQUILIBRIUM = "equilibrium"   # ``duration=EQUILIBRIUM``: end the stage at equilibrium whatever the cell default
-END_REASONS = ("set", "equilibrium", "duration", "strain", "step_limit", "failed")
+END_REASONS = ("set", "equilibrium", "duration", "strain", "step_limit", "failed", "hook_error")
 
 
 class StageError(RuntimeError):
     """A stage could not reach its target (or the DEM failed); the records so far are kept."""
+
+
+class HookError(StageError):
+    """A user hook raised; the stage stopped there with the records so far kept.
+
+    ``hook`` is ``"on_record"`` or ``"every_n_steps"``, ``step`` the DEM step count at which it
+    raised; the hook's own exception is the ``__cause__``.
+    """
+
+    def __init__(self, message: str, hook: str, step: int):
+        super().__init__(message)
+        self.hook = hook
+        self.step = step
 
 
 def _stepping(gen_method):
@@ -106,20 +128,16 @@ def _check_network_dt(sim: Simulation) -> None:
             f"{sim.dt_critical:.4g} s at local_damping = {sim.local_damping:g})")
 
 
-def check_duration(name: str, value):
-    """A stage duration: ``None`` / ``"equilibrium"`` (to equilibrium) or finite seconds > 0."""
-    if value is None or value == EQUILIBRIUM:
-        return value
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
-        raise ValueError(f"{name} = {value!r}: a stage duration is a finite time > 0 in s of physical time, "
-                         f"or {EQUILIBRIUM!r}")
-    return float(value)
-
-
 def _check_stress(name: str, value: float) -> float:
-    if value is None or not math.isfinite(value) or value <= 0.0:
-        raise ValueError(f"{name} = {value!r} kPa: a net stress must be finite and > 0")
-    return float(value)
+    return bounds.STRESS_KPA.check(name, value)
+
+
+def _refuse_other_path_stress(path, p, sigma3) -> None:
+    """``p`` applies on ``constant_p`` only and ``sigma3`` on ``constant_sigma3`` only: refused, not ignored."""
+    other = ("sigma3", sigma3) if path == "constant_p" else ("p", p) if path == "constant_sigma3" else (None, None)
+    if other[1] is not None:
+        raise ValueError(f"{other[0]} = {other[1]!r} kPa: does not apply on path {path!r} "
+                         f"(give {'p' if path == 'constant_p' else 'sigma3'} instead)")
 
 
 class TriaxialCell:
@@ -142,12 +160,16 @@ class TriaxialCell:
         free cores and with OpenMP as Numba's threading layer (docs/benchmarks.md).
     sim : a simulation of this specimen to continue (:meth:`restore` passes the saved one);
         default a new one at the fidelity's time step.
+    on_record : ``on_record(view)`` is called after each record is appended (module docstring).
+    every_n_steps : ``(n, fn)``: ``fn(view)`` is called at the first servo update at or after each
+        multiple of ``n`` DEM steps (at most once per ``Fidelity.servo_interval`` steps).
     """
 
     def __init__(self, specimen: Specimen, material: Material | None = None, fidelity: Fidelity | None = None,
                  suction_model: SuctionModel | None = None, track_void_ratio: bool = False,
                  autosave=None, progress: bool | None = None, threads: int | None = None,
-                 stage_duration: float | None = None, sim: Simulation | None = None):
+                 stage_duration: float | None = None, sim: Simulation | None = None,
+                 on_record=None, every_n_steps=None):
         self.specimen = specimen
         self.material = material or Material(thickness=DEFAULT_THICKNESS)
         f = self._fidelity = fidelity or Fidelity.paper()
@@ -174,6 +196,7 @@ class TriaxialCell:
         self.servo = servo.WallServo(f, self.material, self.geometry.d_mean)
         self.records = RecordBuffer(f.n_angle_bins)
         self._reading = (-1, 0.0, 0.0)  # (step, sigma1, sigma3 kPa) of the servo loop's last reading
+        self.hooks = Hooks(on_record, every_n_steps, sim.step_count)
 
     @property
     def fidelity(self) -> Fidelity:
@@ -202,9 +225,7 @@ class TriaxialCell:
         ``P_s = pi^2 R_m^2 (1 + e) sigma_0(s) / 2`` (Eq. 4 inverted) with the hyperbolic
         ``sigma_0(s) = s / (a + b s)`` at the specimen's current void ratio.
         """
-        if suction is None or not math.isfinite(suction) or suction < 0:
-            raise ValueError(f"suction = {suction!r} kPa: must be finite and >= 0")
-        self._apply_suction(float(suction))
+        self._apply_suction(bounds.SUCTION_KPA.check("suction", suction))
         self._begin("set_suction")
         self._record(end=True, reason="set")
         self._autosave()
@@ -212,9 +233,7 @@ class TriaxialCell:
 
     def set_adhesion(self, p_s: float) -> None:
         """Set the adhesive force ``P_s`` (N) directly (the paper's mode; suction becomes NaN)."""
-        if p_s is None or not math.isfinite(p_s) or p_s < 0:
-            raise ValueError(f"P_s = {p_s!r} N: must be finite and >= 0")
-        self.sim.p_s = float(p_s)
+        self.sim.p_s = bounds.P_S_N.check("P_s", p_s)
         self.suction = math.nan
         self._begin("set_adhesion")
         self._record(end=True, reason="set")
@@ -256,8 +275,8 @@ class TriaxialCell:
         ``sigma3 = 2p/(1+R)``; ``constant_sigma3`` keeps ``sigma3`` (default the current target)
         with ``sigma1 = R sigma3``.
         """
-        if stress_ratio is None or not math.isfinite(stress_ratio) or stress_ratio < 1.0:
-            raise ValueError(f"stress_ratio = {stress_ratio!r}: must be finite and >= 1 on a compression path")
+        stress_ratio = bounds.STRESS_RATIO.check("stress_ratio", stress_ratio)
+        _refuse_other_path_stress(path, p, sigma3)
         self._need_stress_state("hold")
         s1, s3 = self._path_targets(path, stress_ratio, p, sigma3)
         hold = self._hold_time(duration)
@@ -280,13 +299,13 @@ class TriaxialCell:
         if self.sim.p_s <= 0.0 and not (self.suction > 0.0):
             raise ValueError(f"wet: nothing to release (P_s = {self.sim.p_s!r} N, suction = {self.suction!r} kPa); "
                              "call set_suction() or set_adhesion() first")
-        if increments is not None and (int(increments) != increments or increments < 1):
-            raise ValueError(f"increments = {increments!r}: must be an integer >= 1")
-        if rate is not None and not (math.isfinite(rate) and rate > 0):
-            raise ValueError(f"rate = {rate!r}: must be finite and > 0")
+        suction_mode = math.isfinite(self.suction)
+        if increments is not None:
+            increments = bounds.WET_INCREMENTS.check("increments", increments)
+        if rate is not None:
+            rate = (bounds.RELEASE_RATE_KPA_PER_S if suction_mode else bounds.RELEASE_RATE_N_PER_S).check("rate", rate)
         self._need_stress_state("wet")
         hold = self._hold_time(duration)
-        suction_mode = math.isfinite(self.suction)
         start = self.suction if suction_mode else self.sim.p_s
         self._begin("wet")
         self.recorder.snapshot("start:wet")
@@ -315,13 +334,13 @@ class TriaxialCell:
         ``sigma3 = 2p - sigma1``; ``constant_sigma3`` holds ``sigma3`` (default the current
         target, e.g. 98 kPa). ``strain_rate`` (1/s) defaults to the inertial-number cap.
         """
-        if axial_strain is None or not math.isfinite(axial_strain) or not 0 < axial_strain < 0.5:
-            raise ValueError(f"axial_strain = {axial_strain!r}: must be in (0, 0.5)")
-        if strain_rate is not None and not (math.isfinite(strain_rate) and strain_rate > 0):
-            raise ValueError(f"strain_rate = {strain_rate!r} 1/s: must be finite and > 0")
+        axial_strain = bounds.AXIAL_STRAIN.check("axial_strain", axial_strain)
+        if strain_rate is not None:
+            strain_rate = bounds.STRAIN_RATE_PER_S.check("strain_rate", strain_rate)
         self._need_stress_state("shear")
         if path not in PATHS:
             raise ValueError(f"path = {path!r}: must be one of {PATHS}")
+        _refuse_other_path_stress(path, p, sigma3)
         p_hold = _check_stress("p", p) if p is not None else 0.5 * (self.target["sigma1"] + self.target["sigma3"])
         s3_hold = _check_stress("sigma3", sigma3) if sigma3 is not None else self.target["sigma3"]
         rate = strain_rate or servo.max_strain_rate(self.fidelity.inertial_number, p_hold * 1e3,
@@ -378,10 +397,14 @@ class TriaxialCell:
         persistence.save_cell(self, path)
 
     @classmethod
-    def restore(cls, path, autosave=None, progress: bool | None = None, threads: int | None = None) -> TriaxialCell:
+    def restore(cls, path, autosave=None, progress: bool | None = None, threads: int | None = None,
+                on_record=None, every_n_steps=None) -> TriaxialCell:
         """Rebuild a cell saved by :meth:`save`; it continues exactly as the original would (on any
-        ``threads``: a performance setting, not saved)."""
-        return persistence.restore_cell(cls, path, autosave=autosave, progress=progress, threads=threads)
+        ``threads``: a performance setting, not saved). Hooks are not saved (functions cannot be):
+        pass ``on_record`` and ``every_n_steps`` again; ``every_n_steps`` then runs at the steps
+        it would have run at in the original cell."""
+        return persistence.restore_cell(cls, path, autosave=autosave, progress=progress, threads=threads,
+                                        on_record=on_record, every_n_steps=every_n_steps)
 
     # ================================================================== internals
     def _need_stress_state(self, stage: str) -> None:
@@ -501,6 +524,8 @@ class TriaxialCell:
                 if sim.step_count >= next_record:
                     self._record()
                     next_record += f.record_interval
+                if self.hooks.every_due(sim.step_count):
+                    self._call_hook("every_n_steps", self.hooks.every_fn)
                 if progress_value is not None:
                     bar.n = min(progress_value(), progress_total)
                     bar.refresh()
@@ -525,6 +550,24 @@ class TriaxialCell:
 
     def _record(self, end: bool = False, reason: str = "") -> None:
         self.recorder.record(self._stage, self.stage_index, self.suction, end, reason)
+        if self.hooks.on_record is not None:
+            self._call_hook("on_record", self.hooks.on_record)
+
+    def _call_hook(self, which: str, fn) -> None:
+        """Call a user hook with the cell's view; if it raises, stop the stage: close its records with
+        ``hook_error`` (a stage already closed keeps its reason), write ``autosave`` and raise
+        :class:`HookError`."""
+        view = cell_view(self)
+        try:
+            fn(view)
+        except Exception as exc:
+            step = self.sim.step_count
+            self.records.close_stage(self.stage_index, "hook_error")
+            self._autosave()
+            raise HookError(f"{which} hook {hook_name(fn)} raised {type(exc).__name__}: {exc} at step {step} "
+                            f"(t = {self.sim.time:.6g} s) in stage {self.stage_index} ({self._stage}); the stage "
+                            f"stopped there, the cell's {len(self.records)} records so far are kept",
+                            which, step) from exc
 
     def bonding_stress(self) -> float:
         """Seed Eq. 4 bonding stress (kPa) of the current ``P_s`` at the current void ratio."""

@@ -36,8 +36,9 @@ gradient, and the shape at the last Verlet build. The functions the kernel calls
 ``boundary`` (:func:`start_call`, :func:`rebuild_pairs`, :func:`before_pass`, :func:`pair_frame`,
 :func:`after_pass`) are the same roles as those of ``walls``. Per step they fill the pair
 *frame*, a small array read by every pair (layout ``H`` .. ``CUT`` below). The Verlet list stays
-valid while every disc has moved less than ``(skin - |M - I| (2 r_max + skin)) / 2`` from where the
-deformation since the build (``M = h h_ref^-1``, Frobenius norm) would have carried it.
+valid while every disc has moved less than ``(skin - |M - I| cut) / 2`` from where the
+deformation since the build (``M = h h_ref^-1``, Frobenius norm) would have carried it, with
+``cut = 2 r_max + skin + capillary_range`` the longest pair reach of the list (``stepping``).
 """
 
 from __future__ import annotations
@@ -57,7 +58,7 @@ GRAD = 8       # L (1/s)
 STEP = 12      # A = exp(dt L)
 FROM_REF = 16  # M = h_{n+1} h_ref^-1, the deformation since the last Verlet build
 ALLOW2 = 20    # squared displacement (m^2) a disc may make before a rebuild (< 0: rebuild now)
-CUT = 21       # 2 r_max + skin (m), the longest pair reach
+CUT = 21       # 2 r_max + list distance (m), the longest pair reach
 FRAME_SIZE = 22
 #: a Verlet build needs the cell at least this many pair reaches wide (the 3 x 3 cells of the list distinct)
 MIN_CELLS = 3
@@ -228,7 +229,7 @@ def wrapped(pos, h) -> np.ndarray:
 @kernel
 def start_call(bound, discs, contacts, skin, dt):
     """What a call of the step kernel keeps for the cell: ``(frame, h_next)``, the pair frame and the
-    shape after the step."""
+    shape after the step; ``skin`` is the list distance (``stepping``: skin plus capillary range)."""
     return new_frame(bound[0], bound[1], dt, 2.0 * discs[3].max() + skin), np.empty((2, 2))
 
 

@@ -84,7 +84,8 @@ class Simulation:
     p_s : adhesive force per particle contact (N), seed Eq. 5.
     local_damping : Cundall non-viscous damping coefficient ``alpha`` in [0, 1) (0: paper).
     mass_scale : density scaling factor (>= 1 raises the critical step; quasi-static use only).
-    skin : Verlet skin (m); default 0.2 x the smallest radius.
+    skin : Verlet skin (m); default 0.2 x the smallest radius. The Verlet list holds the pairs within
+        ``skin + material.capillary_range`` of touching (``stepping``), so it holds every bridged pair.
     vel, omega : initial velocities (m/s) and spins (rad/s); default zero.
     threads : ``None`` (default) steps on the calling thread (:func:`serial_kernel`); an integer
         uses that many Numba threads (:func:`parallel_kernel`, bit-identical to the serial kernel
@@ -100,6 +101,10 @@ class Simulation:
         self.pos = self.pos.copy()
         self._set_boundary(wall_pos)
         self.material = material or Material()
+        r_min = float(self.radius.min())
+        if self.material.capillary_range > 0.5 * r_min:
+            raise ValueError(f"Material.capillary_range = {self.material.capillary_range!r} m exceeds half the "
+                             f"smallest disc radius ({0.5 * r_min:.6g} m): a capillary bridge acts across a small gap")
         if not (math.isfinite(mass_scale) and mass_scale > 0):
             raise ValueError(f"mass_scale = {mass_scale!r}: must be finite and > 0")
         self.mass_scale = float(mass_scale)
@@ -237,7 +242,7 @@ class Simulation:
         """``(discs, walls, contacts, params, n_steps, force_rebuild)`` of ``stepping.run_steps`` for
         ``n_steps`` steps of this simulation."""
         c = self.material.contact_params()
-        params = ((*c[:5], self._p_s), c[5:], self._dt, self._alpha, self.skin)
+        params = ((*c[:5], self._p_s, self.material.capillary_range), c[5:], self._dt, self._alpha, self.skin)
         return discs_of(self), self.boundary_of(self), contacts_of(self.contacts), params, n_steps, self.needs_build
 
     def account(self, steps: int, status: int, detail: int, rebuilds: int) -> int:
@@ -268,7 +273,8 @@ class Simulation:
 
     # -- views of the contact network ----------------------------------------------------------
     def active_pairs(self):
-        """Indices into the pair table of pairs in contact (overlap > 0) after the last step."""
+        """Indices into the pair table of pairs in contact (overlap > 0) after the last step (bridged
+        pairs across a gap, ``Material.capillary_range``, are not among them)."""
         c = self.contacts
         k = int(c.n_pairs[0])
         i, j = c.pair_i[:k], c.pair_j[:k]
@@ -317,7 +323,7 @@ class PeriodicSimulation(Simulation):
     vectors as the columns of a 2 x 2 matrix (m), or the side lengths ``(L_x, L_y)`` of a rectangle.
     ``vel`` is the fluctuation velocity: the velocity less the homogeneous flow ``L x``. The same
     contact law, adhesion and time-step rule (``critical_time_step``) as between walls; the cell
-    must stay at least ``periodic.MIN_CELLS`` pair reaches (``2 r_max + skin``) wide.
+    must stay at least ``periodic.MIN_CELLS`` pair reaches (``2 r_max + skin + capillary_range``) wide.
     """
 
     boundary = "periodic"
@@ -336,8 +342,8 @@ class PeriodicSimulation(Simulation):
 
     @property
     def reach(self) -> float:
-        """The longest pair reach of the Verlet list, ``2 r_max + skin`` (m)."""
-        return 2.0 * float(self.radius.max()) + self.skin
+        """The longest pair reach of the Verlet list, ``2 r_max + skin + capillary_range`` (m; ``stepping``)."""
+        return 2.0 * float(self.radius.max()) + self.skin + self.material.capillary_range
 
     @property
     def area(self) -> float:
@@ -347,7 +353,7 @@ class PeriodicSimulation(Simulation):
     def _too_small(self) -> str:
         widths = periodic.cell_widths(self.cell_h)
         return (f"periodic cell {self.cell_h.tolist()} m is {min(widths):.4g} m wide at step {self.step_count}: it "
-                f"must stay at least {periodic.MIN_CELLS} pair reaches 2 r_max + skin = {self.reach:.4g} m wide "
+                f"must stay at least {periodic.MIN_CELLS} pair reaches 2 r_max + skin + capillary range = {self.reach:.4g} m wide "
                 "(more discs make a wider cell)")
 
     def branch_vectors(self, i, j) -> np.ndarray:

@@ -9,7 +9,9 @@ contact):
 
 1. rebuild the Verlet list when a disc has moved more than the boundary allows since the last
    build (``skin / 2``; in a periodic cell less the deformation since, ``periodic``), and cut it
-   into ``n_ranges`` disc ranges (``parallel.partition``);
+   into ``n_ranges`` disc ranges (``parallel.partition``); the list holds the pairs within
+   ``capillary_range + skin`` of touching, so that it holds every pair within the capillary range
+   until the next build (``contact_law``: a bridge acts across a gap below ``capillary_range``);
 2. what the boundary needs before the pass (``boundary.before_pass``): between walls the discs
    that may touch a wall (``walls.before_pass``) and the walls' next positions; in a periodic
    cell the pair frame of the step (shape, minimum image, the cell's next shape);
@@ -24,7 +26,8 @@ contact):
 Arguments are four tuples of arrays and scalars, each field named once in ``state``:
 ``discs`` (``state.DISC_FIELDS``), ``walls`` (the boundary: ``state.WALL_FIELDS`` or
 ``state.CELL_FIELDS``), ``contacts`` (``state.CONTACT_FIELDS``, the ``ContactTable``) and
-``params = (pair_law, wall_law, dt, alpha, skin)`` with ``pair_law = (kn, ks, etan, etas, mu, p_s)``
+``params = (pair_law, wall_law, dt, alpha, skin)`` with ``pair_law = (kn, ks, etan, etas, mu, p_s,
+capillary_range)``
 and ``wall_law = (kn, ks, etan, etas, mu_w)`` (slab values in SI, ``Material.contact_params``;
 ``mu_w`` per wall; a periodic cell ignores it). Plain tuples, not named ones: Numba types a plain
 tuple in C at each call and a named tuple in Python, which costs far more per call
@@ -90,7 +93,10 @@ def run_steps(discs, walls, contacts, params, n_steps, force_rebuild, info, n_ra
     pair_law, wall_law, dt, alpha, skin = params
     n = pos.shape[0]
     n_pairs = n_pairs_io[0]
-    side = start_call(walls, discs, contacts, skin, dt)
+    # discs move less than skin / 2 between builds, so a pair farther than this at a build cannot
+    # come within the capillary range (gap < pair_law[6]) before the next one
+    list_skin = skin + pair_law[6]
+    side = start_call(walls, discs, contacts, list_skin, dt)
     frame = pair_frame(walls, side)
     blk = (np.zeros(n_ranges), np.zeros(n_ranges, dtype=np.int64), np.zeros(n_ranges, dtype=np.int64),
            np.zeros(n_ranges, dtype=np.int64))  # per range: (largest d2, non-finite disc, escaped disc, touching)
@@ -102,7 +108,7 @@ def run_steps(discs, walls, contacts, params, n_steps, force_rebuild, info, n_ra
     for step in range(n_steps):
         rebuilt = need_rebuild
         if need_rebuild:
-            count = rebuild(discs, walls, contacts, skin, n_pairs, info)
+            count = rebuild(discs, walls, contacts, list_skin, n_pairs, info)
             if count < 0:
                 n_pairs_io[0] = n_pairs
                 return
@@ -136,6 +142,6 @@ def run_steps(discs, walls, contacts, params, n_steps, force_rebuild, info, n_ra
     n_pairs_io[0] = n_pairs
     if need_rebuild:
         # leave a valid list behind so measurements after the call see every contact
-        count = rebuild(discs, walls, contacts, skin, n_pairs, info)
+        count = rebuild(discs, walls, contacts, list_skin, n_pairs, info)
         if count >= 0:
             n_pairs_io[0] = count
