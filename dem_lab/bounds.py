@@ -204,6 +204,14 @@ DISCS_MIN = 80
 DISCS_MAX = (MEMORY_BUDGET - MEMORY_FIXED) // MEMORY_PER_DISC
 
 
+#: Smallest periodic specimen (``Specimen.generate(boundary="periodic")``, a square cell at e0 = 0.262 of the
+#: paper's grading): a periodic cell must stay ``core.periodic.MIN_CELLS`` = 3 pair reaches wide, a reach being
+#: ``2 r_max + skin`` = 9.5 mm at the default skin 0.2 r_min. 24 discs make a cell just 3 reaches wide as
+#: generated, which the first compression makes too narrow; 38 discs keep 3 reaches after the cell's sides
+#: shrink by 20 % (a compression to a dense packing and the axial strain of a shear), docs/limits.md.
+PERIODIC_DISCS_MIN = 38
+
+
 def memory_estimate(n: int) -> int:
     """Estimated peak memory (bytes) of one test on ``n`` discs."""
     return MEMORY_FIXED + MEMORY_PER_DISC * int(n)
@@ -218,12 +226,17 @@ DISCS = Bound(DISCS_MIN, DISCS_MAX, "discs", integer=True, why=(
     f"memory per test ({MEMORY_FIXED // 2**20} MiB + {MEMORY_PER_DISC} bytes per disc)"))
 
 
+PERIODIC_DISCS = Bound(PERIODIC_DISCS_MIN, DISCS_MAX, "discs", integer=True, why=(
+    "smallest: a periodic cell 3 pair reaches wide after its sides shrink by 20 %; largest: "
+    f"{_gb(MEMORY_BUDGET)} of memory per test ({MEMORY_FIXED // 2**20} MiB + {MEMORY_PER_DISC} bytes per disc)"))
+
+
 def refusal(bound: Bound, value) -> str | None:
     """None if ``bound`` accepts ``value``, else why not; a disc count above :data:`DISCS` with its
     estimated memory."""
-    if bound is DISCS and is_integer(value) and value > DISCS.hi:
+    if bound in (DISCS, PERIODIC_DISCS) and is_integer(value) and value > bound.hi:
         return (f"needs about {_gb(memory_estimate(value))} of memory per test, more than the budget of "
-                f"{_gb(MEMORY_BUDGET)}; {DISCS.range_text()}")
+                f"{_gb(MEMORY_BUDGET)}; {bound.range_text()}")
     return bound.refusal(value)
 
 
@@ -232,4 +245,14 @@ def check_discs(name: str, value) -> int:
     why = refusal(DISCS, value)
     if why:
         raise BoundsError(f"{name} = {value!r}{' discs' if is_number(value) else ''}: {why}")
+    return int(value)
+
+
+def check_periodic_discs(name: str, value) -> int:
+    """A disc count in :data:`PERIODIC_DISCS` (a periodic specimen); else :class:`BoundsError` naming the
+    count and the smallest a periodic cell holds."""
+    why = refusal(PERIODIC_DISCS, value)
+    if why:
+        raise BoundsError(f"{name} = {value!r}{' discs' if is_number(value) else ''} in a periodic cell: {why} "
+                          f"(the smallest periodic specimen is {PERIODIC_DISCS_MIN} discs)")
     return int(value)

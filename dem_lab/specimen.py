@@ -26,8 +26,19 @@ Version ``random-jacobi-v1`` was steps 1-4 with one draw, the random numbering a
 compiled without ``core.jit.FASTMATH``: the same procedure, so the same statistics, but not the
 same assemblies bit for bit.
 
+Periodic specimens (``boundary="periodic"``, version ``PERIODIC_PROTOCOL``) follow the same steps
+in a doubly periodic cell (``core.periodic``) instead of the box: the same radii drawn from the same
+generator, a rectangular cell ``diag(L_x, L_y)`` sized for ``e0`` (square by default,
+``PERIODIC_ASPECT``: no platens, so no end restraint to keep away from the middle), centres drawn
+uniformly in it, the Jacobi relaxation by minimum image (no walls), the centres wrapped into the cell
+(``periodic.wrapped``), then the same numbering. Like the walled specimen it is sized for ``e0``, not
+compressed to it: the relaxation keeps the cell and the void ratio; the cell's velocity gradient
+first moves in the triaxial cell's stages. The cell must be at least ``periodic.MIN_CELLS`` pair
+reaches wide (``bounds.PERIODIC_DISCS_MIN``, docs/limits.md).
+
 The library caches each generated specimen as netCDF under ``$DEM_LAB_SPECIMENS`` (default
-``~/.cache/dem-lab/specimens``) so each is generated once.
+``~/.cache/dem-lab/specimens``) so each is generated once; a periodic specimen's file name says
+``periodic`` (the walled names are those they always were).
 """
 
 from __future__ import annotations
@@ -42,10 +53,14 @@ import numpy as np
 import xarray as xr
 
 from . import bounds
+from .core import periodic
 from .core.neighbours import spatial_order
 from .core.packing import relax_overlaps
 
 PROTOCOL = "random-jacobi-v2"
+PERIODIC_PROTOCOL = "periodic-random-jacobi-v1"
+BOUNDARIES = ("walls", "periodic")
+PERIODIC_ASPECT = 1.0  # L_y / L_x of a periodic specimen's cell
 D_SMALL = 5e-3   # m, seed section 3.2
 D_LARGE = 9e-3   # m
 AREA_FRACTION_SMALL = 0.6  # 3:2 by area
@@ -53,9 +68,18 @@ PAPER_N = 5443
 PAPER_E0 = 0.262
 
 
-def _check_recipe(n, seed, e0) -> tuple[int, int, float]:
+def check_boundary(name: str, boundary) -> str:
+    """``boundary`` if it is one of :data:`BOUNDARIES`, else :class:`~dem_lab.bounds.InputError` naming ``name``."""
+    if boundary not in BOUNDARIES:
+        raise bounds.InputError(f"{name} = {boundary!r}: must be one of {', '.join(map(repr, BOUNDARIES))}")
+    return boundary
+
+
+def _check_recipe(n, seed, e0, boundary="walls") -> tuple[int, int, float]:
     """``(n, seed, e0)`` typed and in their bounds (docs/limits.md), or :class:`~dem_lab.bounds.BoundsError`."""
-    return bounds.check_discs("n", n), bounds.SEED.check("seed", seed), bounds.E0.check("e0", e0)
+    check_boundary("boundary", boundary)
+    n = bounds.check_periodic_discs("n", n) if boundary == "periodic" else bounds.check_discs("n", n)
+    return n, bounds.SEED.check("seed", seed), bounds.E0.check("e0", e0)
 
 
 def _library_dir() -> Path:
@@ -64,16 +88,39 @@ def _library_dir() -> Path:
 
 @dataclass
 class Specimen:
-    """A generated disc assembly between four walls, ready to go into a cell.
+    """A generated disc assembly between four walls or in a periodic cell, ready to go into a cell.
 
-    ``pos`` (N, 2) m, ``radius`` (N,) m, ``wall_pos`` ``[x_left, x_right, y_bottom, y_top]`` m.
-    ``info`` holds the provenance (protocol, seed, targets, generation time and measurements).
+    ``pos`` (N, 2) m, ``radius`` (N,) m; between walls ``wall_pos`` ``[x_left, x_right, y_bottom,
+    y_top]`` m, in a periodic cell ``cell``, its shape (2 x 2, the edge vectors as columns, m;
+    ``core.periodic``) and ``wall_pos`` None. ``info`` holds the provenance (protocol, seed, targets,
+    generation time and measurements).
     """
 
     pos: np.ndarray
     radius: np.ndarray
-    wall_pos: np.ndarray
+    wall_pos: np.ndarray | None
     info: dict = field(default_factory=dict)
+    cell: np.ndarray | None = None
+
+    def __post_init__(self):
+        if (self.wall_pos is None) == (self.cell is None):
+            raise ValueError("a Specimen needs either wall_pos (walls) or cell (a periodic cell's shape, m), not "
+                             f"{'both' if self.cell is not None else 'neither'}")
+        if self.cell is not None:
+            self.cell = periodic.check_cell(self.cell)
+
+    @property
+    def boundary(self) -> str:
+        """``"walls"`` or ``"periodic"``: what bounds the discs."""
+        return "walls" if self.cell is None else "periodic"
+
+    @property
+    def area(self) -> float:
+        """Area (m^2 of the plane) of the box or of the periodic cell."""
+        if self.cell is not None:
+            return float(np.linalg.det(self.cell))
+        w = self.wall_pos
+        return (w[1] - w[0]) * (w[3] - w[2])
 
     @property
     def n(self) -> int:
@@ -86,7 +133,9 @@ class Specimen:
 
     @property
     def void_ratio(self) -> float:
-        """2D void ratio ``(A_box - A_solid) / A_solid``."""
+        """2D void ratio ``(A_box - A_solid) / A_solid`` (``A_box`` the periodic cell's area ``det h``)."""
+        if self.cell is not None:
+            return self.area / self.solid_area - 1.0
         w = self.wall_pos
         return (w[1] - w[0]) * (w[3] - w[2]) / self.solid_area - 1.0
 
@@ -100,24 +149,32 @@ class Specimen:
         return float(np.mean(np.unique(np.round(self.radius, 12))))
 
     def coordination(self, gap_tol: float = 1e-6) -> float:
-        """Contacts per disc counting pairs closer than ``gap_tol`` x smallest radius (no walls)."""
+        """Contacts per disc counting pairs closer than ``gap_tol`` x smallest radius (no walls; in a
+        periodic cell by minimum image)."""
         from .core.neighbours import build_pairs
 
         skin = gap_tol * float(self.radius.min())
         cap = 8 * self.n
         pi, pj = np.empty(cap, np.int64), np.empty(cap, np.int64)
+        if self.cell is not None:
+            k = periodic.build_pairs(self.pos, self.radius, skin, self.cell, pi, pj)
+            return 2.0 * k / self.n
         w = self.wall_pos
         k = build_pairs(self.pos, self.radius, skin, w[0], w[2], w[1], w[3], pi, pj)
         return 2.0 * k / self.n
 
     # -- construction -------------------------------------------------------------------------
     @classmethod
-    def generate(cls, n: int = PAPER_N, seed: int = 0, e0: float = PAPER_E0, aspect: float = 2.0,
+    def generate(cls, n: int = PAPER_N, seed: int = 0, e0: float = PAPER_E0, aspect: float | None = None,
                  d_small: float = D_SMALL, d_large: float = D_LARGE,
                  area_fraction_small: float = AREA_FRACTION_SMALL, tol: float = 1e-4,
-                 max_iter: int = 200_000, attempts: int = 5) -> Specimen:
-        """Generate a specimen by the protocol of the module docstring (no cache)."""
-        n, seed, e0 = _check_recipe(n, seed, e0)
+                 max_iter: int = 200_000, attempts: int = 5, boundary: str = "walls") -> Specimen:
+        """Generate a specimen by the protocol of the module docstring (no cache): between walls
+        (``boundary="walls"``, aspect 2 by default) or in a periodic cell (``"periodic"``, aspect
+        ``PERIODIC_ASPECT`` by default); ``aspect`` is height / width."""
+        n, seed, e0 = _check_recipe(n, seed, e0, boundary)
+        if aspect is None:
+            aspect = PERIODIC_ASPECT if boundary == "periodic" else 2.0
         if not (0.0 < area_fraction_small < 1.0):
             raise ValueError(f"area_fraction_small = {area_fraction_small!r}: must be in (0, 1)")
         if not (d_small > 0 and d_large > 0 and aspect > 0):
@@ -135,63 +192,90 @@ class Specimen:
         width = math.sqrt(area / aspect)
         height = aspect * width
         wall_pos = np.array([0.0, width, 0.0, height])
+        cell = np.diag([width, height]) if boundary == "periodic" else None
         draws = 0
         while True:
             draws += 1
-            pos = np.column_stack([rng.uniform(radius, width - radius), rng.uniform(radius, height - radius)])
-            iters, worst = relax_overlaps(pos, radius, wall_pos, tol, max_iter, float(radius.min()))
+            if cell is None:
+                pos = np.column_stack([rng.uniform(radius, width - radius), rng.uniform(radius, height - radius)])
+                iters, worst = relax_overlaps(pos, radius, wall_pos, tol, max_iter, float(radius.min()))
+            else:
+                pos = np.column_stack([rng.uniform(0.0, width, n), rng.uniform(0.0, height, n)])
+                iters, worst = relax_overlaps(pos, radius, wall_pos, tol, max_iter, float(radius.min()), cell)
             if worst < tol:
                 break
             if draws == attempts:
                     raise RuntimeError(f"specimen generation did not converge in {attempts} draws: max overlap / "
                                    f"r_min = {worst:.3g} after {iters} iterations of the last (n = {n}, seed = "
                                    f"{seed}, e0 = {e0})")
+        if cell is not None:
+            pos = periodic.wrapped(pos, cell)
         order = spatial_order(pos, radius)
-        spec = cls(pos[order], radius[order], wall_pos)
+        if cell is None:
+            spec = cls(pos[order], radius[order], wall_pos)
+        else:
+            spec = cls(pos[order], radius[order], None, cell=cell)
         spec.info = {
-            "protocol": PROTOCOL, "seed": int(seed), "n": int(n), "e0_target": float(e0),
+            "protocol": PROTOCOL if cell is None else PERIODIC_PROTOCOL, "seed": int(seed), "n": int(n),
+            "e0_target": float(e0),
             "aspect": float(aspect), "d_small_m": float(d_small), "d_large_m": float(d_large),
             "area_fraction_small": float(area_fraction_small), "relax_tol": float(tol),
             "relax_iterations": int(iters), "draws": draws, "generation_seconds": time.perf_counter() - t0,
             "void_ratio": float(spec.void_ratio), "coordination": float(spec.coordination()),
         }
+        if cell is not None:
+            spec.info["boundary"] = "periodic"
         return spec
 
     @classmethod
-    def paper(cls, n: int = PAPER_N, seed: int = 0, e0: float = PAPER_E0, cache: bool = True) -> Specimen:
-        """The seed's specimen (or a scaled version with ``n`` discs), from the library if cached."""
-        n, seed, e0 = _check_recipe(n, seed, e0)
+    def paper(cls, n: int = PAPER_N, seed: int = 0, e0: float = PAPER_E0, cache: bool = True,
+              boundary: str = "walls") -> Specimen:
+        """The seed's specimen (or a scaled version with ``n`` discs), from the library if cached;
+        ``boundary="periodic"`` for the periodic one (module docstring)."""
+        n, seed, e0 = _check_recipe(n, seed, e0, boundary)
         if not cache:
-            return cls.generate(n=n, seed=seed, e0=e0)
-        path = _library_dir() / f"paper_{PROTOCOL}_n{int(n)}_e{e0:.4f}_seed{int(seed)}.nc"
+            return cls.generate(n=n, seed=seed, e0=e0, boundary=boundary)
+        if boundary == "periodic":
+            name = f"paper_{PERIODIC_PROTOCOL}_periodic_n{int(n)}_e{e0:.4f}_seed{int(seed)}.nc"
+        else:
+            name = f"paper_{PROTOCOL}_n{int(n)}_e{e0:.4f}_seed{int(seed)}.nc"
+        path = _library_dir() / name
         if path.exists():
             return cls.load(path)
-        spec = cls.generate(n=n, seed=seed, e0=e0)
+        spec = cls.generate(n=n, seed=seed, e0=e0, boundary=boundary)
         path.parent.mkdir(parents=True, exist_ok=True)
         spec.save(path)
         return spec
 
     # -- files --------------------------------------------------------------------------------
     def to_dataset(self) -> xr.Dataset:
-        ds = xr.Dataset(
-            {
-                "x": ("particle", self.pos[:, 0], {"units": "m", "long_name": "disc centre x"}),
-                "y": ("particle", self.pos[:, 1], {"units": "m", "long_name": "disc centre y"}),
-                "radius": ("particle", self.radius, {"units": "m", "long_name": "disc radius"}),
-                "wall_pos": ("wall", self.wall_pos, {"units": "m",
-                                                     "long_name": "wall positions [x_left, x_right, y_bottom, y_top]"}),
-            },
-            attrs={f"specimen_{k}": v for k, v in self.info.items()},
-        )
-        return ds
+        """The specimen as a Dataset: centres and radii, the walls (``wall_pos``) or the periodic cell's
+        shape (``cell``, with the attr ``boundary = "periodic"``), and ``info`` as ``specimen_*`` attrs."""
+        data = {
+            "x": ("particle", self.pos[:, 0], {"units": "m", "long_name": "disc centre x"}),
+            "y": ("particle", self.pos[:, 1], {"units": "m", "long_name": "disc centre y"}),
+            "radius": ("particle", self.radius, {"units": "m", "long_name": "disc radius"}),
+        }
+        attrs = {f"specimen_{k}": v for k, v in self.info.items()}
+        if self.cell is None:
+            data["wall_pos"] = ("wall", self.wall_pos,
+                                {"units": "m", "long_name": "wall positions [x_left, x_right, y_bottom, y_top]"})
+        else:
+            data["cell"] = (("xy", "edge"), self.cell, {"units": "m", "long_name": "periodic cell shape h: its "
+                                                        "edge vectors are the columns"})
+            attrs["boundary"] = "periodic"
+        return xr.Dataset(data, attrs=attrs)
 
     @classmethod
     def from_dataset(cls, ds: xr.Dataset) -> Specimen:
+        """The specimen of :meth:`to_dataset` (a file without ``boundary`` is a walled specimen)."""
         pos = np.column_stack([ds["x"].values, ds["y"].values])
         info = {k[len("specimen_"):]: v for k, v in ds.attrs.items() if k.startswith("specimen_")}
         for k, v in info.items():
             if isinstance(v, np.generic):
                 info[k] = v.item()
+        if ds.attrs.get("boundary", "walls") == "periodic":
+            return cls(pos, ds["radius"].values.copy(), None, info, cell=ds["cell"].values.copy())
         return cls(pos, ds["radius"].values.copy(), ds["wall_pos"].values.copy(), info)
 
     def save(self, path) -> None:

@@ -10,7 +10,9 @@ Quasi-static control (docs/physics.md, "Stage control"):
   within ``tol sigma1*`` of the axial wall stress of the same step. Only the axial component:
   with frictionless lateral walls it equals the wall stress exactly at rest, while platen
   friction (end restraint) makes the mean lateral stress differ from the lateral walls' even at
-  rest.
+  rest. In a periodic cell (no walls) the same test compares the axial Love-Weber stress with its
+  elastic part (``PeriodicMeasurements.axial_rest_gap``): what the contact dashpots carry, which
+  vanishes at rest.
 """
 
 from __future__ import annotations
@@ -30,5 +32,4 @@ def at_equilibrium(view, sigma1: float, sigma3: float, target: dict, fidelity) -
         return False
     if view.unbalanced() > fidelity.unbalanced_tol:
         return False
-    c1, _ = view.contact_stresses()
-    return abs(c1 - view.wall_stresses(instantaneous=True)[0]) <= tol * target["sigma1"]
+    return view.axial_rest_gap() <= tol * target["sigma1"]

@@ -38,7 +38,8 @@ class CellView:
     before the first) as a read-only mapping of its numeric values to floats, in the units of
     docs/results.md (stresses kPa, strains 1, ``P_s`` N, suction kPa); and copies, not writeable,
     of the disc ``positions`` (n, 2) m, ``velocities`` (n, 2) m/s, ``omega`` (n,) rad/s, ``radii``
-    (n,) m, ``wall_pos`` [left, right, bottom, top] m and the touching particle pairs ``contact_i``,
+    (n,) m, ``wall_pos`` [left, right, bottom, top] m (a periodic cell: its rectangle ``[0, h_xx, 0, h_yy]``,
+    the positions not wrapped into it) and the touching particle pairs ``contact_i``,
     ``contact_j`` with their normal force ``contact_fn = N + P_s`` (N, seed Eq. 7) and tangential
     force ``contact_ft`` (N) after the last step (no contacts before the cell's first step).
     """
@@ -77,7 +78,7 @@ def cell_view(cell) -> CellView:
         stage_index=int(cell.stage_index), record=MappingProxyType(record),
         **{name: _read_only_copy(a) for name, a in (
             ("positions", sim.pos), ("velocities", sim.vel), ("omega", sim.omega), ("radii", sim.radius),
-            ("wall_pos", sim.wall_pos), ("contact_i", c.pair_i[act]), ("contact_j", c.pair_j[act]),
+            ("wall_pos", cell.measure.box()), ("contact_i", c.pair_i[act]), ("contact_j", c.pair_j[act]),
             ("contact_fn", c.pair_fn[act] + sim.p_s), ("contact_ft", c.pair_ft[act]))})
 
 

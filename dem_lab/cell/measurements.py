@@ -11,6 +11,10 @@ with the specimen's initial geometry (axes: axial = vertical ``y``, ``sigma1``, 
 * strains ``eps = (L0 - L) / L0`` per axis and the 2D void ratio ``e = A / A_solid - 1``;
 * Yade's unbalanced force ratio: mean ``|F_net|`` over discs / mean contact normal force;
 * the inertial number ``I = eps_dot d_mean sqrt(rho / p)`` (GDR MiDi 2004).
+
+:class:`PeriodicMeasurements` measures a periodic cell (``core.PeriodicSimulation``; docs/physics.md,
+"Periodic cell") under the same names: no walls, so the cell's stress is the Love-Weber average over
+the cell, the servo reads its elastic part, and the strains and void ratio come from the cell's shape.
 """
 
 from __future__ import annotations
@@ -20,7 +24,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.measure import NetworkSums, network_sums, unbalanced_force_sum, wall_overlap_sums
+from ..core import periodic
+from ..core.measure import (
+    NetworkSums,
+    cell_frame,
+    elastic_cell_sums,
+    network_sums,
+    unbalanced_force_sum,
+    wall_overlap_sums,
+)
 from ..core.walls import BOTTOM, LEFT, RIGHT, TOP
 from . import servo
 
@@ -40,6 +52,13 @@ class Geometry:
         w = np.asarray(wall_pos, dtype=float)
         return cls(float(w[RIGHT] - w[LEFT]), float(w[TOP] - w[BOTTOM]), float(np.sum(np.pi * radius**2)),
                    float(2.0 * np.mean(radius)))
+
+    @classmethod
+    def of_cell(cls, cell, radius) -> Geometry:
+        """The geometry of a rectangular periodic cell of shape ``cell`` (m): ``width0 = h_xx``,
+        ``height0 = h_yy``."""
+        h = np.asarray(cell, dtype=float)
+        return cls(float(h[0, 0]), float(h[1, 1]), float(np.sum(np.pi * radius**2)), float(2.0 * np.mean(radius)))
 
 
 class CellMeasurements:
@@ -64,6 +83,24 @@ class CellMeasurements:
         load = self.material.kn_pw * self.material.thickness * overlaps
         s1, s3 = servo.wall_stresses(load, sim.wall_pos, self.material.thickness)
         return s1 / 1e3, s3 / 1e3
+
+    def servo_stresses(self):
+        """``(sigma1, sigma3)`` (kPa) the servo reads: :meth:`elastic_wall_stresses`."""
+        return self.elastic_wall_stresses()
+
+    def axial_rest_gap(self) -> float:
+        """``|sigma1_contact - sigma1_wall|`` (kPa) at the last step: the axial stress that is not yet at
+        rest (``equilibrium.at_equilibrium``)."""
+        c1, _ = self.contact_stresses()
+        return abs(c1 - self.wall_stresses(instantaneous=True)[0])
+
+    def box(self) -> np.ndarray:
+        """``[x_left, x_right, y_bottom, y_top]`` (m): the walls."""
+        return self.sim.wall_pos
+
+    def pictured_positions(self) -> np.ndarray:
+        """The disc centres (m) as pictures and snapshots show them."""
+        return self.sim.pos
 
     def wall_stresses(self, instantaneous: bool = False):
         """``(sigma1, sigma3)`` (kPa) from the wall loads averaged over the last servo interval
@@ -122,4 +159,97 @@ class CellMeasurements:
             return 0.0
         i, j = c.pair_i[act], c.pair_j[act]
         dist = np.linalg.norm(sim.pos[j] - sim.pos[i], axis=1)
+        return float(np.max((sim.radius[i] + sim.radius[j] - dist) / np.minimum(sim.radius[i], sim.radius[j])))
+
+
+class PeriodicMeasurements(CellMeasurements):
+    """Measurements of a ``PeriodicSimulation`` (docs/physics.md, "Periodic cell"), the names of
+    :class:`CellMeasurements`:
+
+    * the cell's stress (``wall_stresses``, the records' ``sigma1``, ``sigma3``) is the Love-Weber
+      average over the cell, ``-(1 / (A t)) sum_c f^c (x) d^c`` (``core.measure``, minimum-image
+      branch vectors, ``A = det h``): the same as ``contact_stresses``;
+    * the servo reads the same average of the elastic contact forces only (``elastic_cell_sums``:
+      springs and ``P_s``, no dashpots), as the walls' servo reads the wall springs;
+    * ``eps1 = (h0_yy - h_yy) / h0_yy``, ``eps3 = (h0_xx - h_xx) / h0_xx`` (compression positive, the
+      walls' definition with the cell's sides), ``e = det h / A_solid - 1``;
+    * the inertial number from the cell's strain rates ``L_xx``, ``L_yy`` (``cell_grad``);
+    * overlaps by minimum image.
+    """
+
+    def elastic_cell_stresses(self):
+        """``(sigma1, sigma3)`` (kPa) of the elastic contact forces, and the touching pairs that reach
+        across the cell's edges ``[x, y]`` (``core.measure.elastic_cell_sums``). Kept for the step it was
+        taken at (:meth:`cut_pairs`)."""
+        sim, m = self.sim, self.material
+        c = sim.contacts
+        lw, across = elastic_cell_sums(sim.pos, sim.radius, c.pair_i, c.pair_j, c.pair_fs, int(c.n_pairs[0]),
+                                       m.contact_params()[0], sim.p_s, cell_frame(sim), m.capillary_range)
+        area_t = sim.area * m.thickness
+        self._cut = (sim.step_count, across)
+        return -lw[3] / area_t / 1e3, -lw[0] / area_t / 1e3
+
+    def cut_pairs(self):
+        """Touching pairs across the cell's edges ``[x, y]`` at the last servo reading (or now): the
+        pairs a wall along each edge would cut (``servo.PeriodicServo`` counts their dashpots)."""
+        cut = getattr(self, "_cut", None)
+        if cut is None or cut[0] != self.sim.step_count:
+            self.elastic_cell_stresses()
+        return self._cut[1]
+
+    def servo_stresses(self):
+        """The servo's reading: :meth:`elastic_cell_stresses` (kPa)."""
+        return self.elastic_cell_stresses()
+
+    elastic_wall_stresses = servo_stresses  # the walled name, for callers that use it
+
+    def wall_stresses(self, instantaneous: bool = False):
+        """The cell's stress (kPa): the Love-Weber average of the last step (no walls, nothing to average
+        over a servo interval)."""
+        return self.contact_stresses()
+
+    def contact_stresses(self, network: NetworkSums | None = None):
+        """``(sigma1, sigma3)`` in kPa from the Love-Weber average over the cell (``core.measure``)."""
+        lw = (self.network() if network is None else network).love_weber
+        area_t = self.sim.area * self.material.thickness
+        return -lw[3] / area_t / 1e3, -lw[0] / area_t / 1e3
+
+    def axial_rest_gap(self) -> float:
+        """``|sigma1 - sigma1_elastic|`` (kPa): the axial stress the contact dashpots carry at the last
+        step, which vanishes at rest."""
+        return abs(self.contact_stresses()[0] - self.elastic_cell_stresses()[0])
+
+    def box(self) -> np.ndarray:
+        """``[0, h_xx, 0, h_yy]`` (m): the rectangle of the cell (its origin stays at 0)."""
+        h = self.sim.cell_h
+        return np.array([0.0, h[0, 0], 0.0, h[1, 1]])
+
+    def pictured_positions(self) -> np.ndarray:
+        """The disc centres wrapped into the cell (``periodic.wrapped``)."""
+        return periodic.wrapped(self.sim.pos, self.sim.cell_h)
+
+    def strains(self):
+        """``(eps1, eps3)`` from the cell's sides ``h_yy``, ``h_xx`` (compression positive)."""
+        h, g = self.sim.cell_h, self.geometry
+        return (g.height0 - h[1, 1]) / g.height0, (g.width0 - h[0, 0]) / g.width0
+
+    def void_ratio(self) -> float:
+        """2D void ratio ``e = det h / A_solid - 1``."""
+        return self.sim.area / self.geometry.solid_area - 1.0
+
+    def inertial_number(self, p_kpa: float) -> float:
+        """``I = eps_dot d_mean sqrt(rho / p)`` of the faster of the cell's strain rates ``|L_xx|``, ``|L_yy|``."""
+        g = self.sim.cell_grad
+        rate = max(abs(g[0, 0]), abs(g[1, 1]))
+        rho = self.sim.mass_scale * self.material.density
+        return rate * self.geometry.d_mean * math.sqrt(rho / (p_kpa * 1e3)) if p_kpa > 0 else math.nan
+
+    def max_overlap(self) -> float:
+        """Largest particle-particle overlap (minimum image) divided by the smaller radius."""
+        sim, c = self.sim, self.sim.contacts
+        act = sim.active_pairs()
+        if act.size == 0:
+            return 0.0
+        i, j = c.pair_i[act], c.pair_j[act]
+        dist = np.linalg.norm(sim.branch_vectors(i, j), axis=1)
         return float(np.max((sim.radius[i] + sim.radius[j] - dist) / np.minimum(sim.radius[i], sim.radius[j])))

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from ..core import Material, Simulation
+from ..core import Material, PeriodicSimulation, Simulation
 from ..core.state import PAIR_FIELDS, WALL_HISTORY_FIELDS
 from ..specimen import Specimen
 from .fidelity import Fidelity
@@ -25,17 +25,24 @@ from .records import RecordBuffer, encoding
 from .suction import SuctionModel
 
 # dimensions of each state array in the file (every array of Simulation.state_dict but the radius,
-# which the results hold)
-_DIMS = {"pos": ("particle", "xy"), "vel": ("particle", "xy"), "omega": ("particle",),
-         "pos_ref": ("particle", "xy"), "force": ("particle", "xy"), "torque": ("particle",),
-         **{name: ("particle", "wall") for name in WALL_HISTORY_FIELDS}, **{name: ("pair",) for name in PAIR_FIELDS},
-         **{name: ("wall",) for name in ("wall_pos", "wall_vel", "wall_load", "wall_shear", "wall_load_mean",
-                                         "wall_contacts")}}
+# which the results hold); a periodic cell's (PeriodicSimulation.state_dict) has the cell's in place of the walls'
+_DISC_DIMS = {"pos": ("particle", "xy"), "vel": ("particle", "xy"), "omega": ("particle",),
+              "pos_ref": ("particle", "xy"), "force": ("particle", "xy"), "torque": ("particle",),
+              **{name: ("particle", "wall") for name in WALL_HISTORY_FIELDS},
+              **{name: ("pair",) for name in PAIR_FIELDS}}
+_DIMS = {**_DISC_DIMS, **{name: ("wall",) for name in ("wall_pos", "wall_vel", "wall_load", "wall_shear",
+                                                       "wall_load_mean", "wall_contacts")}}
+_CELL_DIMS = {**_DISC_DIMS, **{name: ("xy", "edge") for name in ("cell_h", "cell_grad", "cell_h_ref")}}
 # state_json keys of the simulation (local_damping and mass_scale come from the fidelity) and of the cell
 _SIM_KEYS = ("step_count", "time", "rebuilds", "dt", "p_s", "needs_build", "skin")
 _CELL_KEYS = ("suction", "target", "stage_index")
 #: variables a saved cell has besides the records, all needed by :func:`restore_cell`
 SAVED_STATE = ("radius", *(f"state_{name}" for name in _DIMS))
+SAVED_CELL_STATE = ("radius", *(f"state_{name}" for name in _CELL_DIMS))
+
+
+def _dims(periodic: bool) -> dict:
+    return _CELL_DIMS if periodic else _DIMS
 
 
 def write_atomic(ds: xr.Dataset, path) -> None:
@@ -56,7 +63,7 @@ def saved_dataset(cell) -> xr.Dataset:
     of it restores (:func:`restore_cell`) to a cell that continues bit-identically."""
     ds = cell.results
     state = cell.sim.state_dict()
-    for name, dims in _DIMS.items():
+    for name, dims in _dims(cell.sim.boundary == "periodic").items():
         ds["state_" + name] = (dims, state[name], {"long_name": "saved simulation state (restart)", "units": "SI"})
     saved = {k: (bool(state[k]) if k == "needs_build" else state[k]) for k in _SIM_KEYS}
     saved.update({k: getattr(cell, k) for k in _CELL_KEYS})
@@ -82,20 +89,25 @@ def restore_cell(cls, path, autosave=None, progress: bool | None = None, threads
     if "state_json" not in ds.attrs:
         raise ValueError(f"{path}: not a saved cell (no state_json attribute); "
                          "results-only files cannot be restored")
-    missing = [v for v in SAVED_STATE if v not in ds.variables]
+    periodic = ds.attrs.get("boundary", "walls") == "periodic"
+    missing = [v for v in (SAVED_CELL_STATE if periodic else SAVED_STATE) if v not in ds.variables]
     if missing:
         raise ValueError(f"{path}: not a complete saved cell: no variable {', '.join(missing)}")
     st = json.loads(ds.attrs["state_json"])
     attrs = ds.attrs
     material = Material.from_attrs(attrs)
     fidelity = Fidelity.from_attrs(attrs)
-    state = {name: ds["state_" + name].values for name in _DIMS}
+    state = {name: ds["state_" + name].values for name in _dims(periodic)}
     state["radius"] = ds["radius"].values
     state.update({k: st[k] for k in _SIM_KEYS})
     state.update(local_damping=fidelity.local_damping, mass_scale=fidelity.mass_scale)
-    sim = Simulation.from_state(state, material)
-    spec = Specimen(state["pos"], state["radius"], np.array(json.loads(attrs["cell_initial_wall_pos"])),
-                    json.loads(attrs["specimen_json"]))
+    sim = (PeriodicSimulation if periodic else Simulation).from_state(state, material)
+    if periodic:
+        spec = Specimen(state["pos"], state["radius"], None, json.loads(attrs["specimen_json"]),
+                        cell=np.array(json.loads(attrs["cell_initial_shape"])))
+    else:
+        spec = Specimen(state["pos"], state["radius"], np.array(json.loads(attrs["cell_initial_wall_pos"])),
+                        json.loads(attrs["specimen_json"]))
     model = SuctionModel(float(attrs["suction_a"]), float(attrs["suction_b"]))
     duration = float(attrs.get("stage_duration", math.nan))
     cell = cls(spec, material, fidelity, model, bool(attrs["suction_track_void_ratio"]), autosave=autosave,

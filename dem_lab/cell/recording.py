@@ -66,7 +66,8 @@ class Recorder:
         sim = self.view.sim
         c = sim.contacts
         act = sim.active_pairs()
-        self.records.snapshot(label, sim.pos, sim.wall_pos, c.pair_i[act].copy(), c.pair_j[act].copy(),
+        self.records.snapshot(label, self.view.pictured_positions(), self.view.box(), c.pair_i[act].copy(),
+                              c.pair_j[act].copy(),
                               c.pair_fn[act] + sim.p_s, vel=sim.vel, omega=sim.omega)
 
 
@@ -82,7 +83,7 @@ def result_attrs(cell) -> dict:
         "suction_track_void_ratio": int(cell.track_void_ratio),
         "stage_duration": math.nan if cell.stage_duration is None else cell.stage_duration,
         "stage_duration_units": "s of physical time (NaN: stages end at equilibrium)",
-        "cell_initial_wall_pos": json.dumps([float(v) for v in cell.specimen.wall_pos]),
+        **_initial_boundary(cell.specimen),
         "specimen_json": json.dumps(cell.specimen.info),
         "axes": "axial = vertical y (sigma1, eps1); lateral = horizontal x (sigma3, eps3); compression positive",
         "threading_layer": cell.sim.threading_layer,
@@ -93,3 +94,16 @@ def result_attrs(cell) -> dict:
     attrs.update(cell.fidelity.to_attrs())
     attrs.update({f"specimen_{k}": v for k, v in cell.specimen.info.items()})
     return attrs
+
+
+def _initial_boundary(specimen) -> dict:
+    """The attrs of the specimen's boundary as the cell received it: the walls (``cell_initial_wall_pos``),
+    or ``boundary = "periodic"`` and the cell's shape (``cell_initial_shape``, 2 x 2, columns the edge
+    vectors, m)."""
+    if specimen.boundary == "periodic":
+        return {"boundary": "periodic",
+                "boundary_note": "doubly periodic cell: sigma1, sigma3 are the Love-Weber average over the cell; "
+                                 "snap_wall_pos is the cell's rectangle [0, h_xx, 0, h_yy], snap_x, snap_y the centres "
+                                 "wrapped into it (docs/physics.md, Periodic cell)",
+                "cell_initial_shape": json.dumps(np.asarray(specimen.cell, dtype=float).tolist())}
+    return {"cell_initial_wall_pos": json.dumps([float(v) for v in specimen.wall_pos])}

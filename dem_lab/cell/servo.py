@@ -74,6 +74,18 @@ def servo_speed(sigma_target, sigma, wall_length, axis_length, thickness, modulu
     return min(max(gain * u + v_integral, -v_max), v_max), v_integral
 
 
+def strain_rate(inward_speed, length):
+    """The compressive strain rate (1/s) of a side of ``length`` (m) whose two ends move inward at
+    ``inward_speed`` (m/s): ``2 v / l``."""
+    return 2.0 * inward_speed / length
+
+
+def inward_speed(rate, length):
+    """The inverse of :func:`strain_rate`: the inward speed (m/s) of each end of a side of ``length`` (m)
+    compressed at ``rate`` (1/s), ``rate l / 2``."""
+    return 0.5 * rate * length
+
+
 def set_axis_speed(wall_vel, axis, inward_speed):
     """Move both walls of ``axis`` (0 lateral, 1 axial) inward at ``inward_speed`` (m/s)."""
     lo, hi = (LEFT, RIGHT) if axis == 0 else (BOTTOM, TOP)
@@ -112,31 +124,48 @@ class WallServo:
         else the axial walls strain at ``axial_rate`` (1/s). ``lateral`` is ``("sigma3", value)``
         (hold ``sigma3``, kPa) or ``("p", value)`` (hold ``p``: ``sigma3* = 2 p - sigma1``).
         """
+        w = sim.wall_pos
+        c_w = self.material.etan_pw * self.material.thickness
+        nc = sim.wall_contacts
+        v3, v1 = self.inward_speeds(
+            sim, (w[RIGHT] - w[LEFT], w[TOP] - w[BOTTOM]),
+            (c_w * max(1, min(nc[LEFT], nc[RIGHT])), c_w * max(1, min(nc[BOTTOM], nc[TOP]))),
+            (sim.wall_vel[LEFT], sim.wall_vel[BOTTOM]), sigma1, sigma3, sigma1_target, axial_rate, lateral)
+        set_axis_speed(sim.wall_vel, 0, v3)
+        set_axis_speed(sim.wall_vel, 1, v1)
+
+    def stop(self, sim) -> None:
+        """Stop the walls (the end of a stage)."""
+        sim.wall_vel[:] = 0.0
+
+    def inward_speeds(self, sim, sides, damping, previous, sigma1: float, sigma3: float, sigma1_target: float,
+                      axial_rate, lateral):
+        """The inward speeds ``(v3, v1)`` (m/s) of a lateral and an axial wall under the servo law (class
+        docstring), for a specimen of ``sides = (width, height)`` (m) whose walls' contact dashpots are
+        ``damping = (C_lateral, C_axial)`` (N s/m) and move at ``previous = (v3, v1)`` now; the reading and
+        the targets as :meth:`update`. Boundary-neutral: ``periodic_servo`` turns the speeds into strain
+        rates of a periodic cell (:func:`strain_rate`)."""
         f, m = self.fidelity, self.material
         interval_time = f.servo_interval * sim.dt
         rho = sim.mass_scale * m.density
-        w = sim.wall_pos
-        width, height = w[RIGHT] - w[LEFT], w[TOP] - w[BOTTOM]
+        width, height = sides
         kind, value = lateral
         s3_target = max(2.0 * value - sigma1, 1e-3) if kind == "p" else value
         p_ref = 1e3 * min(0.5 * (sigma1 + sigma3), 0.5 * (sigma1_target + s3_target))
         rate_cap = max_strain_rate(f.inertial_number, p_ref, rho, self.d_mean)
         t = m.thickness
-        c_w = m.etan_pw * t
-        nc = sim.wall_contacts
         lateral_cap = rate_cap if axial_rate is None else max(rate_cap, 4.0 * axial_rate)
         v3, self.v_integral[0] = servo_speed(
-            s3_target * 1e3, sigma3 * 1e3, height, width, t, m.kn_pp, c_w * max(1, min(nc[LEFT], nc[RIGHT])),
+            s3_target * 1e3, sigma3 * 1e3, height, width, t, m.kn_pp, damping[0],
             f.servo_gain, interval_time, lateral_cap * width / 2, self.v_integral[0], f.servo_integral_gain)
         if axial_rate is not None:
             v3 -= axial_rate * width / 2
-        v3 = SMOOTHING * v3 + (1.0 - SMOOTHING) * sim.wall_vel[LEFT]
-        set_axis_speed(sim.wall_vel, 0, v3)
+        v3 = SMOOTHING * v3 + (1.0 - SMOOTHING) * previous[0]
         if axial_rate is None:
             v1, self.v_integral[1] = servo_speed(
-                sigma1_target * 1e3, sigma1 * 1e3, width, height, t, m.kn_pp, c_w * max(1, min(nc[BOTTOM], nc[TOP])),
+                sigma1_target * 1e3, sigma1 * 1e3, width, height, t, m.kn_pp, damping[1],
                 f.servo_gain, interval_time, rate_cap * height / 2, self.v_integral[1], f.servo_integral_gain)
-            v1 = SMOOTHING * v1 + (1.0 - SMOOTHING) * sim.wall_vel[BOTTOM]
+            v1 = SMOOTHING * v1 + (1.0 - SMOOTHING) * previous[1]
         else:
             v1 = axial_rate * height / 2
-        set_axis_speed(sim.wall_vel, 1, v1)
+        return v3, v1

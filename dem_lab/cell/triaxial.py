@@ -32,6 +32,11 @@ state. They run between the servo loop's chunks of steps, so results are bit-ide
 without them. An exception in a hook stops the stage: the records so far are kept, the stage's
 records end with ``hook_error`` and the cell raises :class:`HookError` (a :class:`StageError`).
 
+Boundary: the specimen's (``Specimen.boundary``): four servo-controlled walls, or a doubly periodic
+cell (``core.PeriodicSimulation``) whose strain rates the servo sets (``periodic_servo``), stresses
+from the Love-Weber average over the cell (``measurements.PeriodicMeasurements``; docs/physics.md,
+"Periodic cell"). The stages, records and files are the same.
+
 The cell's other jobs each have their room: the wall servo (``servo.WallServo``), the
 equilibrium test (``equilibrium``), the measurements (``measurements.CellMeasurements``), the
 records (``recording.Recorder``, into ``records.RecordBuffer``) and save/restore
@@ -55,13 +60,14 @@ from tqdm.auto import tqdm
 
 from .. import bounds
 from ..bounds import EQUILIBRIUM, check_duration
-from ..core import Material, Simulation, SimulationError
+from ..core import Material, PeriodicSimulation, Simulation, SimulationError
 from ..core.material import DEFAULT_THICKNESS
-from ..specimen import Specimen
+from ..specimen import Specimen, check_boundary
 from . import equilibrium, persistence, servo
 from .fidelity import Fidelity
 from .hooks import Hooks, cell_view, hook_name
-from .measurements import CellMeasurements, Geometry
+from .measurements import CellMeasurements, Geometry, PeriodicMeasurements
+from .periodic_servo import PeriodicServo
 from .recording import THICKNESS_CONVENTION, Recorder, result_attrs
 from .records import RecordBuffer
 from .suction import SuctionModel, bonding_stress
@@ -141,11 +147,12 @@ def _refuse_other_path_stress(path, p, sigma3) -> None:
 
 
 class TriaxialCell:
-    """A biaxial specimen between four servo-controlled walls (see module docstring).
+    """A biaxial specimen between four servo-controlled walls or in a periodic cell (see module docstring).
 
     Parameters
     ----------
-    specimen : the specimen to test (e.g. ``Specimen.paper(n=800, seed=0)``).
+    specimen : the specimen to test (e.g. ``Specimen.paper(n=800, seed=0)``, or
+        ``Specimen.paper(n=800, seed=0, boundary="periodic")`` for a periodic cell).
     material : contact material, Table I by default (thickness ``pi R_m``).
     fidelity : numerical settings, :meth:`Fidelity.paper` by default.
     suction_model : suction -> suction stress hyperbola (``a``, ``b``).
@@ -163,13 +170,23 @@ class TriaxialCell:
     on_record : ``on_record(view)`` is called after each record is appended (module docstring).
     every_n_steps : ``(n, fn)``: ``fn(view)`` is called at the first servo update at or after each
         multiple of ``n`` DEM steps (at most once per ``Fidelity.servo_interval`` steps).
+    boundary : ``"walls"`` or ``"periodic"``; default the specimen's (``Specimen.boundary``), and a value
+        that disagrees with it is refused.
     """
 
     def __init__(self, specimen: Specimen, material: Material | None = None, fidelity: Fidelity | None = None,
                  suction_model: SuctionModel | None = None, track_void_ratio: bool = False,
                  autosave=None, progress: bool | None = None, threads: int | None = None,
                  stage_duration: float | None = None, sim: Simulation | None = None,
-                 on_record=None, every_n_steps=None):
+                 on_record=None, every_n_steps=None, boundary: str | None = None):
+        if boundary is not None and check_boundary("boundary", boundary) != specimen.boundary:
+            raise ValueError(f"boundary = {boundary!r} disagrees with the specimen's boundary "
+                             f"{specimen.boundary!r}: generate the specimen with boundary={boundary!r} "
+                             "(Specimen.paper / Specimen.generate) or leave boundary out")
+        self.boundary = specimen.boundary
+        periodic_cell = self.boundary == "periodic"
+        if sim is not None and sim.boundary != self.boundary:
+            raise ValueError(f"sim has boundary {sim.boundary!r}, the specimen {self.boundary!r}")
         self.specimen = specimen
         self.material = material or Material(thickness=DEFAULT_THICKNESS)
         f = self._fidelity = fidelity or Fidelity.paper()
@@ -181,19 +198,27 @@ class TriaxialCell:
             stage_duration = None
         self.stage_duration = check_duration("stage_duration", stage_duration)
         if sim is None:
-            sim = Simulation(specimen.pos, specimen.radius, specimen.wall_pos, self.material, dt=1e-12,
-                             local_damping=f.local_damping, mass_scale=f.mass_scale)
+            sim_class, shape = (PeriodicSimulation, specimen.cell) if periodic_cell else (Simulation, specimen.wall_pos)
+            sim = sim_class(specimen.pos, specimen.radius, shape, self.material, dt=1e-12,
+                            local_damping=f.local_damping, mass_scale=f.mass_scale)
             sim.dt = f.dt if f.dt is not None else f.dt_fraction * sim.dt_critical
             _check_network_dt(sim)
         sim.threads = threads
         self.sim = sim
-        self.geometry = Geometry.of(specimen.wall_pos, sim.radius)
+        if periodic_cell:
+            self.geometry = Geometry.of_cell(specimen.cell, sim.radius)
+        else:
+            self.geometry = Geometry.of(specimen.wall_pos, sim.radius)
         self.r_m = specimen.mean_radius
         self.suction = math.nan
         self.target = {"sigma1": 0.0, "sigma3": 0.0}  # kPa, the stress state the cell holds
         self.stage_index = -1
-        self.measure = CellMeasurements(sim, self.material, self.geometry, f.n_angle_bins)
-        self.servo = servo.WallServo(f, self.material, self.geometry.d_mean)
+        if periodic_cell:
+            self.measure = PeriodicMeasurements(sim, self.material, self.geometry, f.n_angle_bins)
+            self.servo = PeriodicServo(f, self.material, self.geometry.d_mean, self.measure)
+        else:
+            self.measure = CellMeasurements(sim, self.material, self.geometry, f.n_angle_bins)
+            self.servo = servo.WallServo(f, self.material, self.geometry.d_mean)
         self.records = RecordBuffer(f.n_angle_bins)
         self._reading = (-1, 0.0, 0.0)  # (step, sigma1, sigma3 kPa) of the servo loop's last reading
         self.hooks = Hooks(on_record, every_n_steps, sim.step_count)
@@ -493,7 +518,7 @@ class TriaxialCell:
                    unit="strain" if progress_total else "step")
         try:
             while True:
-                s1, s3 = self.measure.elastic_wall_stresses()
+                s1, s3 = self.measure.servo_stresses()
                 self._reading = (sim.step_count, s1, s3)  # for stop() at this same step
                 if sim.step_count > steps0:
                     reason = stop()
@@ -533,13 +558,13 @@ class TriaxialCell:
                     bar.update(f.servo_interval)
         finally:
             bar.close()
-        sim.wall_vel[:] = 0.0
+        self.servo.stop(sim)
         return reason
 
     def _servo_reading(self):
         """``(sigma1, sigma3)`` (kPa): the servo loop's reading if taken at this step, else a new one."""
         step, s1, s3 = self._reading
-        return (s1, s3) if step == self.sim.step_count else self.measure.elastic_wall_stresses()
+        return (s1, s3) if step == self.sim.step_count else self.measure.servo_stresses()
 
     def _stresses_at_target(self) -> bool:
         """The servo's reading (elastic wall stresses) within ``stress_tol`` of the target."""

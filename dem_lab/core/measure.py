@@ -194,13 +194,15 @@ def wall_overlap_sums(pos, radius, wall_pos, wall_axis, wall_side):
 
 
 @kernel
-def elastic_cell_sums(pos, radius, pair_i, pair_j, pair_fs, n_pairs, kn, p_s, frame):
+def elastic_cell_sums(pos, radius, pair_i, pair_j, pair_fs, n_pairs, kn, p_s, frame, capillary_range=0.0):
     """The Love-Weber sums ``[xx, xy, yx, yy]`` (N m, tension positive, as :func:`contact_network`) of a
     periodic cell's contacts with their elastic forces only: normal ``k_N delta - P_s`` and the
     tangential spring ``pair_fs``, which is what the contacts carry at rest (the dashpots add a
     viscous stress while the cell deforms; the cell's servo reads these, as the walls' reads the
     wall springs, ``wall_overlap_sums``). Also the number of touching pairs whose minimum image
-    reaches across the cell's edges along each axis (``[x, y]``: the pairs a wall there would cut)."""
+    reaches across the cell's edges along each axis (``[x, y]``: the pairs a wall there would cut). A
+    capillary bridge across a gap below ``capillary_range`` (m) adds its pull ``P_s n`` on i, as in
+    :func:`contact_network` (it is elastic: no dashpot)."""
     lw = np.zeros(4)
     across = np.zeros(2, dtype=np.int64)
     for k in range(n_pairs):
@@ -212,6 +214,12 @@ def elastic_cell_sums(pos, radius, pair_i, pair_j, pair_fs, n_pairs, kn, p_s, fr
         d2 = dx * dx + dy * dy
         reach = radius[i] + radius[j]
         if d2 >= reach * reach:
+            bridged, fx, fy = bridge_pull(dx, dy, d2, reach, capillary_range, p_s)
+            if bridged:
+                lw[0] += fx * dx
+                lw[1] += fx * dy
+                lw[2] += fy * dx
+                lw[3] += fy * dy
             continue
         d = math.sqrt(d2)
         nx = dx / d

@@ -1,0 +1,48 @@
+"""The servo of a periodic cell: stress control through the cell's strain rates (docs/physics.md,
+"Periodic cell").
+
+A periodic cell has no walls; the cell deforms by its velocity gradient ``L`` (``core.periodic``).
+The servo sets the diagonal of ``L`` (``cell_grad``; the off-diagonal stays zero: no shear of the
+cell, no rotation) by the walls' law (``servo.WallServo``, same gains, caps, integral term,
+feed-forward under strain-rate shear and smoothing), read through an equivalence: a side of length
+``l`` that compresses at the strain rate ``-L_ii`` is a pair of walls moving inward at
+``v = -L_ii l / 2`` each (``servo.inward_speed``; back with ``servo.strain_rate``). What differs:
+
+* the reading is the Love-Weber stress of the elastic contact forces over the cell
+  (``PeriodicMeasurements.servo_stresses``), where the walls' is the wall springs';
+* the dashpot term ``C`` of the law counts the particle-particle normal dashpots ``eta_N t`` of the
+  touching pairs that reach across the cell's edge normal to the axis (the pairs a wall there would
+  cut, ``PeriodicMeasurements.cut_pairs``) where the walls' counts the wall contacts' ``eta'_N t``.
+"""
+
+from __future__ import annotations
+
+from .servo import WallServo, inward_speed, strain_rate
+
+
+class PeriodicServo(WallServo):
+    """The servo of a periodic cell (module docstring); ``measure`` is the cell's
+    ``PeriodicMeasurements`` (for the pairs across the edges)."""
+
+    def __init__(self, fidelity, material, d_mean: float, measure):
+        super().__init__(fidelity, material, d_mean)
+        self.measure = measure
+
+    def update(self, sim, sigma1: float, sigma3: float, sigma1_target: float, axial_rate, lateral) -> None:
+        """Set the diagonal of ``sim.cell_grad`` from the reading ``(sigma1, sigma3)`` (kPa); the
+        arguments as ``WallServo.update``."""
+        width, height = sim.cell_h[0, 0], sim.cell_h[1, 1]
+        grad = sim.cell_grad
+        c_pp = self.material.etan_pp * self.material.thickness
+        cut = self.measure.cut_pairs()
+        v3, v1 = self.inward_speeds(
+            sim, (width, height), (c_pp * max(1, cut[0]), c_pp * max(1, cut[1])),
+            (inward_speed(-grad[0, 0], width), inward_speed(-grad[1, 1], height)),
+            sigma1, sigma3, sigma1_target, axial_rate, lateral)
+        grad[:, :] = 0.0
+        grad[0, 0] = -strain_rate(v3, width)
+        grad[1, 1] = -strain_rate(v1, height)
+
+    def stop(self, sim) -> None:
+        """Stop the cell's deformation (the end of a stage)."""
+        sim.cell_grad[:] = 0.0
