@@ -24,7 +24,7 @@ import xarray
 
 from dem_lab import __version__
 from dem_lab.bounds import InputError
-from dem_lab.specimen import PROTOCOL
+from dem_lab.specimen import PERIODIC_PROTOCOL, PROTOCOL
 
 from .programme import Programme, parse_programme
 from .schema import SCALES
@@ -88,7 +88,8 @@ class Manifest:
             "programme": {"name": prog.name, "file": str(Path(prog.file).resolve()), "text": prog.text,
                           "sha256": hashlib.sha256(prog.text.encode()).hexdigest()},
             "scale": prog.scale, "versions": versions(),
-            "specimen": {**prog.specimen, "protocol": PROTOCOL},
+            "specimen": {**prog.specimen,
+                         "protocol": PERIODIC_PROTOCOL if prog.specimen.get("boundary") == "periodic" else PROTOCOL},
             "material": asdict(prog.material), "fidelity": asdict(prog.fidelity),
             "suction_model": {"a": prog.suction_model.a, "b_per_kPa": prog.suction_model.b,
                               "track_void_ratio": prog.track_void_ratio},

@@ -59,7 +59,7 @@ class Programme:
     file: str
     text: str
     scale: str
-    specimen: dict          # n (discs), e0 (1), seed (default of the tests)
+    specimen: dict          # n (discs), e0 (1), seed (default of the tests), boundary (only if "periodic")
     material: Material
     fidelity: Fidelity
     suction_model: SuctionModel
@@ -77,7 +77,7 @@ class Programme:
         return {
             "out": str(out), "test_id": test.test_id, "programme": self.name, "scale": self.scale,
             "programme_file": Path(self.file).name,
-            "specimen": {"n": self.specimen["n"], "seed": test.seed, "e0": self.specimen["e0"]},
+            "specimen": {**self.specimen, "seed": test.seed},
             "material": asdict(self.material),
             "fidelity": asdict(self.fidelity),
             "suction_model": {"a": self.suction_model.a, "b": self.suction_model.b},
@@ -152,6 +152,8 @@ def _settings(scale: str, base: dict, over: dict, problems: Problems) -> dict:
     merged = {k: {**base[k], **over.get(k, {})} for k in schema.SCALE_TABLES}
     sp = merged["specimen"]
     specimen = {"n": sp.get("n", SCALE_N[scale]), "seed": sp.get("seed", 0), "e0": sp.get("e0", PAPER_E0)}
+    if sp.get("boundary", "walls") == "periodic":   # walled programmes keep the specimen dict they had
+        specimen["boundary"] = "periodic"
     where = {k: f"scale.{scale}.{k}" if over.get(k) else k for k in schema.SCALE_TABLES}
     mat = {schema.MATERIAL_KEYS[k].field: v for k, v in merged["material"].items()}
     material = fidelity = model = None

@@ -192,7 +192,7 @@ def _open_cell(task: dict, ckpt: Path):
             pass
         ckpt.unlink(missing_ok=True)
     sp = task["specimen"]
-    spec = Specimen.paper(n=sp["n"], seed=sp["seed"], e0=sp["e0"])
+    spec = Specimen.paper(n=sp["n"], seed=sp["seed"], e0=sp["e0"], boundary=sp.get("boundary", "walls"))
     sm = task["suction_model"]
     cell = TriaxialCell(spec, Material(**task["material"]), Fidelity(**task["fidelity"]),
                         SuctionModel(sm["a"], sm["b"]), task["track_void_ratio"], autosave=ckpt, progress=False,
@@ -236,13 +236,14 @@ def result_attrs(ds, task: dict) -> dict:
     return out
 
 
-def warm_up(check=None) -> None:
-    """Compile (or load from the on-disk cache) every kernel the stages use, on an 80-disc cell."""
+def warm_up(check=None, boundary: str = "walls") -> None:
+    """Compile (or load from the on-disk cache) every kernel the stages use, on an 80-disc cell of
+    ``boundary``."""
     from dem_lab.cell import Fidelity, TriaxialCell
     from dem_lab.specimen import Specimen
 
-    cell = TriaxialCell(Specimen.generate(n=80, seed=0), fidelity=Fidelity.quick(max_stage_steps=20_000),
-                        progress=False)
+    cell = TriaxialCell(Specimen.generate(n=80, seed=0, boundary=boundary),
+                        fidelity=Fidelity.quick(max_stage_steps=20_000), progress=False)
     try:
         for kind, kwargs in (("set_suction", {"suction": 50.0}), ("compress", {"p": 20.0}),
                              ("hold", {"stress_ratio": 1.2, "path": "constant_p"}), ("wet", {"increments": 1}),
@@ -473,10 +474,11 @@ def _prepare_specimens(prog: Programme, tests, check) -> None:
     """Generate each specimen once, here, so workers only read the library."""
     from dem_lab.specimen import Specimen
     n, e0 = prog.specimen["n"], prog.specimen["e0"]
+    boundary = prog.specimen.get("boundary", "walls")
     for seed in sorted({t.seed for t in tests}):
         check()
         try:
-            Specimen.paper(n=n, seed=seed, e0=e0)
+            Specimen.paper(n=n, seed=seed, e0=e0, boundary=boundary)
         except RuntimeError as exc:   # the relaxation did not converge for this draw
             raise SpecimenError(f"specimen n = {n}, seed = {seed}, e0 = {e0:g}: {exc}; choose another seed "
                                 "(test seed or [specimen] seed) or more discs") from exc
@@ -530,7 +532,7 @@ def _schedule(manifest, prog, todo, executor, capacity, submit, drain, bars, che
 
 
 def _run_pool(manifest, prog, todo, workers, bars, check) -> None:
-    warm_up(check)
+    warm_up(check, prog.specimen.get("boundary", "walls"))
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
     executor = cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(q, os.getpid()))
@@ -584,7 +586,7 @@ def _run_dask(manifest, prog, todo, dask, workers, bars, check) -> None:
     else:
         client = Client(dask)
         own = [client]
-    warm_up(check)
+    warm_up(check, prog.specimen.get("boundary", "walls"))
     try:
         qname = f"dem-lab-progress-{uuid.uuid4().hex}"
         q = Queue(qname, client=client)

@@ -21,6 +21,7 @@ from dem_lab.bounds import Bound
 from dem_lab.cell.fidelity import Fidelity
 from dem_lab.cell.triaxial import PATHS
 from dem_lab.core.material import Material
+from dem_lab.specimen import BOUNDARIES
 
 TEST_PATHS = ("isotropic",) + PATHS
 SCALES = ("quick", "paper")
@@ -161,7 +162,9 @@ REPLICATES = _num(B.REPLICATES)
 DURATION_STAGES = ("compress", "load", "hold", "wet")
 PROGRAMME_KEYS = {"name": Key("str"), "description": Key("str"), "stage_duration_s": DURATION,
                   "replicates": REPLICATES}
-SPECIMEN_KEYS = {"n": _num(B.DISCS), "seed": _num(B.SEED), "e0": _num(B.E0)}
+# boundary: "walls" (the seed's four walls, the default) or "periodic" (Specimen.paper(boundary="periodic"))
+SPECIMEN_KEYS = {"n": _num(B.DISCS), "seed": _num(B.SEED), "e0": _num(B.E0),
+                 "boundary": Key("str", choices=BOUNDARIES)}
 # Material fields (dem_lab.core.Material, seed Table I, values per unit out-of-plane length); their
 # bounds are Material.BOUNDS
 _MATERIAL_SUFFIX = {"N/m/m": "N_per_m2", "N s/m/m": "Ns_per_m2", "deg": "deg", "kg/m^3": "kg_per_m3", "m": "m"}

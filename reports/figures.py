@@ -334,11 +334,15 @@ def draw_specimen(ax, ds, k: int, title: str, fmax: float | None = None):
                                         edgecolors="#999999", linewidths=0.2))
     ci, cj, fn = _contacts(ds, k)
     scale = fmax if fmax is not None else float(fn.max(initial=0.0))
-    if fn.size and scale > 0:
-        seg = np.stack([np.c_[x[ci], y[ci]], np.c_[x[cj], y[cj]]], axis=1)
-        ax.add_collection(LineCollection(seg, linewidths=0.2 + 2.8 * fn / scale, colors="#8b0000",
-                                         gid=f"forces:{k}"))
     left, right, bottom, top = ds["snap_wall_pos"].values[k]
+    drawn = np.ones(fn.size, dtype=bool)
+    if ds.attrs.get("boundary") == "periodic":
+        # a periodic cell's centres are wrapped into it: leave out the contacts that reach across its edges
+        drawn = (np.abs(x[cj] - x[ci]) < 0.5 * (right - left)) & (np.abs(y[cj] - y[ci]) < 0.5 * (top - bottom))
+    if drawn.any() and scale > 0:
+        seg = np.stack([np.c_[x[ci[drawn]], y[ci[drawn]]], np.c_[x[cj[drawn]], y[cj[drawn]]]], axis=1)
+        ax.add_collection(LineCollection(seg, linewidths=0.2 + 2.8 * fn[drawn] / scale, colors="#8b0000",
+                                         gid=f"forces:{k}"))
     ax.add_patch(Rectangle((left, bottom), right - left, top - bottom, fill=False, lw=1.5, color="k"))
     pad = 0.02 * (right - left)
     ax.set_xlim(left - pad, right + pad)

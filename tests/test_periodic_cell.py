@@ -301,3 +301,50 @@ def test_a_cell_shrinking_below_three_reaches_fails_with_a_stage_error():
         cell.shear("constant_sigma3", axial_strain=0.45, strain_rate=50.0)
     assert cell.results.end_reason.values[-1] == "failed"
     assert Material().capillary_range == 0.0
+
+
+# ------------------------------------------------------------------------- programmes
+PROGRAMME = """
+[programme]
+name = "tiny_periodic"
+[specimen]
+n = 80
+seed = 1
+boundary = "{boundary}"
+[fidelity]
+record_interval_steps = 500
+[[test]]
+id = "bonded"
+figures = "6a"
+stages = [{{ stage = "set_adhesion", P_s_N = 5 }}, {{ stage = "compress", p_kPa = [1, 20] }}]
+"""
+
+
+def test_programme_boundary_key_runs_periodic_specimens(tmp_path, monkeypatch):
+    from dem_lab.paths import load_programme, run_programme
+
+    monkeypatch.setenv("DEM_LAB_SPECIMENS", str(tmp_path / "specimens"))
+    f = tmp_path / "p.toml"
+    f.write_text(PROGRAMME.format(boundary="periodic"))
+    prog = load_programme(f)
+    assert prog.specimen["boundary"] == "periodic"
+    manifest = run_programme(prog, tmp_path / "run", progress=False)
+    assert manifest.data["specimen"]["protocol"] == "periodic-random-jacobi-v1"
+    with xr.open_dataset(tmp_path / "run" / "bonded.nc", engine="netcdf4") as ds:
+        assert ds.attrs["boundary"] == "periodic"
+        assert float(ds.p.values[-1]) == pytest.approx(20, rel=0.05)
+    assert [p.name for p in (tmp_path / "specimens").iterdir()] == [
+        "paper_periodic-random-jacobi-v1_periodic_n80_e0.2620_seed1.nc"]
+    # walls: the specimen dict of a walled programme is what it was (no boundary key)
+    f.write_text(PROGRAMME.format(boundary="walls"))
+    assert load_programme(f).specimen == {"n": 80, "seed": 1, "e0": PAPER_E0}
+
+
+def test_programme_refuses_an_unknown_boundary_naming_the_key(tmp_path):
+    from dem_lab.paths import load_programme
+    from dem_lab.paths.programme import ProgrammeError
+
+    f = tmp_path / "p.toml"
+    f.write_text(PROGRAMME.format(boundary="round"))
+    with pytest.raises(ProgrammeError, match=r"specimen.*boundary.*'?round'?.*walls, periodic"):
+        load_programme(f)

@@ -353,7 +353,8 @@ class PeriodicSimulation(Simulation):
     def _too_small(self) -> str:
         widths = periodic.cell_widths(self.cell_h)
         return (f"periodic cell {self.cell_h.tolist()} m is {min(widths):.4g} m wide at step {self.step_count}: it "
-                f"must stay at least {periodic.MIN_CELLS} pair reaches 2 r_max + skin + capillary range = {self.reach:.4g} m wide "
+                f"must stay at least {periodic.MIN_CELLS} pair reaches 2 r_max + skin + capillary range = "
+                f"{self.reach:.4g} m wide "
                 "(more discs make a wider cell)")
 
     def branch_vectors(self, i, j) -> np.ndarray:
