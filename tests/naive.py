@@ -374,6 +374,25 @@ def naive_periodic_pairs(pos, radius, skin, h):
     return out
 
 
+def naive_cell_love_weber(sim):
+    """The Love-Weber sum ``sum_c f_i (x) d`` (N m, 2 x 2, tension positive) of a ``PeriodicSimulation``'s
+    touching pairs with branch vectors by :func:`naive_minimum_image`, and their number."""
+    c = sim.contacts
+    lw = np.zeros((2, 2))
+    touching = 0
+    for q in range(int(c.n_pairs[0])):
+        i, j = c.pair_i[q], c.pair_j[q]
+        d = naive_minimum_image(sim.pos[j] - sim.pos[i], sim.cell_h)
+        dist = np.linalg.norm(d)
+        if dist >= sim.radius[i] + sim.radius[j]:
+            continue
+        touching += 1
+        n = d / dist
+        f_i = -(c.pair_fn[q] - sim.p_s) * n + c.pair_ft[q] * np.array([-n[1], n[0]])
+        lw += np.outer(f_i, d)
+    return lw, touching
+
+
 @kernel
 def run_steps_periodic_reference(discs, cell, contacts, params, n_steps, force_rebuild, info):
     """``stepping.run_steps`` in a periodic cell (same arguments, less ``n_ranges``), one step at a time:

@@ -22,7 +22,7 @@ import math
 import numba
 import numpy as np
 import pytest
-from naive import naive_minimum_image, naive_periodic_pairs, run_steps_periodic_reference
+from naive import naive_cell_love_weber, naive_minimum_image, naive_periodic_pairs, run_steps_periodic_reference
 
 from dem_lab.core import Material, PeriodicSimulation, SimulationError, periodic, threads
 from dem_lab.core.batch import step_batch
@@ -362,18 +362,6 @@ def test_network_sums_use_the_minimum_image(scene):
     sim.run(200)
     mat = Material()
     net = network_sums(sim, mat.mu_pp, 18)
-    c = sim.contacts
-    lw = np.zeros((2, 2))
-    touching = 0
-    for q in range(int(c.n_pairs[0])):
-        i, j = c.pair_i[q], c.pair_j[q]
-        d = naive_minimum_image(sim.pos[j] - sim.pos[i], sim.cell_h)
-        dist = np.linalg.norm(d)
-        if dist >= sim.radius[i] + sim.radius[j]:
-            continue
-        touching += 1
-        n = d / dist
-        f_i = -(c.pair_fn[q] - sim.p_s) * n + c.pair_ft[q] * np.array([-n[1], n[0]])
-        lw += np.outer(f_i, d)
+    lw, touching = naive_cell_love_weber(sim)
     assert net.n_pp == touching == len(sim.active_pairs())
     np.testing.assert_allclose(net.love_weber, lw.ravel(), rtol=1e-10, atol=1e-12 * np.abs(lw).max())

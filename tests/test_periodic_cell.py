@@ -23,7 +23,7 @@ import math
 import numpy as np
 import pytest
 import xarray as xr
-from naive import naive_minimum_image
+from naive import naive_cell_love_weber, naive_minimum_image
 
 from dem_lab import Fidelity, Specimen, TriaxialCell, bounds
 from dem_lab.cell.batch import drive_batch
@@ -181,17 +181,7 @@ def test_record_stress_is_the_love_weber_sum_over_the_cell(run):
     """The last record's stresses against numpy: ``-(1 / (A t)) sum f_i (x) d`` by the nearest image."""
     cell, _, _ = run
     sim, mat = cell.sim, cell.material
-    c = sim.contacts
-    lw = np.zeros((2, 2))
-    for q in range(int(c.n_pairs[0])):
-        i, j = c.pair_i[q], c.pair_j[q]
-        d = naive_minimum_image(sim.pos[j] - sim.pos[i], sim.cell_h)
-        dist = np.linalg.norm(d)
-        if dist >= sim.radius[i] + sim.radius[j]:
-            continue
-        n = d / dist
-        f_i = -(c.pair_fn[q] - sim.p_s) * n + c.pair_ft[q] * np.array([-n[1], n[0]])
-        lw += np.outer(f_i, d)
+    lw, _ = naive_cell_love_weber(sim)
     sigma = -lw / (np.linalg.det(sim.cell_h) * mat.thickness) / 1e3
     r = cell.results
     np.testing.assert_allclose([r.sigma1.values[-1], r.sigma3.values[-1]], [sigma[1, 1], sigma[0, 0]], rtol=1e-9)
@@ -348,3 +338,32 @@ def test_programme_refuses_an_unknown_boundary_naming_the_key(tmp_path):
     f.write_text(PROGRAMME.format(boundary="round"))
     with pytest.raises(ProgrammeError, match=r"specimen.*boundary.*'?round'?.*walls, periodic"):
         load_programme(f)
+
+
+def test_report_picture_leaves_out_the_contacts_across_the_cell_edges(run):
+    """The report's specimen picture of a periodic result draws the contacts between wrapped centres that
+    do not reach across the cell's edges: as many segments as the touching pairs whose minimum image is
+    the plain difference, each no longer than the pair's reach."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from dem_lab.reports.figures import draw_specimen
+
+    cell, _, _ = run
+    ds = cell.results
+    k = ds.sizes["snapshot"] - 1
+    fig, ax = plt.subplots()
+    draw_specimen(ax, ds, k, "periodic")
+    (lines,) = [c for c in ax.collections if (c.get_gid() or "").startswith("forces:")]
+    seg = np.array(lines.get_segments())
+    x, y = ds.snap_x.values[k], ds.snap_y.values[k]
+    ci, cj = ds.snap_contact_i.values[k], ds.snap_contact_j.values[k]
+    fn = ds.snap_contact_fn.values[k]
+    ok = (ci >= 0) & np.isfinite(fn) & (fn > 0)
+    d = np.column_stack([x[cj[ok]] - x[ci[ok]], y[cj[ok]] - y[ci[ok]]])
+    direct = [np.allclose(naive_minimum_image(v, cell.sim.cell_h), v) for v in d]
+    assert 0 < len(seg) == sum(direct) < ok.sum()  # some contacts do reach across the edges
+    reach = 2 * ds.radius.values.max()
+    assert np.all(np.linalg.norm(seg[:, 1] - seg[:, 0], axis=1) <= reach)
+    plt.close(fig)

@@ -151,6 +151,10 @@ class CellMeasurements:
         rho = sim.mass_scale * self.material.density
         return rate * self.geometry.d_mean * math.sqrt(rho / (p_kpa * 1e3)) if p_kpa > 0 else math.nan
 
+    def branch_vectors(self, i, j) -> np.ndarray:
+        """``x_j - x_i`` (m) of pairs ``(i, j)`` (arrays of indices)."""
+        return self.sim.pos[j] - self.sim.pos[i]
+
     def max_overlap(self) -> float:
         """Largest particle-particle overlap divided by the smaller radius."""
         sim, c = self.sim, self.sim.contacts
@@ -158,7 +162,7 @@ class CellMeasurements:
         if act.size == 0:
             return 0.0
         i, j = c.pair_i[act], c.pair_j[act]
-        dist = np.linalg.norm(sim.pos[j] - sim.pos[i], axis=1)
+        dist = np.linalg.norm(self.branch_vectors(i, j), axis=1)
         return float(np.max((sim.radius[i] + sim.radius[j] - dist) / np.minimum(sim.radius[i], sim.radius[j])))
 
 
@@ -244,12 +248,6 @@ class PeriodicMeasurements(CellMeasurements):
         rho = self.sim.mass_scale * self.material.density
         return rate * self.geometry.d_mean * math.sqrt(rho / (p_kpa * 1e3)) if p_kpa > 0 else math.nan
 
-    def max_overlap(self) -> float:
-        """Largest particle-particle overlap (minimum image) divided by the smaller radius."""
-        sim, c = self.sim, self.sim.contacts
-        act = sim.active_pairs()
-        if act.size == 0:
-            return 0.0
-        i, j = c.pair_i[act], c.pair_j[act]
-        dist = np.linalg.norm(sim.branch_vectors(i, j), axis=1)
-        return float(np.max((sim.radius[i] + sim.radius[j] - dist) / np.minimum(sim.radius[i], sim.radius[j])))
+    def branch_vectors(self, i, j) -> np.ndarray:
+        """The minimum-image ``x_j - x_i`` (m) of pairs ``(i, j)``: overlaps (``max_overlap``) by minimum image."""
+        return self.sim.branch_vectors(i, j)
