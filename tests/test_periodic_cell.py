@@ -172,6 +172,10 @@ def test_stress_controlled_stages_reach_their_targets_with_love_weber_stresses(r
         t = ends[name]["target"]
         assert abs(s1 - t["sigma1"]) <= tol * t["sigma1"] and abs(s3 - t["sigma3"]) <= tol * t["sigma3"], name
     assert ends["hold"]["target"]["sigma1"] / ends["hold"]["target"]["sigma3"] == pytest.approx(1.3)
+    # the record closing the compression to equilibrium: the cell's (Love-Weber) stress at the target
+    closing = r.where((r.stage == "compress") & (r.end_of_stage == 1), drop=True)
+    assert abs(float(closing.sigma1[0]) - 20) <= 0.02 * 20 and abs(float(closing.sigma3[0]) - 20) <= 0.02 * 20
+    assert abs(float(closing.p[0]) - 20) <= 0.01 * 20
     # the records' stresses are the cell's Love-Weber average: sigma = sigma_contact
     np.testing.assert_array_equal(r.sigma1.values, r.sigma1_contact.values)
     np.testing.assert_array_equal(r.sigma3.values, r.sigma3_contact.values)
