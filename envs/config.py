@@ -29,6 +29,9 @@ FAST = Fidelity.quick(stress_tol=0.05, unbalanced_tol=0.02, inertial_number=5e-3
 ACTION_MODES = ("sigma", "pq")
 RESET_OPTIONS = ("sigma1", "sigma3", "p", "suction", "n", "specimen_seed")
 N_RANGE = (bounds.DISCS_MIN, 5443)  # discs: the smallest specimen that generates; the paper's size is the cap
+#: discs of a periodic specimen: the smallest periodic cell that holds the paper grading, up to the paper's size
+PERIODIC_N_RANGE = (bounds.PERIODIC_DISCS_MIN, 5443)
+BOUNDARIES = ("periodic", "walls")
 
 
 def _finite(name, value, lo=-math.inf, hi=math.inf, lo_open=False):
@@ -52,8 +55,9 @@ class EnvConfig:
 
     task: str = "min_collapse"
     action_mode: str = "sigma"
+    boundary: str = "periodic"                # "periodic" (a periodic cell, docs/envs.md) or "walls"
     n: int = 150                              # discs per specimen
-    specimen_seeds: tuple = (0, 1, 5, 6, 7)   # library seeds drawn from at reset
+    specimen_seeds: tuple = tuple(range(8))   # library seeds drawn from at reset (any seeds >= 0 work)
     initial_sigma1: float = 20.0              # kPa
     initial_sigma3: float = 20.0              # kPa
     initial_suction: float = 147.0            # kPa (the Kaolin tests' suction, P_s ~ 5 N; seed section 4.1)
@@ -67,7 +71,7 @@ class EnvConfig:
     strain_limit: float = 0.15                # |eps1| or |eps3| beyond which the test is stopped
     stress_tol: float | None = None           # relative; None: FAST's 0.05
     unbalanced_tol: float | None = None       # None: FAST's 0.02
-    max_dem_steps: int = 50_000               # DEM steps per env step (the cell's stage cap)
+    max_dem_steps: int = 150_000              # DEM steps per env step (the cell's stage cap; docs/envs.md)
     reset_max_dem_steps: int = 300_000        # DEM step cap of the stages that build the initial state
     fidelity: Fidelity | None = None          # base numerics (default FAST); the knobs above override it
     goal_sigma1: float | None = None          # kPa; None: the task's default
@@ -80,7 +84,9 @@ class EnvConfig:
     def __post_init__(self):
         if self.action_mode not in ACTION_MODES:
             raise ValueError(f"action_mode = {self.action_mode!r}: must be one of {ACTION_MODES}")
-        _count("n", self.n, *N_RANGE)
+        if self.boundary not in BOUNDARIES:
+            raise ValueError(f"boundary = {self.boundary!r}: must be one of {BOUNDARIES}")
+        _count("n", self.n, *self.n_range)
         seeds = tuple(self.specimen_seeds) if isinstance(self.specimen_seeds, (tuple, list)) else None
         if not seeds or any(isinstance(s, bool) or not isinstance(s, numbers.Integral) or s < 0 for s in seeds):
             raise ValueError(f"specimen_seeds = {self.specimen_seeds!r}: must be a non-empty sequence of integers >= 0")
@@ -111,6 +117,11 @@ class EnvConfig:
                                for v in px):
             raise ValueError(f"render_px = {self.render_px!r}: must be (width, height) in pixels, each in [16, 4096]")
         object.__setattr__(self, "render_px", tuple(int(v) for v in self.render_px))
+
+    @property
+    def n_range(self) -> tuple[int, int]:
+        """The disc counts a specimen of this boundary may have."""
+        return PERIODIC_N_RANGE if self.boundary == "periodic" else N_RANGE
 
     @classmethod
     def from_keywords(cls, kwargs: dict) -> EnvConfig:
@@ -149,7 +160,7 @@ class EnvConfig:
                               self.stress_min, self.stress_max),
             "suction": _finite("reset option suction (kPa)", opts.get("suction", self.initial_suction),
                                0.0, self.suction_max),
-            "n": _count("reset option n", opts.get("n", self.n), *N_RANGE),
+            "n": _count("reset option n", opts.get("n", self.n), *self.n_range),
         }
         ratio = max(state["sigma1"] / state["sigma3"], state["sigma3"] / state["sigma1"])
         if ratio >= self.failure_ratio:

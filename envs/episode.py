@@ -35,21 +35,21 @@ _INITIAL_CACHE_SIZE = 64
 _POOLS_CHECKED: set = set()
 
 
-def _specimen(n: int, seed: int) -> Specimen:
+def _specimen(n: int, seed: int, boundary: str) -> Specimen:
     try:
-        return Specimen.paper(n=n, seed=seed)
+        return Specimen.paper(n=n, seed=seed, boundary=boundary)
     except RuntimeError as exc:
-        raise ValueError(f"specimen seed {seed} with n = {n}: the specimen library cannot generate it ({exc}); "
-                         "choose other specimen_seeds") from exc
+        raise ValueError(f"specimen seed {seed} with n = {n} ({boundary}): the specimen library cannot generate it "
+                         f"({exc}); choose other specimen_seeds") from exc
 
 
-def check_pool(n: int, seeds) -> None:
+def check_pool(n: int, seeds, boundary: str) -> None:
     """Make sure every specimen of the pool exists (once per process), so that a bad seed is named at
     the first reset and never surfaces inside a vector env's autoreset."""
-    if (n, tuple(seeds)) not in _POOLS_CHECKED:
+    if (n, tuple(seeds), boundary) not in _POOLS_CHECKED:
         for seed in seeds:
-            _specimen(n, seed)
-        _POOLS_CHECKED.add((n, tuple(seeds)))
+            _specimen(n, seed, boundary)
+        _POOLS_CHECKED.add((n, tuple(seeds), boundary))
 
 
 def initial_cell(config, n: int, seed: int, sigma1: float, sigma3: float, suction: float) -> TriaxialCell:
@@ -59,10 +59,12 @@ def initial_cell(config, n: int, seed: int, sigma1: float, sigma3: float, suctio
     only then does an open, bonded structure form that can collapse on wetting (docs/physics.md,
     "Specimen"; seed section 3.2).
     """
-    key = (n, seed, sigma1, sigma3, suction, config.cell_fidelity(reset=True), config.cell_fidelity())
+    key = (config.boundary, n, seed, sigma1, sigma3, suction, config.cell_fidelity(reset=True),
+           config.cell_fidelity())
     blob = _INITIAL.get(key)
     if blob is None:
-        cell = TriaxialCell(_specimen(n, seed), fidelity=config.cell_fidelity(reset=True), progress=False)
+        cell = TriaxialCell(_specimen(n, seed, config.boundary), fidelity=config.cell_fidelity(reset=True),
+                            progress=False)
         cell.set_suction(suction)
         cell.compress(min(sigma1, sigma3))
         if sigma1 != sigma3:
@@ -104,7 +106,7 @@ class SpecimenEpisode:
         cfg = self.config
         init = cfg.initial_state(options)
         seeds = cfg.specimen_seeds
-        check_pool(init["n"], seeds)
+        check_pool(init["n"], seeds, cfg.boundary)
         seed = init["specimen_seed"] if "specimen_seed" in init else seeds[int(rng.integers(len(seeds)))]
         self.cell = initial_cell(cfg, init["n"], seed, init["sigma1"], init["sigma3"], init["suction"])
         self.steps = 0

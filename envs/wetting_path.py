@@ -129,7 +129,7 @@ class WettingPathEnv(gym.Env):
     | `suction_max`, `suction_zero_tol` | 300, 1 | kPa |
     | `failure_ratio`, `strain_limit` | 3.0, 0.15 | failure criteria |
     | `stress_tol`, `unbalanced_tol` | 0.05, 0.02 | equilibrium tolerances (None: the `fidelity`'s) |
-    | `max_dem_steps` | 50000 | DEM step cap per env step |
+    | `max_dem_steps` | 150000 | DEM step cap per env step (the longest scripted step: docs/envs.md) |
     | `reset_max_dem_steps` | 300000 | DEM step cap of the stages that build the initial state |
     | `max_episode_steps` | 40 | `gym.make` / `gym.make_vec` argument: env steps before truncation |
     | `fidelity` | `dem_lab.envs.config.FAST` | base `Fidelity` (time step, servo, bins, ...) |
