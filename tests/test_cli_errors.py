@@ -8,6 +8,8 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import subprocess
+import sys
 
 import pytest
 import xarray as xr
@@ -95,13 +97,30 @@ def test_unwritable_out(programme, tmp_path, capsys, monkeypatch):
     assert one_line(capsys) == f"dem-lab run: {target}: Permission denied"
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only directories")
-def test_read_only_out(programme, tmp_path, capsys):
+def as_a_user_bound_by_modes(argv: list[str]) -> list[str]:
+    """``argv`` run so that the directory's mode bits bind it. Root writes anywhere through
+    CAP_DAC_OVERRIDE; setpriv(1) (util-linux) removes that capability from the bounding and inheritable
+    sets, so the program it starts has root's identity without the override."""
+    if os.geteuid() != 0:
+        return argv
+    setpriv = shutil.which("setpriv")
+    assert setpriv, "running as root: needs setpriv (util-linux) to drop CAP_DAC_OVERRIDE"
+    return [setpriv, "--inh-caps=-dac_override", "--bounding-set=-dac_override", "--", *argv]
+
+
+def test_read_only_out(programme, tmp_path):
+    """A real read-only directory (mode r-x, root included): ``dem-lab run`` as its own program exits 2
+    with one line naming the directory it could not make, and leaves nothing behind."""
     ro = tmp_path / "ro"
     ro.mkdir()
     ro.chmod(0o500)
-    assert cli(["run", str(programme), "--out", str(ro / "run"), "--workers", "1"]) == 2
-    assert "Permission denied" in one_line(capsys)
+    argv = [sys.executable, "-m", "dem_lab", "run", str(programme), "--out", str(ro / "run"), "--workers", "1"]
+    proc = subprocess.run(as_a_user_bound_by_modes(argv), capture_output=True, text=True, timeout=300,
+                          stdin=subprocess.DEVNULL)
+    assert "Traceback" not in proc.stderr, proc.stderr
+    assert (proc.returncode, proc.stderr.strip().splitlines()) == (
+        2, [f"dem-lab run: {ro / 'run'}: Permission denied"]), proc.stderr
+    assert list(ro.iterdir()) == []
 
 
 def test_directory_that_becomes_unwritable_mid_run(programme, tmp_path, capsys, monkeypatch):
