@@ -18,11 +18,16 @@ the contact dashpots too; the walled cell on the same specimen size stays within
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 import xarray as xr
+from conftest import git_archive
 from naive import naive_cell_love_weber, naive_minimum_image
 
 from dem_lab import Fidelity, Specimen, TriaxialCell, bounds
@@ -31,6 +36,7 @@ from dem_lab.core import Material, PeriodicSimulation, periodic
 from dem_lab.specimen import PAPER_E0
 
 SHEAR_RATE = 0.5  # 1/s
+BRANCH_POINT = "f40575b"  # the core's periodic cell, before the triaxial cell ran on it
 
 
 def make_cell(specimen, **kw):
@@ -371,3 +377,33 @@ def test_report_picture_leaves_out_the_contacts_across_the_cell_edges(run):
     reach = 2 * ds.radius.values.max()
     assert np.all(np.linalg.norm(seg[:, 1] - seg[:, 0], axis=1) <= reach)
     plt.close(fig)
+
+
+@pytest.mark.validate
+def test_walled_cell_records_equal_those_of_the_code_before_the_periodic_cell(tmp_path):
+    """The walled cell's programme of ``test_cell_records`` (200 discs: bond, compress to equilibrium and
+    for a time, hold, wet, shear) run by the code of the branch point in a subprocess and by this code:
+    records, snapshots and attrs identical (less the commit in ``source`` and how long the specimen took
+    to generate)."""
+    from test_cell_records import PROGRAMME, SETUP
+
+    old = git_archive(BRANCH_POINT, tmp_path / "before")
+    files = {}
+    for name, path in (("before", old), ("after", None)):
+        out = tmp_path / f"{name}.nc"
+        code = SETUP + PROGRAMME + f"cell.results.to_netcdf({str(out)!r}, engine='netcdf4')\n"
+        if path is not None:
+            code = f"import dem_lab\nassert dem_lab.__file__.startswith({str(path)!r}), dem_lab.__file__\n" + code
+        env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / f"numba_cache_{name}"))
+        if path is not None:
+            env["PYTHONPATH"] = str(path)
+        subprocess.run([sys.executable, "-c", code], cwd=path or tmp_path, env=env, check=True)
+        with xr.open_dataset(out, engine="netcdf4") as ds:
+            files[name] = ds.load()
+    for ds in files.values():
+        for key in ("source", "dem_lab_git_commit", "specimen_generation_seconds"):
+            ds.attrs.pop(key, None)  # the copy of the branch point is not a git checkout: no commit
+        info = json.loads(ds.attrs["specimen_json"])
+        info.pop("generation_seconds")
+        ds.attrs["specimen_json"] = json.dumps(info)
+    xr.testing.assert_identical(files["before"], files["after"])
