@@ -207,18 +207,16 @@ class TriaxialCell:
         self.sim = sim
         if periodic_cell:
             self.geometry = Geometry.of_cell(specimen.cell, sim.radius)
+            self.measure = PeriodicMeasurements(sim, self.material, self.geometry, f.n_angle_bins)
+            self.servo = PeriodicServo(f, self.material, self.geometry.d_mean, self.measure)
         else:
             self.geometry = Geometry.of(specimen.wall_pos, sim.radius)
+            self.measure = CellMeasurements(sim, self.material, self.geometry, f.n_angle_bins)
+            self.servo = servo.WallServo(f, self.material, self.geometry.d_mean)
         self.r_m = specimen.mean_radius
         self.suction = math.nan
         self.target = {"sigma1": 0.0, "sigma3": 0.0}  # kPa, the stress state the cell holds
         self.stage_index = -1
-        if periodic_cell:
-            self.measure = PeriodicMeasurements(sim, self.material, self.geometry, f.n_angle_bins)
-            self.servo = PeriodicServo(f, self.material, self.geometry.d_mean, self.measure)
-        else:
-            self.measure = CellMeasurements(sim, self.material, self.geometry, f.n_angle_bins)
-            self.servo = servo.WallServo(f, self.material, self.geometry.d_mean)
         self.records = RecordBuffer(f.n_angle_bins)
         self._reading = (-1, 0.0, 0.0)  # (step, sigma1, sigma3 kPa) of the servo loop's last reading
         self.hooks = Hooks(on_record, every_n_steps, sim.step_count)
