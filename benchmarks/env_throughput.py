@@ -85,6 +85,7 @@ def main(argv=None):
     ap.add_argument("--num-envs", type=int, default=8)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--n", type=int, default=None, help="discs per specimen (default: the env's)")
+    ap.add_argument("--boundary", choices=("periodic", "walls"), default=None, help="default: the env's")
     ap.add_argument("--task", default="min_collapse")
     ap.add_argument("--policy", choices=("random", "scripted", "both"), default="both")
     ap.add_argument("--json", default=None, help="write the results here")
@@ -92,6 +93,8 @@ def main(argv=None):
     kw = {"task": args.task}
     if args.n is not None:
         kw["n"] = args.n
+    if args.boundary is not None:
+        kw["boundary"] = args.boundary
     res = {**machine_info(), "env_kwargs": kw}
     for policy in ("random", "scripted") if args.policy == "both" else (args.policy,):
         r = res[policy] = {"single": single(policy, args.steps, args.seed, **kw),
@@ -104,7 +107,7 @@ def main(argv=None):
               f"({r['vector']['env_steps_per_cpu_s']:.1f} per CPU second), "
               f"{r['vector']['dem_steps_per_env_step']:.0f} DEM steps per env step")
     res["load_average_after"] = [round(v, 2) for v in os.getloadavg()]
-    print(f"{res['cpu']}, {res['numba_threads']} Numba threads, load average {res['load_average_before']} -> "
+    print(f"{res['cpu']}, {res['numba_threads']} Numba threads, load average {res.get('load_average')} -> "
           f"{res['load_average_after']}, {res['date']}")
     if args.json:
         with open(args.json, "w") as fh:

@@ -145,15 +145,15 @@ def table(args) -> None:
             for k, v in data.items()}
     walled = sorted(k for k in rows if k[0] == "walls")
     ref = walled[-1] if walled else None
-    matches = {}
+    matches, per_measure = {}, {}
     for k in sorted(rows):
         if k[0] != "periodic" or ref is None:
             continue
-        ok = []
+        ok = {}
         for m in MEASURES:
             a, r = rows[k].get(m), rows[ref].get(m)
-            ok.append(bool(a and r and math.isfinite(r["sd"]) and abs(a["mean"] - r["mean"]) <= r["sd"]))
-        matches[k] = all(ok)
+            ok[m] = bool(a and r and math.isfinite(r["sd"]) and abs(a["mean"] - r["mean"]) <= r["sd"])
+        matches[k], per_measure[k] = all(ok.values()), ok
     smallest = min((k[1] for k, v in matches.items() if v), default=None)
     md = ["| boundary | discs | " + " | ".join(MEASURES) + " |", "|---|---|" + "---|" * len(MEASURES)]
     for k in sorted(rows, key=lambda k: (k[0] != "periodic", k[1])):
@@ -168,6 +168,10 @@ def table(args) -> None:
     md.append("Match (periodic mean within one reference sd, all three): "
               + ", ".join(f"{k[1]}: {'yes' if v else 'no'}" for k, v in sorted(matches.items()))
               + f". Smallest matching periodic size: {smallest if smallest else 'none'}.")
+    md.append("")
+    md.append("Per measurement (periodic mean within one reference sd): " + "; ".join(
+        f"{k[1]}: " + ", ".join(f"{m} {'yes' if v else 'no'}" for m, v in ok.items())
+        for k, ok in sorted(per_measure.items())) + ".")
     text = "\n".join(md)
     print(text)
     if args.md:
@@ -176,6 +180,7 @@ def table(args) -> None:
         Path(args.json).write_text(json.dumps({"rows": {f"{k[0]}_{k[1]}": v for k, v in rows.items()},
                                                "reference": list(ref) if ref else None,
                                                "matches": {str(k[1]): v for k, v in matches.items()},
+                                               "matches_per_measure": {str(k[1]): v for k, v in per_measure.items()},
                                                "smallest_matching_periodic_n": smallest}, indent=1))
 
 

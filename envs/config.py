@@ -56,7 +56,7 @@ class EnvConfig:
     task: str = "min_collapse"
     action_mode: str = "sigma"
     boundary: str = "periodic"                # "periodic" (a periodic cell, docs/envs.md) or "walls"
-    n: int = 150                              # discs per specimen
+    n: int = 100                              # discs per specimen (docs/envs.md: why 100 periodic)
     specimen_seeds: tuple = tuple(range(8))   # library seeds drawn from at reset (any seeds >= 0 work)
     initial_sigma1: float = 20.0              # kPa
     initial_sigma3: float = 20.0              # kPa

@@ -140,11 +140,14 @@ class TargetVoidRatio(Task):
 
     name = "target_void_ratio"
     default_goal = (150.0, 100.0)
-    default_e = 0.258
+    #: default ``goal_e`` per boundary: between the void ratios of the default specimens at the goal
+    #: stress before and after full wetting (docs/envs.md: 0.227-0.257 before, 0.212-0.246 after
+    #: in the 100-disc periodic cell; the walled 150-disc specimens stay looser)
+    default_e = {"periodic": 0.235, "walls": 0.258}
 
     def __init__(self, config):
         super().__init__(config)
-        e = config.goal_e if config.goal_e is not None else self.default_e
+        e = config.goal_e if config.goal_e is not None else self.default_e[config.boundary]
         if not (isinstance(e, (int, float)) and math.isfinite(e) and E_RANGE[0] <= e <= E_RANGE[1]):
             raise ValueError(f"goal_e = {e!r}: impossible target void ratio, must be in [{E_RANGE[0]}, {E_RANGE[1]}] "
                              "(densest random packing of rigid discs .. the specimen as generated)")

@@ -73,7 +73,7 @@ class WettingPathEnv(gym.Env):
       `s_ref = max(initial_suction, max_dsuction)`; `task_cost` = 100 x the contractive volumetric
       strain of each step that lowers the suction (percent). The episode total of that strain is
       `info["collapse_strain"]`.
-    * `task="target_void_ratio"`: reach `goal_e` (default 0.258, within `e_tol`) at the goal net
+    * `task="target_void_ratio"`: reach `goal_e` (default 0.235; walls 0.258; within `e_tol`) at the goal net
       stress (default 150, 100 kPa), e.g. by partial wetting. `Phi = -(d_stress + |e - goal_e| / 0.01)`,
       no task cost.
     * `task="avoid_failure"`: end fully wetted at a high stress ratio (default 270, 100 kPa) without
@@ -82,12 +82,14 @@ class WettingPathEnv(gym.Env):
 
     ## Starting State
 
-    A specimen of `n` discs (default 150, the seed's grading, `Specimen.paper(n, seed)` from the
-    on-disk library) with the seed drawn by the env's RNG from `specimen_seeds`. The default pool
-    `(0, 1, 5, 6, 7)` holds the 150-disc specimens that collapse on wetting at the default goal
-    stress (0.3-1.2 % volumetric strain; seeds 2-4 collapse less than 0.1 %, as small specimens
-    between rigid walls often do). Suction `initial_suction` (147 kPa, about `P_s` = 5 N) is applied to the
-    as-generated assembly, which is then compressed to `initial_sigma1`, `initial_sigma3`
+    A specimen of `n` discs (default 100, the seed's grading, `Specimen.paper(n, seed, boundary)`
+    from the on-disk library) in a periodic cell (`boundary="periodic"`, default; or `"walls"`)
+    with the seed drawn by the env's RNG from `specimen_seeds` (default 0-7; any seeds >= 0 work).
+    Every default specimen collapses on wetting at the default goal stress (1.0-3.5 % volumetric
+    strain on the scripted paths; docs/envs.md, where the size is chosen from the
+    representativeness table of docs/physics.md). Suction `initial_suction` (147 kPa, about
+    `P_s` = 5 N) is applied to the as-generated assembly, which is then compressed to
+    `initial_sigma1`, `initial_sigma3`
     (20, 20 kPa). Reset `options` override: `sigma1`, `sigma3` or `p` (kPa), `suction` (kPa),
     `n` (discs), `specimen_seed`.
 
@@ -120,8 +122,9 @@ class WettingPathEnv(gym.Env):
     |---|---|---|
     | `task` | `"min_collapse"` | `"min_collapse"`, `"target_void_ratio"` or `"avoid_failure"` |
     | `action_mode` | `"sigma"` | `"sigma"` (d sigma1, d sigma3, d s) or `"pq"` (d p, d q, d s) |
-    | `n` | 150 | discs per specimen |
-    | `specimen_seeds` | (0, 1, 5, 6, 7) | library seeds drawn from at reset |
+    | `boundary` | `"periodic"` | `"periodic"` (a periodic cell) or `"walls"` |
+    | `n` | 100 | discs per specimen |
+    | `specimen_seeds` | (0, ..., 7) | library seeds drawn from at reset |
     | `initial_sigma1`, `initial_sigma3` | 20, 20 | kPa, starting net stresses |
     | `initial_suction` | 147 | kPa, starting suction |
     | `max_dsigma`, `max_dsuction` | 25, 30 | kPa, largest increments per step |
@@ -133,7 +136,7 @@ class WettingPathEnv(gym.Env):
     | `reset_max_dem_steps` | 300000 | DEM step cap of the stages that build the initial state |
     | `max_episode_steps` | 40 | `gym.make` / `gym.make_vec` argument: env steps before truncation |
     | `fidelity` | `dem_lab.envs.config.FAST` | base `Fidelity` (time step, servo, bins, ...) |
-    | `goal_sigma1`, `goal_sigma3`, `goal_e` | 150, 100, 0.258 | goal stresses (kPa); void ratio (target_void_ratio) |
+    | `goal_sigma1`, `goal_sigma3`, `goal_e` | 150, 100, 0.235 (walls 0.258) | goal stresses (kPa); void ratio |
     | `goal_tol`, `e_tol` | 0.05, 0.002 | relative stress and absolute void ratio tolerances |
     | `render_mode`, `render_px` | None, (240, 400) | `"rgb_array"` and its frame size (pixels) |
 

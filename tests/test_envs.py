@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from dem_lab.envs import episode as episode_mod
 from dem_lab.envs.baselines import ScriptedPolicy
+from dem_lab.envs.config import EnvConfig
 from dem_lab.envs.wetting_path import WettingPathEnv
 from gymnasium.utils.env_checker import check_env
 
@@ -212,7 +213,9 @@ def test_truncation_at_the_step_budget():
 
 @pytest.mark.parametrize("task", ["min_collapse", "target_void_ratio"])
 def test_scripted_path_reaches_the_goal(task):
-    kw = {"goal_e": 0.2615, "e_tol": 0.003} if task == "target_void_ratio" else {}
+    # the tiny walled specimen (jammed by its walls) stays at e ~ 0.26 up to the goal stress, so a goal
+    # just below it is reached by partial wetting; the periodic one is denser there already
+    kw = {"goal_e": 0.2615, "e_tol": 0.003, "boundary": "walls"} if task == "target_void_ratio" else {}
     env = make(task=task, **kw)
     policy = ScriptedPolicy(env)
     obs, _ = env.reset(seed=0)
@@ -272,7 +275,11 @@ def test_a_specimen_the_library_cannot_generate_is_named_at_the_first_reset(monk
     with pytest.raises(ValueError, match="specimen seed 0 with n = 80"):
         env.reset(seed=0)
     with pytest.raises(ValueError, match=r"n = 60: must be an integer in \[80, 5443\]"):
-        make(n=60)
+        make(n=60, boundary="walls")
+    with pytest.raises(ValueError, match=r"n = 37: must be an integer in \[38, 5443\]"):
+        make(n=37)  # a periodic cell holds fewer discs (bounds.PERIODIC_DISCS_MIN)
+    with pytest.raises(ValueError, match=r"boundary = 'round': must be one of \('periodic', 'walls'\)"):
+        make(boundary="round")
 
 
 def test_reset_options_set_the_initial_state():
@@ -310,3 +317,22 @@ def test_rgb_array_render_draws_the_specimen():
     assert frame.shape == (200, 120, 3) and frame.dtype == np.uint8
     assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 10  # discs, chains, walls, background
     assert (frame < 250).any(axis=-1).mean() > 0.2
+
+
+def test_every_default_specimen_collapses_on_the_load_first_path():
+    """The default specimens (periodic cell, 100 discs, seeds 0-7) all collapse on wetting at the goal stress
+    (docs/envs.md: 0.0096-0.0351 on load_first); between walls at 150 discs three of these seeds did not."""
+    cfg = EnvConfig()
+    assert cfg.boundary == "periodic" and cfg.specimen_seeds == tuple(range(8))
+    strains = []
+    for seed in cfg.specimen_seeds:
+        env = gym.make(ENV_ID, specimen_seeds=(seed,))
+        policy = ScriptedPolicy(env, "load_first")
+        obs, _ = env.reset(seed=0)
+        while True:
+            obs, _, te, tr, info = env.step(policy(obs))
+            if te or tr:
+                break
+        assert info["is_success"], (seed, info)
+        strains.append(info["collapse_strain"])
+    assert min(strains) > 0.001, strains
