@@ -203,4 +203,5 @@ class SpecimenEpisode:
     def render(self):
         """RGB frame of the latest snapshot (end of the last completed stage)."""
         return render.draw_specimen(self.cell.records.snapshots[-1], self.cell.sim.radius, self.config.render_px,
-                                    title=f"step {self.steps}  s = {self.cell.suction:.0f} kPa")
+                                    title=f"step {self.steps}  s = {self.cell.suction:.0f} kPa",
+                                    periodic=self.config.boundary == "periodic")

@@ -8,11 +8,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..core.periodic import inside_cell
+
 MAX_LINE_WIDTH = 3.0  # points, the strongest contact
 
 
-def draw_specimen(snapshot: dict, radius, size_px=(240, 400), title: str = "") -> np.ndarray:
-    """``(height, width, 3)`` uint8 picture of a cell snapshot (``RecordBuffer.snapshots`` entry)."""
+def draw_specimen(snapshot: dict, radius, size_px=(240, 400), title: str = "", periodic: bool = False) -> np.ndarray:
+    """``(height, width, 3)`` uint8 picture of a cell snapshot (``RecordBuffer.snapshots`` entry); in a
+    ``periodic`` cell (centres wrapped, ``wall_pos`` its rectangle) the contacts across its edges are
+    left out."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.collections import EllipseCollection, LineCollection
     from matplotlib.figure import Figure
@@ -28,6 +32,9 @@ def draw_specimen(snapshot: dict, radius, size_px=(240, 400), title: str = "") -
                                         offset_transform=ax.transData, facecolors="#d9c7a3", edgecolors="#8c7853",
                                         linewidths=0.3))
     ci, cj, fn = snapshot["ci"], snapshot["cj"], snapshot["fn"]
+    if periodic and len(ci):
+        keep = inside_cell(x, y, ci, cj, xr - xl, yt - yb)
+        ci, cj, fn = ci[keep], cj[keep], np.asarray(fn)[keep]
     if len(ci):
         fn = np.nan_to_num(np.asarray(fn, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
         width = MAX_LINE_WIDTH * np.clip(fn, 0.0, None) / max(float(fn.max()), 1e-30)

@@ -22,6 +22,8 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
 
+from dem_lab.core.periodic import inside_cell
+
 from .records import SHEAR_WINDOW, Ensemble, Test, ensembles
 
 PATHS = {"constant_p": "constant p", "constant_sigma3": "constant sigma3"}
@@ -338,7 +340,7 @@ def draw_specimen(ax, ds, k: int, title: str, fmax: float | None = None):
     drawn = np.ones(fn.size, dtype=bool)
     if ds.attrs.get("boundary") == "periodic":
         # a periodic cell's centres are wrapped into it: leave out the contacts that reach across its edges
-        drawn = (np.abs(x[cj] - x[ci]) < 0.5 * (right - left)) & (np.abs(y[cj] - y[ci]) < 0.5 * (top - bottom))
+        drawn = inside_cell(x, y, ci, cj, right - left, top - bottom)
     if drawn.any() and scale > 0:
         seg = np.stack([np.c_[x[ci[drawn]], y[ci[drawn]]], np.c_[x[cj[drawn]], y[cj[drawn]]]], axis=1)
         ax.add_collection(LineCollection(seg, linewidths=0.2 + 2.8 * fn[drawn] / scale, colors="#8b0000",

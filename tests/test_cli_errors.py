@@ -187,6 +187,16 @@ def test_specimen_command_refuses_bad_counts(capsys):
     assert one_line(capsys).startswith("dem-lab specimen: n = 2 discs: must be an integer in [80, ")
     assert cli(["specimen", "--n", "10000000"]) == 2
     assert "needs about 37.4 GiB of memory per test" in one_line(capsys)
+    assert cli(["specimen", "--n", "37", "--boundary", "periodic"]) == 2
+    assert "(the smallest periodic specimen is 38 discs)" in one_line(capsys)
+
+
+def test_specimen_command_makes_a_periodic_specimen(capsys):
+    assert cli(["specimen", "--n", "60", "--seed", "2", "--boundary", "periodic", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    spec = Specimen.paper(n=60, seed=2, boundary="periodic")
+    assert out["boundary"] == "periodic" and out["box_m"] == [0.0, spec.cell[0, 0], 0.0, spec.cell[1, 1]]
+    assert out["void_ratio"] == pytest.approx(0.262, abs=1e-9)
 
 
 # -- dem-lab report ---------------------------------------------------------------------------------------

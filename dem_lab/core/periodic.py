@@ -225,6 +225,13 @@ def wrapped(pos, h) -> np.ndarray:
     return pos - np.floor(s) @ h.T
 
 
+def inside_cell(x, y, i, j, width, height) -> np.ndarray:
+    """Which pairs ``(i, j)`` of wrapped centres ``x, y`` (m, :func:`wrapped` into a ``width x height``
+    rectangle) are drawn as a straight line inside the cell: those not reaching across an edge (a
+    pair's branch is shorter than half the cell, so a longer difference is across an edge)."""
+    return (np.abs(x[j] - x[i]) < 0.5 * width) & (np.abs(y[j] - y[i]) < 0.5 * height)
+
+
 # -- the boundary roles of the step kernel (see ``boundary``) ----------------------------------------
 @kernel
 def start_call(bound, discs, contacts, skin, dt):
