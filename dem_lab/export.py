@@ -10,8 +10,9 @@ Each ``.vtu`` holds, in metres with z = 0:
   ``snap_vy``, ``snap_omega``; older files do not, and then those arrays are left out),
   ``contacts`` (contacts carrying force) and ``f_n_sum`` (N, the sum of the normal forces on the
   disc); 0 at the corners. The net force on a disc is not stored in result files.
-* **cells**: a ``vertex`` per disc, a ``line`` per contact between the two centres and the 4 wall
-  lines; cell data ``f_n`` (N, the contact normal force ``N + P_s``, seed Eq. 7; 0 on the other
+* **cells**: a ``vertex`` per disc, a ``line`` per contact between the two centres (in a periodic
+  cell only those inside it: the centres are wrapped, :func:`inside_cell`) and the 4 wall (or
+  cell) lines; cell data ``f_n`` (N, the contact normal force ``N + P_s``, seed Eq. 7; 0 on the other
   cells) and ``cell_kind`` (0 disc, 1 contact, 2 wall), so that ParaView's Threshold filter
   separates them.
 
@@ -42,6 +43,13 @@ def _meshio():
     return meshio
 
 
+def inside_cell(x, y, i, j, width, height) -> np.ndarray:
+    """Which pairs ``(i, j)`` of wrapped centres ``x, y`` (m, :func:`wrapped` into a ``width x height``
+    rectangle) are drawn as a straight line inside the cell: those not reaching across an edge (a
+    pair's branch is shorter than half the cell, so a longer difference is across an edge)."""
+    return (np.abs(x[j] - x[i]) < 0.5 * width) & (np.abs(y[j] - y[i]) < 0.5 * height)
+
+
 def snapshot_mesh(ds: xr.Dataset, k: int):
     """Snapshot ``k`` of a result Dataset as a ``meshio.Mesh`` (module docstring)."""
     meshio = _meshio()
@@ -62,6 +70,9 @@ def snapshot_mesh(ds: xr.Dataset, k: int):
                                        np.zeros(n + 4)]
         point_data["omega"] = np.r_[ds["snap_omega"].values[k].astype(float), pad]
     walls = n + np.array([[0, 1], [1, 2], [2, 3], [3, 0]])
+    if ds.attrs.get("boundary") == "periodic":
+        drawn = inside_cell(x, y, ci, cj, right - left, top - bottom)
+        ci, cj, fn = ci[drawn], cj[drawn], fn[drawn]
     return meshio.Mesh(
         np.c_[np.r_[x, corners[:, 0]], np.r_[y, corners[:, 1]], np.zeros(n + 4)],
         [("vertex", np.arange(n, dtype=np.int64)[:, None]), ("line", np.c_[ci, cj]), ("line", walls)],

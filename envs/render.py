@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.periodic import inside_cell
+from ..export import inside_cell
 
 MAX_LINE_WIDTH = 3.0  # points, the strongest contact
 

@@ -22,7 +22,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
 
-from dem_lab.core.periodic import inside_cell
+from dem_lab.export import inside_cell
 
 from .records import SHEAR_WINDOW, Ensemble, Test, ensembles
 

@@ -407,3 +407,26 @@ def test_walled_cell_records_equal_those_of_the_code_before_the_periodic_cell(tm
         info.pop("generation_seconds")
         ds.attrs["specimen_json"] = json.dumps(info)
     xr.testing.assert_identical(files["before"], files["after"])
+
+
+def test_vtk_and_env_pictures_leave_out_the_contacts_across_the_cell_edges(run):
+    """The VTK export of a periodic result draws a line only for the contacts inside the cell (no line
+    longer than a pair's reach) but counts every contact per disc; the env's picture does the same."""
+    pytest.importorskip("meshio")
+    from dem_lab.envs.render import draw_specimen as env_picture
+
+    from dem_lab.export import snapshot_mesh
+
+    cell, _, _ = run
+    ds = cell.results
+    k = ds.sizes["snapshot"] - 1
+    mesh = snapshot_mesh(ds, k)
+    ok = (ds.snap_contact_i.values[k] >= 0) & np.isfinite(ds.snap_contact_fn.values[k])
+    lines = mesh.cells[1].data
+    assert 0 < len(lines) < ok.sum()
+    length = np.linalg.norm(mesh.points[lines[:, 1], :2] - mesh.points[lines[:, 0], :2], axis=1)
+    assert np.all(length <= 2 * ds.radius.values.max())
+    assert mesh.point_data["contacts"][: ds.sizes["particle"]].sum() == 2 * ok.sum()
+    snap = cell.records.snapshots[-1]
+    full, cut = env_picture(snap, cell.sim.radius), env_picture(snap, cell.sim.radius, periodic=True)
+    assert full.shape == cut.shape and not np.array_equal(full, cut)

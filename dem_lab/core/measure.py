@@ -67,6 +67,16 @@ def cell_frame(sim) -> np.ndarray:
     return periodic.new_frame(sim.cell_h, sim.cell_grad, sim.dt, sim.reach)
 
 
+@kernel(inline="always")
+def add_branch(lw, fx, fy, dx, dy):
+    """Add a contact's ``f (x) d`` (force ``(fx, fy)`` on i, branch ``d = (dx, dy)`` from i to j) to the
+    Love-Weber sums ``lw = [xx, xy, yx, yy]`` (module docstring)."""
+    lw[0] += fx * dx
+    lw[1] += fx * dy
+    lw[2] += fy * dx
+    lw[3] += fy * dy
+
+
 @kernel
 def contact_network(pos, radius, pair_i, pair_j, pair_fn, pair_ft, n_pairs, wall_fn, wall_ft,
                     wall_axis, wall_side, wall_pos, p_s, capillary_range, mu, n_bins, frame=None):
@@ -98,10 +108,7 @@ def contact_network(pos, radius, pair_i, pair_j, pair_fn, pair_ft, n_pairs, wall
             bridged, fx, fy = bridge_pull(dx, dy, d2, reach, capillary_range, p_s)
             if bridged:
                 n_bridges += 1
-                lw[0] += fx * dx
-                lw[1] += fx * dy
-                lw[2] += fy * dx
-                lw[3] += fy * dy
+                add_branch(lw, fx, fy, dx, dy)
             continue
         d = math.sqrt(d2)
         nx = dx / d
@@ -119,10 +126,7 @@ def contact_network(pos, radius, pair_i, pair_j, pair_fn, pair_ft, n_pairs, wall
         t = pair_ft[k]
         fx = -net_n * nx - t * ny
         fy = -net_n * ny + t * nx
-        lw[0] += fx * dx
-        lw[1] += fx * dy
-        lw[2] += fy * dx
-        lw[3] += fy * dy
+        add_branch(lw, fx, fy, dx, dy)
         n_sum += pair_fn[k]
         f_n = pair_fn[k] + p_s
         if f_n > 0.0 and mu > 0.0:
@@ -216,10 +220,7 @@ def elastic_cell_sums(pos, radius, pair_i, pair_j, pair_fs, n_pairs, kn, p_s, fr
         if d2 >= reach * reach:
             bridged, fx, fy = bridge_pull(dx, dy, d2, reach, capillary_range, p_s)
             if bridged:
-                lw[0] += fx * dx
-                lw[1] += fx * dy
-                lw[2] += fy * dx
-                lw[3] += fy * dy
+                add_branch(lw, fx, fy, dx, dy)
             continue
         d = math.sqrt(d2)
         nx = dx / d
@@ -228,10 +229,7 @@ def elastic_cell_sums(pos, radius, pair_i, pair_j, pair_fs, n_pairs, kn, p_s, fr
         t = pair_fs[k]
         fx = -net_n * nx - t * ny
         fy = -net_n * ny + t * nx
-        lw[0] += fx * dx
-        lw[1] += fx * dy
-        lw[2] += fy * dx
-        lw[3] += fy * dy
+        add_branch(lw, fx, fy, dx, dy)
         sx = frame[periodic.H_INV] * (rx - dx) + frame[periodic.H_INV + 1] * (ry - dy)
         sy = frame[periodic.H_INV + 2] * (rx - dx) + frame[periodic.H_INV + 3] * (ry - dy)
         if abs(sx) > 0.5:

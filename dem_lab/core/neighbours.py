@@ -16,6 +16,44 @@ import numpy as np
 from .jit import kernel
 
 
+@kernel(inline="always")
+def cell_members(cell_of, n_cells):
+    """Counting sort of the discs by cell: ``(start, members)``, the discs of cell ``c`` being
+    ``members[start[c]:start[c + 1]]`` in disc order (``cell_of[i]``: the cell of disc ``i``)."""
+    n = cell_of.shape[0]
+    count = np.zeros(n_cells + 1, dtype=np.int64)
+    for i in range(n):
+        count[cell_of[i] + 1] += 1
+    start = np.cumsum(count)
+    fill = start[:-1].copy()
+    members = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        members[fill[cell_of[i]]] = i
+        fill[cell_of[i]] += 1
+    return start, members
+
+
+@kernel(inline="always")
+def append_sorted(buf, nb, i, out_i, out_j, npairs):
+    """Sort the ``nb`` neighbours ``buf[:nb]`` of disc ``i`` (insertion sort: a handful) and append the
+    pairs ``(i, j)`` to ``out_i, out_j`` as far as they have room; returns the pair count, all pairs
+    counted."""
+    for a in range(1, nb):
+        v = buf[a]
+        b = a - 1
+        while b >= 0 and buf[b] > v:
+            buf[b + 1] = buf[b]
+            b -= 1
+        buf[b + 1] = v
+    cap = out_i.shape[0]
+    for a in range(nb):
+        if npairs < cap:
+            out_i[npairs] = i
+            out_j[npairs] = buf[a]
+        npairs += 1
+    return npairs
+
+
 @kernel
 def build_pairs(pos, radius, skin, lo_x, lo_y, hi_x, hi_y, out_i, out_j):
     """Fill ``out_i, out_j`` with the sorted Verlet pairs; return the number of pairs.
@@ -24,7 +62,6 @@ def build_pairs(pos, radius, skin, lo_x, lo_y, hi_x, hi_y, out_i, out_j):
     ``len(out_i)``, the count is still returned (the arrays hold only the first ones).
     """
     n = pos.shape[0]
-    cap = out_i.shape[0]
     r_max = 0.0
     for i in range(n):
         if radius[i] > r_max:
@@ -34,20 +71,11 @@ def build_pairs(pos, radius, skin, lo_x, lo_y, hi_x, hi_y, out_i, out_j):
     ny = max(1, int((hi_y - lo_y) / cell) + 1)
     # counting sort of discs into cells
     cell_of = np.empty(n, dtype=np.int64)
-    count = np.zeros(nx * ny + 1, dtype=np.int64)
     for i in range(n):
         cx = min(max(int((pos[i, 0] - lo_x) / cell), 0), nx - 1)
         cy = min(max(int((pos[i, 1] - lo_y) / cell), 0), ny - 1)
-        c = cy * nx + cx
-        cell_of[i] = c
-        count[c + 1] += 1
-    start = np.cumsum(count)
-    fill = start[:-1].copy()
-    members = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        c = cell_of[i]
-        members[fill[c]] = i
-        fill[c] += 1
+        cell_of[i] = cy * nx + cx
+    start, members = cell_members(cell_of, nx * ny)
     buf = np.empty(n, dtype=np.int64)
     npairs = 0
     for i in range(n):
@@ -74,19 +102,7 @@ def build_pairs(pos, radius, skin, lo_x, lo_y, hi_x, hi_y, out_i, out_j):
                     if ddx * ddx + ddy * ddy < reach * reach:
                         buf[nb] = j
                         nb += 1
-        # insertion sort: a handful of neighbours per disc
-        for a in range(1, nb):
-            v = buf[a]
-            b = a - 1
-            while b >= 0 and buf[b] > v:
-                buf[b + 1] = buf[b]
-                b -= 1
-            buf[b + 1] = v
-        for a in range(nb):
-            if npairs < cap:
-                out_i[npairs] = i
-                out_j[npairs] = buf[a]
-            npairs += 1
+        npairs = append_sorted(buf, nb, i, out_i, out_j, npairs)
     return npairs
 
 

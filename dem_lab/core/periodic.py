@@ -48,7 +48,7 @@ import math
 import numpy as np
 
 from .jit import kernel
-from .neighbours import adopt_pairs
+from .neighbours import adopt_pairs, append_sorted, cell_members
 from .status import STATUS_CELL_TOO_SMALL, STATUS_OK, STATUS_OVERFLOW
 
 # the pair frame: slots of the array every pair reads (row-major 2 x 2 matrices)
@@ -158,7 +158,6 @@ def build_pairs(pos, radius, skin, h, out_i, out_j):
     lie in the same or neighbouring cells (modulo ``n_a``), and no disc meets two images of another.
     """
     n = pos.shape[0]
-    cap = out_i.shape[0]
     reach_max = 2.0 * radius.max() + skin
     wide_x, wide_y = cell_widths(h)
     nx = int(wide_x / reach_max)
@@ -168,21 +167,13 @@ def build_pairs(pos, radius, skin, h, out_i, out_j):
     frame = np.zeros(FRAME_SIZE)
     set_shape(frame, h)
     cell_of = np.empty(n, dtype=np.int64)
-    count = np.zeros(nx * ny + 1, dtype=np.int64)
     for i in range(n):
         sx = frame[H_INV] * pos[i, 0] + frame[H_INV + 1] * pos[i, 1]
         sy = frame[H_INV + 2] * pos[i, 0] + frame[H_INV + 3] * pos[i, 1]
         cx = min(max(int((sx - math.floor(sx)) * nx), 0), nx - 1)
         cy = min(max(int((sy - math.floor(sy)) * ny), 0), ny - 1)
-        c = cy * nx + cx
-        cell_of[i] = c
-        count[c + 1] += 1
-    start = np.cumsum(count)
-    fill = start[:-1].copy()
-    members = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        members[fill[cell_of[i]]] = i
-        fill[cell_of[i]] += 1
+        cell_of[i] = cy * nx + cx
+    start, members = cell_members(cell_of, nx * ny)
     buf = np.empty(n, dtype=np.int64)
     npairs = 0
     for i in range(n):
@@ -202,18 +193,7 @@ def build_pairs(pos, radius, skin, h, out_i, out_j):
                     if ddx * ddx + ddy * ddy < reach * reach:
                         buf[nb] = j
                         nb += 1
-        for a in range(1, nb):  # insertion sort: a handful of neighbours per disc
-            v = buf[a]
-            b = a - 1
-            while b >= 0 and buf[b] > v:
-                buf[b + 1] = buf[b]
-                b -= 1
-            buf[b + 1] = v
-        for a in range(nb):
-            if npairs < cap:
-                out_i[npairs] = i
-                out_j[npairs] = buf[a]
-            npairs += 1
+        npairs = append_sorted(buf, nb, i, out_i, out_j, npairs)
     return npairs
 
 
@@ -223,13 +203,6 @@ def wrapped(pos, h) -> np.ndarray:
     h = np.asarray(h, dtype=float)
     s = np.asarray(pos, dtype=float) @ np.linalg.inv(h).T
     return pos - np.floor(s) @ h.T
-
-
-def inside_cell(x, y, i, j, width, height) -> np.ndarray:
-    """Which pairs ``(i, j)`` of wrapped centres ``x, y`` (m, :func:`wrapped` into a ``width x height``
-    rectangle) are drawn as a straight line inside the cell: those not reaching across an edge (a
-    pair's branch is shorter than half the cell, so a longer difference is across an edge)."""
-    return (np.abs(x[j] - x[i]) < 0.5 * width) & (np.abs(y[j] - y[i]) < 0.5 * height)
 
 
 # -- the boundary roles of the step kernel (see ``boundary``) ----------------------------------------
