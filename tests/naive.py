@@ -362,15 +362,21 @@ def naive_minimum_image(d, h, reach=3):
     return best
 
 
-def naive_periodic_pairs(pos, radius, skin, h):
-    """Sorted pairs ``(i, j)``, ``i < j``, whose nearest images are closer than ``r_i + r_j + skin`` (m)."""
+def naive_periodic_pairs(pos, radius, skin, h, reach=3):
+    """Sorted pairs ``(i, j)``, ``i < j``, whose nearest images are closer than ``r_i + r_j + skin`` (m): the
+    O(N^2) search of :func:`naive_minimum_image` (every pair against every image ``|k_a| <= reach``), done
+    for all ``j > i`` of a disc at once."""
+    pos, radius, h = np.asarray(pos, dtype=float), np.asarray(radius, dtype=float), np.asarray(h, dtype=float)
+    k = np.array([(kx, ky) for kx in range(-reach, reach + 1) for ky in range(-reach, reach + 1)], dtype=float)
+    shifts = k @ h.T                                        # (images, 2)
     out = []
     n = len(radius)
     for i in range(n):
-        for j in range(i + 1, n):
-            d = naive_minimum_image(np.asarray(pos[j]) - np.asarray(pos[i]), h)
-            if d @ d < (radius[i] + radius[j] + skin) ** 2:
-                out.append((i, j))
+        d = pos[i + 1:] - pos[i]                            # (n - i - 1, 2)
+        c = d[:, None, :] + shifts[None, :, :]              # every image of every j
+        nearest = np.min(np.einsum("jkx,jkx->jk", c, c), axis=1)
+        hit = np.flatnonzero(nearest < (radius[i] + radius[i + 1:] + skin) ** 2)
+        out += [(i, i + 1 + int(j)) for j in hit]
     return out
 
 
