@@ -29,7 +29,7 @@ holds (kPa), whose measured values agree within the fidelity's stress tolerance.
   strain limit, or the cell unable to hold the state) costs ``AVOID_FAILURE_PENALTY = 5``: more
   than any path's shaping, so an agent learns to avoid it first. Near the peak the usual failure
   is the last: no equilibrium within ``max_dem_steps`` while the specimen keeps straining
-  (scripted paths at 150 discs, 2026-12-14: ``wet_first`` reached 270/100 kPa wetted on 2 of 3
+  (scripted paths at 150 walled discs, 2026-12-14: ``wet_first`` reached 270/100 kPa wetted on 2 of 3
   specimens, ``load_first`` on 2 of 3 at 270 kPa but none at 240 or 290 kPa; which path works
   depends on the specimen, which is the question).
 

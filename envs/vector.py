@@ -4,7 +4,7 @@ Every env step of every specimen is a generator of DEM step requests; one
 :func:`~dem_lab.cell.batch.drive_batch` call runs them all in lockstep, so the batched kernel
 behind ``drive_batch`` can step all specimens at once on several threads: it does when a
 request is large enough to pay for waking a thread (``core.batch.thread_count``; the default
-150-disc specimens are not, larger ones are). Autoreset is NEXT_STEP (as
+100-disc specimens are not, larger ones are). Autoreset is NEXT_STEP (as
 Gymnasium's ``CartPoleVectorEnv``): the step after a sub-env terminates or truncates resets it,
 returns its first observation with reward 0 and ``terminated = truncated = False``, and ignores
 its action.
