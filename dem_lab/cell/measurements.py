@@ -113,12 +113,20 @@ class CellMeasurements:
         """The sums over the contact network (``core.measure.network_sums``)."""
         return network_sums(self.sim, self.material.mu_pp, self.n_angle_bins)
 
+    def area(self) -> float:
+        """The specimen's area (m^2 of the slab's plane): the box the walls bound."""
+        w = self.sim.wall_pos
+        return (w[RIGHT] - w[LEFT]) * (w[TOP] - w[BOTTOM])
+
+    def love_weber_stresses(self, lw):
+        """``(sigma1, sigma3)`` in kPa of the Love-Weber sums ``lw = [xx, xy, yx, yy]`` (N m, tension
+        positive, ``core.measure``) over the specimen's volume :meth:`area` x thickness."""
+        area_t = self.area() * self.material.thickness
+        return -lw[3] / area_t / 1e3, -lw[0] / area_t / 1e3
+
     def contact_stresses(self, network: NetworkSums | None = None):
         """``(sigma1, sigma3)`` in kPa from the Love-Weber average (``core.measure``)."""
-        lw = (self.network() if network is None else network).love_weber
-        w = self.sim.wall_pos
-        area_t = (w[RIGHT] - w[LEFT]) * (w[TOP] - w[BOTTOM]) * self.material.thickness
-        return -lw[3] / area_t / 1e3, -lw[0] / area_t / 1e3
+        return self.love_weber_stresses((self.network() if network is None else network).love_weber)
 
     def strains(self):
         """``(eps1, eps3)``: axial and lateral strain from the initial box, compression positive."""
@@ -129,8 +137,7 @@ class CellMeasurements:
 
     def void_ratio(self) -> float:
         """2D void ratio ``e = (box area) / (disc area) - 1``."""
-        w = self.sim.wall_pos
-        return (w[RIGHT] - w[LEFT]) * (w[TOP] - w[BOTTOM]) / self.geometry.solid_area - 1.0
+        return self.area() / self.geometry.solid_area - 1.0
 
     def unbalanced(self) -> float:
         """Mean ``|F_net|`` over discs / mean normal force of the touching pairs (inf when none)."""
@@ -189,9 +196,8 @@ class PeriodicMeasurements(CellMeasurements):
         c = sim.contacts
         lw, across = elastic_cell_sums(sim.pos, sim.radius, c.pair_i, c.pair_j, c.pair_fs, int(c.n_pairs[0]),
                                        m.contact_params()[0], sim.p_s, cell_frame(sim), m.capillary_range)
-        area_t = sim.area * m.thickness
         self._cut = (sim.step_count, across)
-        return -lw[3] / area_t / 1e3, -lw[0] / area_t / 1e3
+        return self.love_weber_stresses(lw)
 
     def cut_pairs(self):
         """Touching pairs across the cell's edges ``[x, y]`` at the last servo reading (or now): the
@@ -212,11 +218,9 @@ class PeriodicMeasurements(CellMeasurements):
         over a servo interval)."""
         return self.contact_stresses()
 
-    def contact_stresses(self, network: NetworkSums | None = None):
-        """``(sigma1, sigma3)`` in kPa from the Love-Weber average over the cell (``core.measure``)."""
-        lw = (self.network() if network is None else network).love_weber
-        area_t = self.sim.area * self.material.thickness
-        return -lw[3] / area_t / 1e3, -lw[0] / area_t / 1e3
+    def area(self) -> float:
+        """The cell's area ``det h`` (m^2 of the slab's plane)."""
+        return self.sim.area
 
     def axial_rest_gap(self) -> float:
         """``|sigma1 - sigma1_elastic|`` (kPa): the axial stress the contact dashpots carry at the last
@@ -236,10 +240,6 @@ class PeriodicMeasurements(CellMeasurements):
         """``(eps1, eps3)`` from the cell's sides ``h_yy``, ``h_xx`` (compression positive)."""
         h, g = self.sim.cell_h, self.geometry
         return (g.height0 - h[1, 1]) / g.height0, (g.width0 - h[0, 0]) / g.width0
-
-    def void_ratio(self) -> float:
-        """2D void ratio ``e = det h / A_solid - 1``."""
-        return self.sim.area / self.geometry.solid_area - 1.0
 
     def inertial_number(self, p_kpa: float) -> float:
         """``I = eps_dot d_mean sqrt(rho / p)`` of the faster of the cell's strain rates ``|L_xx|``, ``|L_yy|``."""
