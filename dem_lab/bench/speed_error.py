@@ -263,7 +263,7 @@ def sweep(n: int = 400, seed: int = 0, knobs=None, sizes=(200, 400, 800, 1600, 3
     if "recording" in knobs:
         say("record cost ...")
         result["record_cost"] = record_cost(spec)
-    result["machine"]["load_average_end"] = os.getloadavg()
+    result["machine"]["load_average_end"] = list(os.getloadavg())
     return result
 
 
@@ -352,7 +352,7 @@ def markdown(result: dict) -> str:
     m = result["machine"]
     rc = result.get("record_cost")
     notes = [f"Protocol {result['protocol']}, specimen n = {result['n']} seed {result['seed']}; {m['cpu']}, "
-             f"{m['cpus']} cores, load average {m['load_average_start'][0]:.2f} at start, "
+             f"{m['cpus']} cores, load average {m['load_average'][0]:.2f} at start, "
              f"{m.get('load_average_end', [math.nan])[0]:.2f} at end; {result['date']}.",
              "speed-up = CPU seconds of the row's reference (same specimen; size rows: the largest size) / the "
              "row's. e(196 kPa): scene B after compression with P_s = 5 N."]
