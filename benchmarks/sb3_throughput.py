@@ -15,19 +15,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
-from datetime import UTC, datetime
 
 import gymnasium as gym
-import numba
 import numpy as np
 from dem_lab.envs.sb3 import SB3VecEnv
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 
-from dem_lab.bench.kernel import cpu_model
+from dem_lab.bench.machine import machine_info
 
 ENV_ID = "dem_lab/WettingPath-v0"
 
@@ -102,22 +99,13 @@ def main(argv=None):
     ratios = [a["rollout_steps_per_s"] / b["rollout_steps_per_s"] for a, b in
               zip([x for x in rows if x["variant"] == "native"], [x for x in rows if x["variant"] == "dummy"],
                   strict=True)]
-    meta = {"date": datetime.now(UTC).isoformat(timespec="minutes"), "cpu": cpu_model(), "cores": os.cpu_count(),
-            "numba_threading_layer": _threading_layer(), "numba_threads": numba.get_num_threads(),
-            "load_average": os.getloadavg(), "args": vars(args)}
+    meta = {**machine_info(), "args": vars(args)}
     print(f"median rollout env steps/s: native {med['native']:.1f}, dummy {med['dummy']:.1f}; "
           f"native / dummy per round: {', '.join(f'{x:.2f}' for x in ratios)}")
     print(meta)
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"meta": meta, "rows": rows, "ratio_per_round": ratios}, f, indent=1)
-
-
-def _threading_layer() -> str:
-    try:
-        return numba.threading_layer()
-    except ValueError:      # no parallel region has run in this process
-        return "none (no parallel region ran)"
 
 
 if __name__ == "__main__":

@@ -40,8 +40,6 @@ import argparse
 import ast
 import json
 import math
-import os
-import platform
 import sys
 import time
 
@@ -213,24 +211,14 @@ def markdown_table(results: dict, n_specimens: int) -> str:
 
 # -- training ------------------------------------------------------------------------------------
 def machine() -> dict:
-    model = platform.processor()
-    try:
-        with open("/proc/cpuinfo") as f:
-            model = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), model)
-    except OSError:
-        pass
-    import numba
+    """The bench machine record (``dem_lab.bench.machine``) with the versions and threads of PyTorch and SB3."""
     import stable_baselines3
     import torch
 
-    try:
-        layer = numba.threading_layer()
-    except ValueError:  # no parallel kernel has run yet
-        layer = "not initialised"
-    return {"cpu_model": model, "cpus": os.cpu_count(), "numba_threads": numba.config.NUMBA_NUM_THREADS,
-            "numba_threading_layer": layer, "torch_threads": torch.get_num_threads(),
-            "stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__,
-            "python": sys.version.split()[0], "date_utc": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
+    from dem_lab.bench.machine import machine_info
+
+    return {**machine_info(), "torch_threads": torch.get_num_threads(),
+            "stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__}
 
 
 def train(args, kw, train_seeds, eval_seeds):
