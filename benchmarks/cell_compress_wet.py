@@ -4,7 +4,9 @@ Prints, per fidelity preset, the wall time and DEM steps of each stage and the c
 writes them as JSON (``--out``). Both presets run in the same process, one after the other, so
 their ratio is measured side by side. Usage::
 
-    python benchmarks/cell_compress_wet.py [--n 800] [--out benchmarks/results/cell_compress_wet.json]
+    python benchmarks/cell_compress_wet.py [--n 800] [--presets quick,paper] [--out FILE.json]
+
+A small run (the tests' smoke run): ``--n 80 --presets quick``.
 """
 
 from __future__ import annotations
@@ -32,14 +34,15 @@ def run(preset: str, n: int, seed: int) -> dict:
     return out
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=800)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--presets", default="quick,paper", help="comma-separated Fidelity presets (default quick,paper)")
     ap.add_argument("--out", type=Path, default=None)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     TriaxialCell(Specimen.paper(n=args.n, seed=args.seed), progress=False).compress(p=1)  # compile
-    rows = [run(p, args.n, args.seed) for p in ("quick", "paper")]
+    rows = [run(p, args.n, args.seed) for p in args.presets.split(",")]
     for r in rows:
         print(f"{r['preset']:>6}: compress {r['compress_steps']} steps {r['compress_seconds']:.1f} s, "
               f"wet {r['wet_steps']} steps {r['wet_seconds']:.1f} s, de = {r['collapse_de']:.4f}")

@@ -12,7 +12,9 @@ ratio (equal step counts and void ratios: the same result).
 
 Usage::
 
-    python benchmarks/cell_threads.py [--threads 2] [--repeat 3] [--before DIR] [--out FILE.json]
+    python benchmarks/cell_threads.py [--threads 2] [--repeat 3] [--n 5443] [--before DIR] [--out FILE.json]
+
+A small run (the tests' smoke run): ``--n 80 --repeat 1 --p 5``.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from dem_lab import Fidelity, Specimen, TriaxialCell
 from dem_lab.bench.batch import load_core
 from dem_lab.bench.machine import machine_info
 from dem_lab.core import simulation
+from dem_lab.specimen import PAPER_N
 
 
 def compress(spec, threads, kernel_module, p_kpa: float, p_s: float) -> dict:
@@ -48,17 +51,18 @@ def compress(spec, threads, kernel_module, p_kpa: float, p_s: float) -> dict:
             "e_final": float(cell.results.e[-1])}
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--n", type=int, default=PAPER_N, help=f"discs (default: the paper specimen's {PAPER_N})")
     ap.add_argument("--p", type=float, default=50.0, help="isotropic stress to reach (kPa)")
     ap.add_argument("--p-s", type=float, default=5.0, help="adhesive force per contact (N)")
     ap.add_argument("--before", type=Path, default=None)
     ap.add_argument("--out", type=Path, default=None)
-    args = ap.parse_args()
-    spec = Specimen.paper(seed=args.seed)
+    args = ap.parse_args(argv)
+    spec = Specimen.paper(n=args.n, seed=args.seed)
     t = args.threads
     variants = {"serial": (None, simulation.parallel), "parallel_1": (1, simulation.parallel),
                 f"parallel_{t}": (t, simulation.parallel)}

@@ -151,14 +151,14 @@ def _iv(values, fmt: str = ".3f") -> str:
     return f"{m:{fmt}} [{lo:{fmt}}, {hi:{fmt}}]"
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("directory", type=Path)
     ap.add_argument("--near-gap", type=float, default=0.05, help="near: surface gap / smaller radius below this")
     ap.add_argument("--capillary-range", type=float, default=None, metavar="M",
                     help="capillary: surface gap below this, in m (default: each file's material_capillary_range)")
     ap.add_argument("--md", type=Path, default=None)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     if args.capillary_range is not None and not (math.isfinite(args.capillary_range) and args.capillary_range >= 0):
         ap.error(f"--capillary-range = {args.capillary_range!r} m: must be finite and >= 0")
     md = study(args.directory, args.near_gap, args.capillary_range)

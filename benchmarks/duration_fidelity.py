@@ -50,13 +50,13 @@ def run(fidelity: Fidelity, specimen: Specimen, duration: float, p_s: float, wet
     return out
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=800)
     ap.add_argument("--duration", type=float, default=0.001, help="stage duration, s of physical time")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     ap.add_argument("--out", type=Path, default=None)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     rows = []
     for seed in args.seeds:
         spec = Specimen.paper(n=args.n, seed=seed)

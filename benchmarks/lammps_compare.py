@@ -3,7 +3,11 @@
 Usage::
 
     python benchmarks/lammps_compare.py [--n 5443] [--steps 2000] [--repeat 3]
-                                        [--style hooke-history|granular|both] [--out FILE]
+                                        [--style hooke-history|granular|both] [--out FILE] [--keep DIR]
+
+A small run (the tests' smoke run): ``--n 80 --steps 50 --repeat 1``. Without LAMMPS on PATH the
+script times our kernel, writes the LAMMPS inputs it would run (into ``--keep``) with their parameter
+mapping, and says in the JSON (``"lammps": null``, ``lammps_note``) that LAMMPS did not run.
 
 The assembly is the kernel benchmark's reference scene (``dem_lab.bench.kernel``: the paper
 specimen with ``P_s = 5 N``, compressed to a contact network, walls fixed). It is written as a
@@ -185,14 +189,20 @@ def main(argv=None) -> int:
     result["ours_particle_steps_per_s"] = sim.n * args.steps / statistics.median(ours)
     print(f"dem-lab kernel : {result['ours_particle_steps_per_s'] / 1e6:.2f} M particle-steps/s "
           f"({sim.n} discs x {args.steps} steps, median of {args.repeat})")
+    styles = ["hooke-history", "granular"] if args.style == "both" else [args.style]
     if lmp is None:
         result["lammps_note"] = "no lmp / lmp_serial on PATH: LAMMPS not run (apt-get install lammps)"
         print(result["lammps_note"])
+        # our side still writes the LAMMPS inputs it would run (kept with --keep) and their parameter mapping
+        for style in styles:
+            with tempfile.TemporaryDirectory() as tmp:
+                folder = Path(args.keep) / style if args.keep else Path(tmp)
+                folder.mkdir(parents=True, exist_ok=True)
+                result[style] = {"mapping": write_lammps_input(sim, args.steps, args.repeat, folder, style)[1]}
     else:
         version = subprocess.run([lmp, "-h"], capture_output=True, text=True).stdout.splitlines()
         result["lammps_version"] = next((v.strip() for v in version if v.strip().startswith("Large-scale")
                                          or re.search(r"\d{1,2} \w{3} \d{4}", v)), "")
-        styles = ["hooke-history", "granular"] if args.style == "both" else [args.style]
         for style in styles:
             with tempfile.TemporaryDirectory() as tmp:
                 folder = Path(args.keep) / style if args.keep else Path(tmp)

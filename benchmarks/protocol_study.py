@@ -210,14 +210,14 @@ def tables(directories: list[Path], write_reports: bool) -> tuple[str, dict]:
     return "\n".join(md) + "\n", data
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("directories", type=Path, nargs="+", metavar="DIR",
                     help="run directories; their tests pool by specimen seed")
     ap.add_argument("--md", type=Path, default=None, help="write the Markdown tables here (default: print)")
     ap.add_argument("--json", type=Path, default=None, help="write the numbers as JSON here")
     ap.add_argument("--reports", action="store_true", help="a report per control under DIR/by_control/")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     md, data = tables(args.directories, args.reports)
     if args.md:
         args.md.write_text(md)

@@ -20,6 +20,9 @@ mean within one reference standard deviation of the reference mean. Usage::
 
     python benchmarks/representativeness.py run --boundary periodic --n 200 --out runs/rep/periodic_200
     python benchmarks/representativeness.py table runs/rep/* runs/study --md out.md --json out.json
+
+``run --dry-run`` writes and checks the programme without running it (the tests' smoke run, with
+``table`` on a tiny run of the same tests).
 """
 
 from __future__ import annotations
@@ -99,6 +102,12 @@ def run(args) -> None:
     cmd = ["dem-lab", "resume" if (out / "manifest.json").exists() else "run"]
     cmd += [str(out)] if cmd[1] == "resume" else [str(prog), "--out", str(out)]
     cmd += ["--workers", str(args.workers), "--no-progress"]
+    if args.dry_run:  # the programme written and checked as `dem-lab run` checks it; nothing simulated
+        from dem_lab.paths import load_programme as check_programme
+
+        check_programme(prog)
+        print(" ".join(cmd))
+        return
     sys.exit(subprocess.call(cmd))
 
 
@@ -196,6 +205,8 @@ def main(argv=None) -> None:
     r.add_argument("--workers", type=int, default=1)
     r.add_argument("--shear-only", action="store_true", help="leave the wetting test out")
     r.add_argument("--out", required=True)
+    r.add_argument("--dry-run", action="store_true",
+                   help="write and check the programme, print the command, run nothing")
     t = sub.add_parser("table", help="tables from run directories")
     t.add_argument("dirs", nargs="+")
     t.add_argument("--md")

@@ -1,7 +1,8 @@
 """Parallel and batched kernels: threads on the paper specimen, batched against one-by-one specimens.
 
 **Threads.** The kernel benchmark's reference scene (``kernel.reference_state``: the paper
-specimen, 5443 discs, Table I, ``P_s = 5 N``, compressed to a held 50 kPa, walls fixed). Copies
+specimen, 5443 discs (``--n`` for another size), Table I, ``P_s = 5 N``, compressed to a held 50 kPa,
+walls fixed). Copies
 of it are stepped by the serial kernel (``Simulation(threads=None)``, ``simulation.serial_kernel``)
 and by the parallel kernel (``simulation.parallel_kernel``) on 1 and on ``--threads`` threads,
 in ``run(--chunk)`` calls (the cell's servo requests), ``--steps`` steps per variant per round,
@@ -149,12 +150,13 @@ class _Load:
             self.result["host_steal_cores"] = steal / max(total, 1) * cpus
 
 
-def bench_threads(steps=2000, repeat=5, threads=2, before=None, chunk=20, verbose=False, turn=None) -> dict:
-    """Particle-steps per second of the serial and parallel kernels on the reference scene."""
+def bench_threads(steps=2000, repeat=5, threads=2, before=None, chunk=20, verbose=False, turn=None,
+                  n=kernel_bench.DEFAULT_N) -> dict:
+    """Particle-steps per second of the serial and parallel kernels on the reference scene of ``n`` discs."""
     turn = steps if turn is None else max(turn, chunk)
     if turn > steps:
         raise ValueError(f"--turn {turn}: a turn cannot be longer than a round (--steps {steps})")
-    ref = kernel_bench.reference_state(verbose=verbose)
+    ref = kernel_bench.reference_state(n=n, verbose=verbose)
     shuf = renumbered(ref, np.random.default_rng(0).permutation(ref.n))
     variants = {"serial": clone(ref), "parallel_1": clone(ref, threads=1), f"parallel_{threads}":
                 clone(ref, threads=threads), "shuffled_serial": clone(shuf),
@@ -273,11 +275,11 @@ def bench_batch(count=8, n=800, chunk=20, steps=2000, repeat=5, threads=2) -> di
 
 
 def run(steps=2000, repeat=5, threads=2, before=None, count=8, n=800, chunk=20, batch_steps=2000,
-        parts=("threads", "batch"), verbose=False, turn=None) -> dict:
+        parts=("threads", "batch"), verbose=False, turn=None, threads_n=kernel_bench.DEFAULT_N) -> dict:
 
     out = {"benchmark": "batch", **machine_info()}
     if "threads" in parts:
-        out["threads"] = bench_threads(steps, repeat, threads, before, chunk, verbose, turn)
+        out["threads"] = bench_threads(steps, repeat, threads, before, chunk, verbose, turn, threads_n)
     if "batch" in parts:
         out["batch"] = bench_batch(count, n, chunk, batch_steps, repeat, threads)
     return out
@@ -292,6 +294,8 @@ def _load_text(r) -> str:
 def add_arguments(p) -> None:
     p.add_argument("--threads", type=int, default=2, help="thread count of the parallel and batched runs (default 2)")
     p.add_argument("--steps", type=int, default=2000, help="timed steps per round on the paper specimen")
+    p.add_argument("--n", type=int, default=kernel_bench.DEFAULT_N,
+                   help=f"discs of the threads part's reference scene (default the paper's {kernel_bench.DEFAULT_N})")
     p.add_argument("--repeat", type=int, default=5, help="rounds; medians are reported")
     p.add_argument("--before", default=None, help="a copy of dem_lab/core from an earlier commit, timed alongside")
     p.add_argument("--specimens", type=int, default=8, help="batched specimens (default 8)")
@@ -309,7 +313,7 @@ def add_arguments(p) -> None:
 def main(args) -> int:
     parts = (args.only,) if args.only else ("threads", "batch")
     out = run(args.steps, args.repeat, args.threads, args.before, args.specimens, args.batch_n, args.chunk,
-              args.batch_steps, parts, verbose=not args.json, turn=args.turn)
+              args.batch_steps, parts, verbose=not args.json, turn=args.turn, threads_n=args.n)
     if args.json:
         print(json.dumps(out))
         return 0
