@@ -30,6 +30,10 @@ R_LARGE = 4.5e-3  # m, the paper's large disc
 
 ROOT = Path(__file__).resolve().parents[1]
 
+#: the machine record of every bench result (docs/benchmarks.md, "Methods"; dem_lab.bench.machine)
+MACHINE_KEYS = {"cpu", "cpus", "python", "numba", "numpy", "threading_layer", "numba_threads", "load_average",
+                "date"}
+
 
 def git_archive(commit: str, dest: Path, *paths: str) -> Path:
     """Extract ``paths`` (default everything) of ``commit`` of this repository into ``dest``; skip the
@@ -125,3 +129,44 @@ def small_specimen():
     from dem_lab.specimen import Specimen
 
     return Specimen.generate(n=120, seed=7)
+
+
+#: A tiny programme of the study's kind (1 ms stage control, 80-disc walled specimens, 2 replicates): an
+#: isotropic compression and a wetting at 100 kPa with P_s = 20 N (figures 6b, 7, 11: snapshots before and
+#: after the wetting), for the commands and scripts that read result files (tests/test_scripts.py,
+#: tests/test_doc_blocks.py).
+TINY_STUDY = """
+[programme]
+name = "tiny_study"
+stage_duration_s = 0.001
+replicates = 2
+[specimen]
+n = 80
+seed = 0
+[[test]]
+id = "iso_Ps5"
+figures = "6a"
+stages = [{ stage = "set_adhesion", P_s_N = 5 }, { stage = "compress", p_kPa = [1, 2, 5] }]
+[[test]]
+id = "wet_Ps20_p100"
+figures = "6b,7,11"
+stages = [
+    { stage = "set_adhesion", P_s_N = 20 },
+    { stage = "compress", p_kPa = 100, via_kPa = [10] },
+    { stage = "wet", increments = 2 },
+]
+"""
+
+
+@pytest.fixture(scope="session")
+def tiny_study_run(tmp_path_factory):
+    """The output directory of ``dem-lab run`` on :data:`TINY_STUDY` (its own specimen library)."""
+    from dem_lab.cli import main as cli
+
+    d = tmp_path_factory.mktemp("tiny_study")
+    (d / "tiny_study.toml").write_text(TINY_STUDY)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("DEM_LAB_SPECIMENS", str(d / "specimens"))
+        assert cli(["run", str(d / "tiny_study.toml"), "--out", str(d / "run"), "--workers", "1",
+                    "--no-progress"]) == 0
+    return d / "run"

@@ -228,7 +228,14 @@ def test_report_of_unreadable_files(done, tmp_path, capsys):
 
 
 def test_report_of_a_good_directory_exits_0(done, capsys):
+    """The files docs/reports.md names: the page (its path printed), the figures PDF and the claims."""
     assert cli(["report", str(done)]) == 0
+    out = done / "report"
+    assert capsys.readouterr().out.strip() == str(out / "index.html")
+    assert "<html" in (out / "index.html").read_text() and (out / "figures.pdf").read_bytes()[:5] == b"%PDF-"
+    claims = json.loads((out / "claims.json").read_text())
+    assert set(claims["dem"]) == {c["id"] for c in claims["claims"]} and claims["claims"]
+    assert all("verdict" in v for v in claims["dem"].values())
 
 
 # -- lab CSV ---------------------------------------------------------------------------------------------

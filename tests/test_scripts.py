@@ -1,0 +1,226 @@
+"""Every script in benchmarks/ and examples/ runs in its small mode and writes what its docstring says.
+
+:data:`SMOKE` maps each script to its test; ``test_every_script_has_a_smoke_test`` fails when a script is
+added without one. Each script is imported from its file and its ``main(argv)`` called in this process
+(the kernels are compiled once per session), on the smallest inputs that exercise every part of it:
+walled specimens of 80 discs (the smallest that generates), periodic cells of 40, few steps, the quick
+fidelity. Scripts that read result files run on :func:`conftest.tiny_study_run`.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+from pathlib import Path
+
+import pytest
+from conftest import MACHINE_KEYS, ROOT
+
+#: script -> its smoke test in this file
+SMOKE = {
+    "benchmarks/cell_compress_wet.py": "test_cell_compress_wet",
+    "benchmarks/cell_threads.py": "test_cell_threads",
+    "benchmarks/contact_definitions.py": "test_contact_definitions",
+    "benchmarks/duration_fidelity.py": "test_duration_fidelity",
+    "benchmarks/env_seed_collapse.py": "test_env_seed_collapse",
+    "benchmarks/env_throughput.py": "test_env_throughput",
+    "benchmarks/lammps_compare.py": "test_lammps_compare_without_lammps",
+    "benchmarks/protocol_study.py": "test_protocol_study",
+    "benchmarks/representativeness.py": "test_representativeness",
+    "benchmarks/sb3_throughput.py": "test_sb3_throughput",
+    "benchmarks/walls_after_periodic.py": "test_walls_after_periodic",
+    "examples/train_ppo.py": "test_train_ppo",
+}
+
+
+def test_every_script_has_a_smoke_test():
+    scripts = sorted(str(p.relative_to(ROOT)) for d in ("benchmarks", "examples") for p in (ROOT / d).glob("*.py"))
+    assert scripts, "no scripts found"
+    missing = [s for s in scripts if s not in SMOKE]
+    assert not missing, f"scripts without a smoke test in tests/test_scripts.py SMOKE: {missing}"
+    assert sorted(SMOKE) == scripts, f"SMOKE names scripts that are gone: {sorted(set(SMOKE) - set(scripts))}"
+    for name in SMOKE.values():
+        assert callable(globals().get(name)), name
+
+
+def script(path: str):
+    """The script at ``path`` (relative to the repository) imported as a module."""
+    spec = importlib.util.spec_from_file_location("script_" + Path(path).stem, ROOT / path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture
+def library(tmp_path, monkeypatch):
+    monkeypatch.setenv("DEM_LAB_SPECIMENS", str(tmp_path / "specimens"))
+
+
+def finite(*values) -> bool:
+    return all(isinstance(v, int | float) and math.isfinite(v) for v in values)
+
+
+def test_cell_compress_wet(tmp_path, library):
+    out = tmp_path / "cell.json"
+    script("benchmarks/cell_compress_wet.py").main(["--n", "80", "--presets", "quick", "--out", str(out)])
+    res = json.loads(out.read_text())
+    assert MACHINE_KEYS <= set(res["machine"])
+    (row,) = res["rows"]
+    assert (row["preset"], row["n"]) == ("quick", 80)
+    assert row["compress_steps"] > 0 and row["wet_steps"] > 0
+    assert row["collapse_de"] == pytest.approx(row["e_after_compress"] - row["e_after_wet"])
+
+
+def test_cell_threads(tmp_path, library):
+    out = tmp_path / "threads.json"
+    script("benchmarks/cell_threads.py").main(["--n", "80", "--repeat", "1", "--p", "5", "--out", str(out)])
+    res = json.loads(out.read_text())
+    assert MACHINE_KEYS <= set(res["machine"]) and res["discs"] == 80
+    assert set(res["runs"]) == {"serial", "parallel_1", "parallel_2"}
+    # the serial and the parallel kernels give the same result (tests/test_parallel.py): same steps, same e
+    assert len({(r[0]["steps"], r[0]["e_final"]) for r in res["runs"].values()}) == 1
+    assert finite(res["speedup_2_over_serial"], res["speedup_2_over_1"])
+
+
+def test_contact_definitions(tiny_study_run, tmp_path, capsys):
+    md = tmp_path / "contacts.md"
+    script("benchmarks/contact_definitions.py").main([str(tiny_study_run), "--md", str(md)])
+    text = md.read_text()
+    assert text.strip() in capsys.readouterr().out
+    # one table: the two replicates of the wetting test (figures 11), every definition a row
+    assert text.count("#### duration 0.001 s, P_s = 20 N released at p = 100 kPa") == 1
+    assert "(2 specimens)" in text
+    for d in ("geometric", "compressive", "mechanical", "near", "capillary"):
+        assert f"| {d} | " in text
+
+
+def test_duration_fidelity(tmp_path, library):
+    out = tmp_path / "duration.json"
+    script("benchmarks/duration_fidelity.py").main(["--n", "80", "--duration", "0.0001", "--seeds", "0",
+                                                    "--out", str(out)])
+    res = json.loads(out.read_text())
+    assert MACHINE_KEYS <= set(res["machine"]) and (res["n"], res["duration_s"]) == (80, 0.0001)
+    assert [r["variant"] for r in res["rows"]] == ["quick", "paper", "noise"]
+    paper = res["rows"][1]
+    for r in res["rows"]:
+        assert len(r["e_saturated"]) == 7 and finite(r["de_20N_100kPa"], r["cpu_seconds"])
+    quick = res["rows"][0]
+    assert res["summary"]["quick"]["max_abs_de"] == pytest.approx(abs(quick["de_20N_100kPa"] - paper["de_20N_100kPa"]))
+    assert set(res["cpu_seconds"]) == {"quick", "paper", "noise"}
+
+
+def test_env_seed_collapse(tmp_path, library):
+    out = tmp_path / "seeds.json"
+    env = ["--env", "n=40", "--env", "max_dem_steps=2000", "--env", "reset_max_dem_steps=20000"]
+    script("benchmarks/env_seed_collapse.py").main(["--seeds", "0,1", *env, "--json", str(out)])
+    res = json.loads(out.read_text())
+    assert MACHINE_KEYS <= set(res) and res["order"] == "load_first"
+    assert res["env"] == {"n": "40", "max_dem_steps": "2000", "reset_max_dem_steps": "20000"}
+    assert [e["seed"] for e in res["episodes"]] == [0, 1]
+    for e in res["episodes"]:
+        assert e["env_steps"] > 0 and e["dem_steps"] > 0 and finite(e["collapse_strain"]) and e["end"]
+
+
+def test_env_throughput(tmp_path, library):
+    out = tmp_path / "env.json"
+    script("benchmarks/env_throughput.py").main(["--steps", "4", "--vector-steps", "2", "--num-envs", "2",
+                                                 "--n", "40", "--policy", "random", "--json", str(out)])
+    res = json.loads(out.read_text())
+    assert MACHINE_KEYS <= set(res) and res["env_kwargs"] == {"task": "min_collapse", "n": 40}
+    assert "scripted" not in res and len(res["load_average_after"]) == 3
+    single, vector = res["random"]["single"], res["random"]["vector"]
+    assert finite(single["env_steps_per_s"], single["dem_steps_per_env_step"], vector["env_steps_per_s"])
+    assert single["dem_steps_per_env_step"] > 0 and vector["dem_steps_per_env_step"] > 0
+
+
+def test_lammps_compare_without_lammps(tmp_path, library, monkeypatch, capsys):
+    """CI has no LAMMPS: our side is timed and the LAMMPS inputs written, and the JSON says LAMMPS did not run."""
+    mod = script("benchmarks/lammps_compare.py")
+    monkeypatch.setattr(mod, "lammps_executable", lambda: None)
+    out, keep = tmp_path / "lammps.json", tmp_path / "inputs"
+    assert mod.main(["--n", "80", "--steps", "50", "--repeat", "1", "--out", str(out), "--keep", str(keep)]) == 0
+    assert "LAMMPS not run" in capsys.readouterr().out
+    res = json.loads(out.read_text())
+    assert res["lammps"] is None and "no lmp / lmp_serial on PATH" in res["lammps_note"]
+    assert MACHINE_KEYS <= set(res) and (res["particles"], res["steps"]) == (80, 50)
+    assert res["ours_particle_steps_per_s"] == pytest.approx(80 * 50 / res["ours_seconds"][0])
+    assert "ratio_ours_over_lammps" not in res
+    for style in ("hooke-history", "granular"):
+        assert res[style]["mapping"]["style"] == style
+        data = (keep / style / "data.discs").read_text()
+        assert "80 atoms" in data and len(data.split("Velocities")[1].strip().splitlines()) == 80
+        assert "run 50" in (keep / style / "in.discs").read_text()
+
+
+def test_protocol_study(tiny_study_run, tmp_path):
+    md, js = tmp_path / "study.md", tmp_path / "study.json"
+    script("benchmarks/protocol_study.py").main([str(tiny_study_run), "--md", str(md), "--json", str(js)])
+    data = json.loads(js.read_text())
+    assert data["controls"] == ["duration 0.001 s"]
+    ctl = data["per_control"]["duration 0.001 s"]
+    assert (ctl["tests"], ctl["specimens"]) == (4, 2) and ctl["test_seconds"] > 0
+    assert set(ctl["curves"]) == {"5"} and set(ctl["curves"]["5"]) == {"1", "2", "5"}
+    assert len(ctl["collapses"]["20"]["100"]) == 2 and ctl["claims"]
+    text = md.read_text()
+    assert "### Control: duration 0.001 s (4 tests, 2 specimens" in text and "### Claims x control" in text
+
+
+def test_representativeness(tiny_study_run, tmp_path, capsys):
+    mod = script("benchmarks/representativeness.py")
+    out = tmp_path / "rep"
+    mod.main(["run", "--boundary", "periodic", "--n", "100", "--seeds", "2", "--out", str(out), "--dry-run"])
+    assert capsys.readouterr().out.split()[:3] == ["dem-lab", "run", str(out / "programme.toml")]
+    from dem_lab.paths import load_programme
+
+    prog = load_programme(out / "programme.toml")
+    assert prog.name == "representativeness_periodic_100" and prog.specimen["n"] == 100
+    assert prog.specimen["boundary"] == "periodic" and not (out / "manifest.json").exists()
+    assert {t.test_id for t in prog.tests} == {f"{t}_r{k}" for t in ("wet_Ps20_p100", "shear_p196_Ps0",
+                                                                    "shear_p196_Ps5") for k in (0, 1)}
+    # table: the tiny run's wetting test has this study's id, control and measurement
+    md, js = tmp_path / "rep.md", tmp_path / "rep.json"
+    mod.main(["table", str(tiny_study_run), "--md", str(md), "--json", str(js)])
+    data = json.loads(js.read_text())
+    row = data["rows"]["walls_80"]["de_wet_Ps20_p100"]
+    assert row["n"] == 2 and row["seeds"] == [0, 1] and finite(row["mean"], row["sd"])
+    assert data["reference"] == ["walls", 80] and "Reference: walls 80 discs." in md.read_text()
+
+
+def test_sb3_throughput(tmp_path, library):
+    pytest.importorskip("stable_baselines3")
+    out = tmp_path / "sb3.json"
+    script("benchmarks/sb3_throughput.py").main(["--n-envs", "2", "--n-steps", "4", "--rollouts", "1",
+                                                 "--rounds", "1", "--n", "40", "--json", str(out)])
+    res = json.loads(out.read_text())
+    assert MACHINE_KEYS <= set(res["meta"]) and res["meta"]["args"]["n_envs"] == 2
+    assert [r["variant"] for r in res["rows"]] == ["native", "dummy"]
+    for r in res["rows"]:
+        assert r["env_steps"] == 8 and finite(r["rollout_steps_per_s"], r["learn_steps_per_s"])
+    assert len(res["ratio_per_round"]) == 1
+
+
+def test_walls_after_periodic(tmp_path):
+    """Against the current core as the 'before' copy (same files: the Numba cache serves both): the
+    two variants step the same state bit for bit."""
+    out = tmp_path / "walls.json"
+    script("benchmarks/walls_after_periodic.py").main(["--before", str(ROOT / "dem_lab" / "core"), "--n", "80",
+                                                       "--rounds", "2", "--calls", "2", "--json", str(out)])
+    res = json.loads(out.read_text())
+    assert MACHINE_KEYS <= set(res)
+    (r,) = res["results"]
+    assert (r["n"], r["rounds"], r["calls_per_round"]) == (80, 2, 2) and r["bit_identical"] is True
+    assert finite(r["after_over_before"], r["us_per_call_after"])
+
+
+def test_train_ppo(tmp_path, library):
+    pytest.importorskip("stable_baselines3")
+    out, curve = tmp_path / "ppo.json", tmp_path / "ppo.png"
+    script("examples/train_ppo.py").main(["--timesteps", "16", "--n-envs", "2", "--n-steps", "8",
+                                          "--eval-every", "16", "--train-seeds", "0-1", "--eval-seeds", "2-3",
+                                          "--n", "40", "--json", str(out), "--curve", str(curve)])
+    res = json.loads(out.read_text())
+    assert (res["train_seeds"], res["eval_seeds"]) == ([0, 1], [2, 3])
+    assert MACHINE_KEYS <= set(res["machine"]) and {"torch", "stable_baselines3"} <= set(res["machine"])
+    assert set(res["results"]) == {"random", "scripted load_first", "scripted wet_first", "PPO (deterministic)"}
+    assert res["cost"]["timesteps"] >= 16 and curve.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
