@@ -62,6 +62,14 @@ def test_every_command_has_a_smoke_test():
         assert set(words) <= called | fixture_strings(tree, fixtures), f"{where} does not run {' '.join(words)}"
 
 
+def test_the_walk_finds_every_level_of_subcommands():
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers()
+    sub.add_parser("a").add_subparsers().add_parser("b")
+    sub.add_parser("c")
+    assert commands(parser) == [("a", "b"), ("c",)]
+
+
 def fixture_strings(tree: ast.Module, names: set) -> set:
     """String constants of the module-level functions ``names`` (the fixtures a test takes)."""
     return {c.value for f in tree.body if isinstance(f, ast.FunctionDef) and f.name in names
