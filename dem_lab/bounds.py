@@ -148,6 +148,11 @@ DURATION_S = Bound(0.0, 60.0, "s", lo_open=True, why=(
     "60 s of physical time are 3e8 steps at the paper's dt = 2e-7 s; the cell also refuses a duration "
     "that needs more than Fidelity.max_stage_steps steps"))
 REPLICATES = Bound(1, 1000, integer=True, why="result files per test")
+#: A test id names its result file ``<id>.nc``, its checkpoint and the temporary ``<id>.nc.<pid>.tmp`` of an
+#: atomic write; ids are ASCII (letters, digits, ``_ . + -``), so characters are bytes.
+TEST_ID_CHARS = Bound(1, 200, "characters", integer=True, why=(
+    "file systems limit a file name to 255 bytes; 200 leaves room for the .nc suffix and the .<pid>.tmp "
+    "of the atomic write (replicates and sweeps lengthen an id: the limit is on the final id)"))
 E0 = Bound(0.15, 2.0, lo_open=True, hi_open=True, why="the void ratios the specimen generator supports")
 
 # ----------------------------------------------------------------------------- numerics (Fidelity)

@@ -74,10 +74,31 @@ def check_workers(args) -> str | None:
     if args.workers is not None and args.workers < 1:
         return f"--workers {args.workers}: must be >= 1"
     if args.dask is not None:
-        try:
-            import distributed  # noqa: F401
-        except ImportError:
-            return "--dask needs Dask distributed: pip install 'dem-lab[cluster]'"
+        return dask_address_problem(args.dask)
+    return None
+
+
+def dask_address_problem(address: str) -> str | None:
+    """Why ``address`` is not a Dask scheduler address (``SCHEME://HOST:PORT``, ``HOST:PORT`` or
+    ``local``), else None; checked from its text only, before any connection is tried."""
+    show = f"--dask {address!r}"
+    form = "give SCHEME://HOST:PORT (e.g. tcp://10.0.0.5:8786), HOST:PORT or 'local'"
+    if not address.strip() or address != address.strip() or any(c.isspace() for c in address):
+        return f"{show}: not a Dask scheduler address (empty or with spaces); {form}"
+    try:
+        from distributed.comm import parse_address, registry
+    except ImportError:
+        return "--dask needs Dask distributed: pip install 'dem-lab[cluster]'"
+    if address == "local":
+        return None
+    scheme, loc = parse_address(address, strict=False)
+    if scheme not in registry.backends:
+        return f"{show}: unknown address scheme {scheme!r} (known: {', '.join(sorted(registry.backends))}); {form}"
+    if scheme == "inproc":
+        return None
+    host, _, port = loc.rpartition(":")
+    if not host.strip("[]") or not port.isdigit() or not 0 < int(port) < 65536:
+        return f"{show}: not a Dask scheduler address (a host and a port in [1, 65535] are needed); {form}"
     return None
 
 
@@ -125,11 +146,13 @@ def main(args: argparse.Namespace) -> int:
             print(f"  {t.test_id}: figures {t.attrs['figures']}, {t.attrs['path']}, "
                   + " -> ".join(s.label for s in t.stages))
         return 0
-    problem = check_workers(args)
+    problem = check_workers(args) or (f"--out {args.out!r}: an empty directory name; give a directory or leave "
+                                      "--out out for runs/NAME-SCALE" if args.out is not None and not args.out.strip()
+                                      else None)
     if problem:
         print(f"dem-lab run: {problem}", file=sys.stderr)
         return 2
-    out = Path(args.out) if args.out else Path("runs") / f"{prog.name}-{args.scale}"
+    out = Path(args.out) if args.out is not None else Path("runs") / f"{prog.name}-{args.scale}"
     manifest = run_or_exit("run", out, lambda: run_programme(load_programme(path, args.scale), out, args.workers,
                                                             args.dask, args.progress, command=" ".join(sys.argv)))
     return manifest if isinstance(manifest, int) else finish(manifest, args)

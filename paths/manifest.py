@@ -27,7 +27,7 @@ from dem_lab.bounds import InputError
 from dem_lab.specimen import PERIODIC_PROTOCOL, PROTOCOL
 
 from .programme import Programme, parse_programme
-from .schema import SCALES
+from .schema import SCALES, ProgrammeError
 
 STATUSES = ("pending", "running", "done", "failed")
 FORMAT = "dem-lab programme run, version 1"
@@ -133,7 +133,12 @@ class Manifest:
             raise ManifestError(f"{self.path}: programme.text does not match programme.sha256 (recorded "
                                 f"{p['sha256']}, the text hashes to {digest}): the manifest was edited; refusing to "
                                 "resume a programme other than the one that was started")
-        prog = parse_programme(p["text"], p["file"], self.data["scale"])
+        try:
+            prog = parse_programme(p["text"], p["file"], self.data["scale"])
+        except ProgrammeError as exc:
+            problems = "; ".join(exc.problems)
+            raise ManifestError(f"{self.path}: programme.text (started from {p['file']}) is not a valid programme: "
+                                f"{problems}: the manifest was edited; refusing to resume it") from None
         ids, listed = [t.test_id for t in prog.tests], list(self.tests)
         if sorted(ids) != sorted(listed):
             extra, gone = sorted(set(ids) - set(listed)), sorted(set(listed) - set(ids))

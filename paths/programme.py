@@ -200,6 +200,10 @@ def _tests(doc: dict, default_seed: int, head: dict, problems: Problems) -> list
                              f"{bounds.SEED.range_text()}")
                 continue
             for rep in _replicates(spec, k):
+                if not bounds.TEST_ID_CHARS.accepts(len(rep.test_id)):
+                    problems.add(f"{where}.id", rep.test_id, f"a test id is a file name of {len(rep.test_id)} "
+                                 f"characters; its length {bounds.TEST_ID_CHARS.range_text()}")
+                    break
                 if rep.test_id in seen:
                     problems.add(f"{where}.id", rep.test_id, f"duplicate test id (also {seen[rep.test_id]})")
                 seen[rep.test_id] = where
@@ -224,7 +228,8 @@ def _test(test: dict, where: str, point: dict, default_seed: int, head: dict,
     top = schema.check_table(test, schema.TEST_KEYS, where, problems, "a test", skip=schema.TEST_SPECIAL)
     tid = top.get("id")
     if tid is not None and not schema.ID_RE.match(tid):
-        problems.add(f"{where}.id", tid, "a test id is a file name: letters, digits and _ . + - only")
+        problems.add(f"{where}.id", tid, "a test id is a file name: letters, digits and _ . + - only, "
+                     f"at most {bounds.TEST_ID_CHARS.hi} characters")
     raw_stages = test.get("stages")
     if raw_stages is None:
         problems.missing(f"{where}.stages", "a test needs a list of stages")

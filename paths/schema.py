@@ -298,6 +298,8 @@ def check_sequence(stages: list[dict], test: dict, where: str, problems: Problem
         if len(set(paths)) > 1:
             problems.add(f"{where}.stages", "...", "the stages use both stress paths: state the test's path")
         path = paths[0] if paths else "isotropic"
+    elif path not in (set(paths) or {"isotropic"}):   # a stated path must agree with the stages
+        problems.add(f"{where}.path", path, f"the stages give {' and '.join(dict.fromkeys(paths)) or 'isotropic'}")
     attrs = {"path": path, "initial_P_s": initial if mode else 0.0, "wet_p": None, "wet_stress_ratio": None}
     if first_wet not in (None, "unknown"):
         if path == "isotropic":

@@ -290,3 +290,70 @@ def test_restore_of_a_file_missing_a_variable_names_it(saved, tmp_path):
     partial.to_netcdf(bad)
     with pytest.raises(ValueError, match=rf"{bad}: not a complete saved cell: no variable state_omega"):
         TriaxialCell.restore(bad)
+
+
+# -- --dask, --out and edited manifests (each used to be a traceback or a silent default) --------------
+BAD_DASK = [("not an address", "empty or with spaces"), ("", "empty or with spaces"),
+            ("foo://1.2.3.4:5", "unknown address scheme 'foo'"), ("tcp://host", "a host and a port"),
+            ("tcp://h:0", "a host and a port"), ("tcp://:8786", "a host and a port")]
+
+
+@pytest.fixture
+def no_network(monkeypatch):
+    """Fail the test if a Dask client or cluster is started."""
+    pytest.importorskip("distributed")
+    import distributed
+
+    def refuse(*a, **k):
+        raise AssertionError("a Dask connection was tried")
+    monkeypatch.setattr(distributed, "Client", refuse)
+    monkeypatch.setattr(distributed, "LocalCluster", refuse)
+
+
+@pytest.mark.parametrize("address, words", BAD_DASK)
+def test_run_refuses_a_bad_dask_address(programme, tmp_path, capsys, no_network, address, words):
+    out = tmp_path / "run"
+    assert cli(["run", str(programme), "--out", str(out), "--dask", address]) == 2
+    line = one_line(capsys)
+    assert line.startswith(f"dem-lab run: --dask {address!r}: ") and words in line, line
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("address, words", BAD_DASK)
+def test_resume_refuses_a_bad_dask_address(done, capsys, no_network, address, words):
+    before = (done / "manifest.json").read_text()
+    assert cli(["resume", str(done), "--dask", address]) == 2
+    line = one_line(capsys)
+    assert line.startswith(f"dem-lab resume: --dask {address!r}: ") and words in line, line
+    assert (done / "manifest.json").read_text() == before
+
+
+def test_good_dask_addresses_pass_the_check():
+    pytest.importorskip("distributed")
+    from dem_lab.paths.cli_run import dask_address_problem
+    for address in ("local", "tcp://10.0.0.5:8786", "10.0.0.5:8786", "tls://sched.example:8786",
+                    "tcp://[::1]:8786", "inproc://x"):
+        assert dask_address_problem(address) is None, address
+
+
+def test_run_refuses_an_empty_out(programme, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert cli(["run", str(programme), "--out", "", "--workers", "1"]) == 2
+    assert one_line(capsys).startswith("dem-lab run: --out '': an empty directory name")
+    assert not (tmp_path / "runs").exists()
+
+
+def test_resume_names_the_manifest_when_its_programme_text_was_edited_with_its_sha256(done, tmp_path, capsys):
+    """The edited text is not a valid programme: the error used to be a ProgrammeError naming only
+    the original programme file."""
+    import hashlib
+    out = tmp_path / "copy"
+    shutil.copytree(done, out)
+    m = json.loads((out / "manifest.json").read_text())
+    m["programme"]["text"] = m["programme"]["text"].replace("p_kPa = [1, 5]", "p_kPa = [1, -5]")
+    m["programme"]["sha256"] = hashlib.sha256(m["programme"]["text"].encode()).hexdigest()
+    (out / "manifest.json").write_text(json.dumps(m))
+    assert cli(["resume", str(out), "--workers", "1", "--no-progress"]) == 2
+    line = one_line(capsys)
+    assert line.startswith(f"dem-lab resume: {out / 'manifest.json'}: programme.text (started from "), line
+    assert "p_kPa[1] = -5: must be a number in (0, 100000] kPa" in line and "the manifest was edited" in line
