@@ -121,6 +121,8 @@ class Bound:
 STRESS_KPA = Bound(0.0, 1e5, "kPa", lo_open=True, why=(
     "100 MPa: soil grains crush well below it (sands from about 10 MPa), and with Table I stiffness "
     "(kn = 9e9 N/m/m) the mean contact overlap reaches about 1 % of a disc diameter"))
+#: A stress in Pa (``dem-lab bench kernel --stress``): STRESS_KPA in SI units.
+STRESS_PA = Bound(0.0, STRESS_KPA.hi * 1e3, "Pa", lo_open=True, why=STRESS_KPA.why)
 SUCTION_KPA = Bound(0.0, 1e6, "kPa", why=(
     "1 GPa: the suction of oven-dry soil, where every soil-water characteristic curve ends"))
 P_S_N = Bound(0.0, 1e4, "N", why=(
@@ -148,6 +150,7 @@ DURATION_S = Bound(0.0, 60.0, "s", lo_open=True, why=(
     "60 s of physical time are 3e8 steps at the paper's dt = 2e-7 s; the cell also refuses a duration "
     "that needs more than Fidelity.max_stage_steps steps"))
 REPLICATES = Bound(1, 1000, integer=True, why="result files per test")
+REPEATS = Bound(1, 1000, integer=True, why="timed repeats of a benchmark (the median is reported)")
 #: A test id names its result file ``<id>.nc``, its checkpoint and the temporary ``<id>.nc.<pid>.tmp`` of an
 #: atomic write; ids are ASCII (letters, digits, ``_ . + -``), so characters are bytes.
 TEST_ID_CHARS = Bound(1, 200, "characters", integer=True, why=(

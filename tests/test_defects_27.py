@@ -67,3 +67,24 @@ def test_test_id_with_characters_a_file_name_cannot_hold_is_refused(tid):
     msg = refused(programme(id=tid))
     assert "test[0].id = " in msg and "letters, digits and _ . + - only" in msg
     assert f"at most {bounds.TEST_ID_CHARS.hi} characters" in msg
+
+
+# ----------------------------------------------------------------------------- dem-lab bench kernel
+@pytest.mark.parametrize("argv, words", [
+    (["--repeat", "0"], "repeat = 0: must be an integer in [1, 1000]"),
+    (["--p-s", "nan"], "p_s = nan N: must be a number in [0, 10000] N (not nan)"),
+    (["--steps", "-5"], "steps = -5: must be an integer in [1, 1000000000]"),
+    (["--steps", "0"], "steps = 0: must be an integer in [1, 1000000000]"),
+    (["--threads", "0"], "threads = 0: must be an integer in [1, "),
+    (["--stress", "-1"], "stress = -1.0 Pa: must be a number in (0, 1e+08] Pa"),
+    (["--n", "2"], "n = 2 discs: must be an integer in [80, "),
+])
+def test_bench_kernel_refuses_bad_arguments_before_running(argv, words, capsys, monkeypatch):
+    from dem_lab.bench import kernel
+    from dem_lab.cli import main as cli
+
+    monkeypatch.setattr(kernel, "first_call_seconds", lambda: pytest.fail("the benchmark started"))
+    assert cli(["bench", "kernel", *argv]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert err.startswith(f"dem-lab bench: {words}"), err

@@ -164,11 +164,28 @@ def time_steps(sim, steps: int, repeat: int = 3) -> list[float]:
     return out
 
 
-def run(n: int = DEFAULT_N, steps: int = 2000, threads: int | None = None, repeat: int = 3, seed: int = 0,
-        p_s: float = DEFAULT_P_S, stress: float = DEFAULT_STRESS, cold: bool = False, verbose: bool = False) -> dict:
-    """Run the kernel benchmark; return the result dict (see ``main``)."""
+def check_arguments(n, steps, threads, repeat, seed, p_s, stress) -> None:
+    """The benchmark's arguments against their bounds (docs/limits.md): ``threads`` (None: Numba's
+    default) from 1 to Numba's thread count; the others as the lab API takes them."""
     import numba
 
+    from dem_lab import bounds as B
+
+    B.check_discs("n", n)
+    for name, value, bound in (("steps", steps, B.STEPS), ("repeat", repeat, B.REPEATS), ("seed", seed, B.SEED),
+                               ("p_s", p_s, B.P_S_N), ("stress", stress, B.STRESS_PA)):
+        bound.check(name, value)
+    if threads is not None:
+        B.Bound(1, numba.config.NUMBA_NUM_THREADS, integer=True).check("threads", threads)
+
+
+def run(n: int = DEFAULT_N, steps: int = 2000, threads: int | None = None, repeat: int = 3, seed: int = 0,
+        p_s: float = DEFAULT_P_S, stress: float = DEFAULT_STRESS, cold: bool = False, verbose: bool = False) -> dict:
+    """Run the kernel benchmark; return the result dict (see ``main``). A bad argument is a
+    :class:`~dem_lab.bounds.BoundsError` naming it, before anything runs."""
+    import numba
+
+    check_arguments(n=n, steps=steps, threads=threads, repeat=repeat, seed=seed, p_s=p_s, stress=stress)
     compile_s = first_call_seconds()
     if threads:
         numba.set_num_threads(int(threads))
