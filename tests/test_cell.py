@@ -15,12 +15,19 @@ import pytest
 import xarray as xr
 
 from dem_lab import Fidelity, Specimen, StageError, SuctionModel, TriaxialCell
-from dem_lab.cell import bonding_stress
+from dem_lab.cell import bonding_stress, equilibrium
 from dem_lab.cell.batch import drive_batch
 from dem_lab.core import PAPER_R_M
 from dem_lab.core import threading_layer as core_threading_layer
 
 TOL = 0.01  # the stress tolerance the tests run the cell at
+# a stage held for its duration ends at its target ("duration") or off it ("duration_off_target")
+DURATION_ENDS = ("duration", "duration_off_target")
+
+
+def held(reason: str) -> str:
+    """``reason`` with both ends of a held duration as ``duration``."""
+    return "duration" if reason in DURATION_ENDS else reason
 
 
 @pytest.fixture(scope="module")
@@ -264,7 +271,8 @@ def test_duration_stage_ends_at_its_duration_after_reaching_the_target(specimen)
     cell.compress(p=20, duration=duration)
     ds = cell.results
     rec = ds.isel(record=-1)
-    assert str(rec.end_reason.values) == "duration"
+    at_target = equilibrium.stresses_at_target(*cell.measure.servo_stresses(), cell.target, TOL)
+    assert str(rec.end_reason.values) == ("duration" if at_target else "duration_off_target")
     sim = cell.sim
     hold = duration * math.sqrt(sim.mass_scale)   # physical time -> simulated time under density scaling
     interval = cell.fidelity.servo_interval * sim.dt
@@ -295,7 +303,7 @@ def test_every_record_says_what_ended_its_stage(specimen):
     ds = cell.results
     by_stage = {str(ds.stage.values[k]): set() for k in range(ds.sizes["record"])}
     for k in range(ds.sizes["record"]):
-        by_stage[str(ds.stage.values[k])].add((int(ds.stage_index.values[k]), str(ds.end_reason.values[k])))
+        by_stage[str(ds.stage.values[k])].add((int(ds.stage_index.values[k]), held(str(ds.end_reason.values[k]))))
     assert by_stage["set_adhesion"] == {(0, "set")}
     assert by_stage["compress"] == {(1, "equilibrium"), (2, "duration")}
     assert by_stage["wet"] == {(3, "duration")}
@@ -306,13 +314,13 @@ def test_cell_stage_duration_is_the_default_and_equilibrium_overrides_it(specime
     cell = TriaxialCell(specimen, fidelity=Fidelity.quick(stress_tol=TOL), progress=False, stage_duration=2e-4)
     cell.compress(p=10)
     cell.compress(p=12, duration="equilibrium")
-    reasons = [str(r) for r in end_records(cell.results).end_reason.values]
+    reasons = [held(str(r)) for r in end_records(cell.results).end_reason.values]
     assert reasons == ["duration", "equilibrium"]
     cell.save(tmp_path / "c.nc")
     again = TriaxialCell.restore(tmp_path / "c.nc")
     assert again.stage_duration == 2e-4
     again.compress(p=15)
-    assert str(again.results.end_reason.values[-1]) == "duration"
+    assert str(again.results.end_reason.values[-1]) in DURATION_ENDS
 
 
 def test_equilibrium_control_is_unchanged_by_the_duration_option(specimen):

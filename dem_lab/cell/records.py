@@ -42,8 +42,8 @@ RECORD_VARS = {
     "kinetic_energy": ("J", "kinetic energy of the slab"),
     "rho_mean": ("1", "mean stability index |f_s| / (f_n tan phi) (seed Eq. 6)"),
     "max_overlap": ("1", "largest particle-particle overlap / smaller radius"),
-    "end_reason": ("", "what ended the record's stage: set, equilibrium, duration, strain, step_limit, failed, "
-                       "hook_error "
+    "end_reason": ("", "what ended the record's stage: set, equilibrium, duration, duration_off_target, strain, "
+                       "step_limit, failed, hook_error "
                        "(empty while the stage runs)"),
 }
 STRING_VARS = ("stage", "end_reason")

@@ -22,8 +22,9 @@ Stage control (docs/physics.md, "Stage control"): a stress-controlled stage (``c
 held its target stresses for that long after first reaching them. Under density scaling the
 simulated hold is ``duration * sqrt(mass_scale)``: the rearrangement time ``d sqrt(rho / p)``
 grows with the square root of the density. Every record says what ended its stage
-(``end_reason``: ``set``, ``equilibrium``, ``duration``, ``strain``, ``step_limit``,
-``failed``, ``hook_error``).
+(``end_reason``: ``set``, ``equilibrium``, ``duration``, ``duration_off_target`` (held for
+the duration, but the stresses at its end are not within ``Fidelity.stress_tol`` of the target),
+``strain``, ``step_limit``, ``failed``, ``hook_error``).
 
 Hooks (``hooks``; docs/results.md, "Hooks"): ``on_record(view)`` runs after each record is
 appended and ``every_n_steps=(n, fn)`` runs ``fn(view)`` at the first servo update at or after
@@ -77,7 +78,8 @@ __all__ = ["EQUILIBRIUM", "PATHS", "STAGES", "THICKNESS_CONVENTION", "HookError"
 
 
 STAGES = ("set_suction", "set_adhesion", "compress", "load", "hold", "wet", "shear")
-END_REASONS = ("set", "equilibrium", "duration", "strain", "step_limit", "failed", "hook_error")
+END_REASONS = ("set", "equilibrium", "duration", "duration_off_target", "strain", "step_limit", "failed",
+               "hook_error")
 
 
 class StageError(RuntimeError):
@@ -323,6 +325,9 @@ class TriaxialCell:
             raise ValueError(f"wet: nothing to release (P_s = {self.sim.p_s!r} N, suction = {self.suction!r} kPa); "
                              "call set_suction() or set_adhesion() first")
         suction_mode = math.isfinite(self.suction)
+        if increments is not None and rate is not None:   # the programme checker refuses the same pair
+            raise bounds.InputError(f"wet(increments = {increments!r}, rate = {rate!r}): give either increments "
+                                    "or a rate, not both")
         if increments is not None:
             increments = bounds.WET_INCREMENTS.check("increments", increments)
         if rate is not None:
@@ -488,7 +493,8 @@ class TriaxialCell:
     def _servo_to_target(self, what: str, hold: float | None, until=None):
         """Stress control of both axes at ``self.target`` (and ``until()`` first) until equilibrium
         (``hold`` None) or for ``hold`` simulated seconds after the wall stresses first reach the
-        target within ``Fidelity.stress_tol``; returns the end reason."""
+        target within ``Fidelity.stress_tol``; returns the end reason: ``duration_off_target`` when
+        the stresses have left the tolerance by the end of the hold."""
         if hold is None:
             def done():
                 return "equilibrium" if (until is None or until()) and self._at_equilibrium() else None
@@ -501,7 +507,10 @@ class TriaxialCell:
                         return None
                     reached.append(self.sim.time)
                 # half a step of slack: the time is a sum of dt
-                return "duration" if self.sim.time - reached[0] >= hold - 0.5 * self.sim.dt else None
+                if self.sim.time - reached[0] < hold - 0.5 * self.sim.dt:
+                    return None
+                # held for the duration: at the target still, or say that it is not (a failing specimen)
+                return "duration" if self._stresses_at_target() else "duration_off_target"
         return (yield from self._run(what, axial_rate=None, lateral=("sigma3", self.target["sigma3"]), stop=done))
 
     def _run(self, what, axial_rate, lateral, stop, progress_total=None, progress_value=None):
