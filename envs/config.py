@@ -12,6 +12,7 @@ from __future__ import annotations
 import difflib
 import math
 import numbers
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
 from .. import bounds
@@ -28,6 +29,26 @@ FAST = Fidelity.quick(stress_tol=0.05, unbalanced_tol=0.02, inertial_number=5e-3
 
 ACTION_MODES = ("sigma", "pq")
 RESET_OPTIONS = ("sigma1", "sigma3", "p", "suction", "n", "specimen_seed")
+
+
+def reset_options(options) -> dict:
+    """``options`` of a ``reset`` as a new dict (None: empty); anything but a mapping is a ValueError."""
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise ValueError(f"reset options = {options!r}: must be a dict (keys {', '.join(RESET_OPTIONS)}) or None")
+    return dict(options)
+
+
+def _sequence(value) -> tuple | None:
+    """``value`` as a tuple when it is a collection of items (a list, tuple, range, 1-D array, ...), else
+    None (a string, a mapping, a scalar)."""
+    if isinstance(value, (str, bytes, Mapping)) or getattr(value, "ndim", 1) != 1:
+        return None
+    try:
+        return tuple(value)
+    except TypeError:
+        return None
 N_RANGE = (bounds.DISCS_MIN, 5443)  # discs: the smallest specimen that generates; the paper's size is the cap
 #: discs of a periodic specimen: the smallest periodic cell that holds the paper grading, up to the paper's size
 PERIODIC_N_RANGE = (bounds.PERIODIC_DISCS_MIN, 5443)
@@ -87,7 +108,7 @@ class EnvConfig:
         if self.boundary not in BOUNDARIES:
             raise ValueError(f"boundary = {self.boundary!r}: must be one of {BOUNDARIES}")
         _count("n", self.n, *self.n_range)
-        seeds = tuple(self.specimen_seeds) if isinstance(self.specimen_seeds, (tuple, list)) else None
+        seeds = _sequence(self.specimen_seeds)
         if not seeds or any(isinstance(s, bool) or not isinstance(s, numbers.Integral) or s < 0 for s in seeds):
             raise ValueError(f"specimen_seeds = {self.specimen_seeds!r}: must be a non-empty sequence of integers >= 0")
         object.__setattr__(self, "specimen_seeds", tuple(int(s) for s in seeds))
@@ -145,7 +166,7 @@ class EnvConfig:
 
     def initial_state(self, options: dict | None) -> dict:
         """The starting stress, suction and specimen size of one reset (options override keywords)."""
-        opts = dict(options or {})
+        opts = reset_options(options)
         unknown = sorted(set(opts) - set(RESET_OPTIONS))
         if unknown:
             raise ValueError(f"reset options {unknown}: unknown; allowed are {RESET_OPTIONS}")

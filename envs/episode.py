@@ -99,10 +99,30 @@ class SpecimenEpisode:
         self.observation_space = spaces.observation_space(self.n_bins)
         self.cell = None
         self.done = True
+        self.refused = None   # why the last reset was refused (None: it was not)
 
     # -- reset -------------------------------------------------------------------------------
     def reset(self, rng, options=None):
-        """Draw a specimen seed with ``rng`` and build the initial state; returns ``(obs, info)``."""
+        """Draw a specimen seed with ``rng`` and build the initial state; returns ``(obs, info)``.
+        A refused reset ends the episode: :meth:`check_started` then says so until a reset succeeds."""
+        try:
+            return self._reset(rng, options)
+        except Exception as exc:
+            self.refuse(exc)
+            raise
+
+    def refuse(self, exc: BaseException) -> None:
+        """A reset was refused with ``exc``: the episode has ended and ``step`` says why."""
+        self.done, self.refused = True, f"{type(exc).__name__}: {exc}"
+
+    def check_started(self) -> None:
+        """RuntimeError unless a reset has started an episode (the last one not refused)."""
+        if self.refused is not None:
+            raise RuntimeError(f"call reset() before step(): the last reset() was refused ({self.refused})")
+        if self.cell is None:
+            raise RuntimeError("call reset() before step()")
+
+    def _reset(self, rng, options):
         cfg = self.config
         init = cfg.initial_state(options)
         seeds = cfg.specimen_seeds
@@ -111,7 +131,7 @@ class SpecimenEpisode:
         self.cell = initial_cell(cfg, init["n"], seed, init["sigma1"], init["sigma3"], init["suction"])
         self.steps = 0
         self.collapse_strain = 0.0
-        self.done = False
+        self.done, self.refused = False, None
         self.state = self._state(wet_strain=0.0)
         obs, replaced = self.observe()
         self.last = (obs, 0.0, False, False)

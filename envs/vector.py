@@ -26,7 +26,7 @@ from gymnasium.vector.utils import batch_space
 
 from ..cell.batch import drive_batch
 from . import spaces
-from .config import EnvConfig
+from .config import EnvConfig, reset_options
 from .episode import SpecimenEpisode
 from .tasks import make_task
 
@@ -76,7 +76,12 @@ class WettingPathVectorEnv(VectorEnv):
             seeds = list(seed)
             if len(seeds) != self.num_envs:
                 raise ValueError(f"seed = {seed!r}: need an int or one seed per sub-env ({self.num_envs})")
-        options = dict(options or {})
+        try:
+            options = reset_options(options)
+        except ValueError as exc:
+            for ep in self._episodes:
+                ep.refuse(exc)
+            raise
         mask = options.pop("reset_mask", None)
         if mask is None:
             mask = np.ones(self.num_envs, dtype=np.bool_)
@@ -101,8 +106,8 @@ class WettingPathVectorEnv(VectorEnv):
         actions = spaces.check_action_type(actions)
         if actions.shape != self.action_space.shape:
             raise ValueError(f"actions shape {actions.shape}: must be {self.action_space.shape}")
-        if any(ep.cell is None for ep in self._episodes):
-            raise RuntimeError("call reset() before step()")
+        for ep in self._episodes:
+            ep.check_started()
         n = self.num_envs
         obs = np.zeros(self.observation_space.shape, dtype=np.float32)
         rewards = np.zeros(n, dtype=np.float64)

@@ -179,8 +179,7 @@ class WettingPathEnv(gym.Env):
 
     def step(self, action):
         ep = self._episode
-        if ep.cell is None:
-            raise RuntimeError("call reset() before step()")
+        ep.check_started()
         if not ep.done and _truncated(self._time_limit):
             ep.done = True   # TimeLimit truncated the last step: the episode has ended, as after termination
             ep.last = (*ep.last[:3], True)

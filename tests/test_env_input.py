@@ -74,3 +74,50 @@ def test_misspelt_keyword_is_a_value_error(make):
     """The docstring promises ValueError for bad keywords; a misspelt one used to be a TypeError."""
     with pytest.raises(ValueError, match=r"unknown keyword \(did you mean '(n|max_dem_steps|specimen_seeds)'\?\)"):
         make()
+
+
+@pytest.mark.parametrize("seeds", [range(3), np.arange(3), [0, 1, 2], (np.int64(0), 1, 2)])
+def test_specimen_seeds_take_any_sequence_of_integers(seeds):
+    """``range(3)`` and ``np.arange(3)`` used to be refused as not a sequence of integers."""
+    env = WettingPathEnv(n=80, specimen_seeds=seeds)
+    assert env.config.specimen_seeds == (0, 1, 2) and all(type(s) is int for s in env.config.specimen_seeds)
+
+
+@pytest.mark.parametrize("seeds", ["012", 3, {0: 1}, [], [0, -1], [0.0], np.zeros((2, 2), dtype=int)])
+def test_specimen_seeds_that_are_not_a_sequence_of_integers_are_refused(seeds):
+    with pytest.raises(ValueError, match="(?s)specimen_seeds = .*: must be a non-empty sequence of integers >= 0"):
+        WettingPathEnv(n=80, specimen_seeds=seeds)
+
+
+@pytest.mark.parametrize("make", [lambda: gym.make(ENV_ID, **TINY), lambda: WettingPathEnv(**TINY)])
+@pytest.mark.parametrize("options", [[1, 2], "p", 5])
+def test_reset_options_not_a_dict_are_refused_and_step_says_why(make, options):
+    """``reset(options=[1, 2])`` used to be a bare TypeError, and every later step a TypeError."""
+    env = make()
+    for _ in range(2):
+        with pytest.raises(ValueError, match=r"reset options = .*: must be a dict \(keys sigma1, .*\) or None"):
+            env.reset(seed=0, options=options)
+    for _ in range(2):
+        with pytest.raises(RuntimeError, match=r"call reset\(\) before step\(\): the last reset\(\) was refused "
+                                               r"\(ValueError: reset options = "):
+            env.step(LOAD)
+
+
+def test_a_refused_reset_ends_the_running_episode():
+    env = WettingPathEnv(**TINY)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="reset option sigma1"):
+        env.reset(seed=0, options={"p": -1.0})
+    with pytest.raises(RuntimeError, match=r"the last reset\(\) was refused \(ValueError: reset option"):
+        env.step(LOAD)
+    env.reset(seed=0)   # a good reset starts an episode again
+    env.step(LOAD)
+    assert env.cell.sim.step_count > 0
+
+
+def test_vector_env_refuses_reset_options_not_a_dict():
+    venv = WettingPathVectorEnv(2, **TINY)
+    with pytest.raises(ValueError, match=r"reset options = \[1, 2\]: must be a dict"):
+        venv.reset(seed=0, options=[1, 2])
+    with pytest.raises(RuntimeError, match=r"the last reset\(\) was refused"):
+        venv.step(np.stack([LOAD, LOAD]))
