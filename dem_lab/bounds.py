@@ -140,6 +140,14 @@ RELEASE_RATE_KPA_PER_S = Bound(0.0, 1e14, "kPa/s", lo_open=True, why=(
     "releases the largest suction (1e6 kPa) in 1e-8 s, less than one DEM step"))
 WET_INCREMENTS = Bound(1, 1000, integer=True, why="each increment is a stage of its own")
 
+# ----------------------------------------------------------------------------- lab CSV (docs/lab_csv.md)
+LAB_STRESS_KPA = Bound(0.0, STRESS_KPA.hi, "kPa", why=(
+    "a mean net stress of a soil test: not negative (no tension), and below where grains crush (STRESS_KPA)"))
+LAB_DEVIATOR_KPA = Bound(-STRESS_KPA.hi, STRESS_KPA.hi, "kPa", why="a deviator stress, negative in extension")
+LAB_VOID_RATIO = Bound(0.0, 10.0, lo_open=True, why=(
+    "the void ratio of a soil: positive; 10 is above the loosest natural soils (peats, about 8)"))
+LAB_STRAIN = Bound(-1.0, 1.0, why="a strain as a fraction: 1 (100 %) closes every void and more")
+
 # ----------------------------------------------------------------------------- counts and times
 SEED = Bound(0, 2**63, integer=True, hi_open=True, why=(
     "numpy.random.default_rng takes any non-negative integer; result files store the seed as int64"))

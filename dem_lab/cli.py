@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from .bounds import InputError
@@ -54,7 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     """Exit codes (docs/limits.md): 0 done; 1 finished but incomplete (a test failed, a file could not be
     read); 2 bad input, a busy or unusable directory, or a file-system error, as one line naming the
-    file, key or path and the value; 3 a worker process died; 130 interrupted. A traceback is a bug."""
+    file, key or path and the value; 3 a worker process died; 130 interrupted; 141 stdout closed by its
+    reader (a pipe into ``head``), quietly. A traceback is a bug."""
     args = build_parser().parse_args(argv)
     try:
         return int(args._main(args) or 0)
@@ -64,9 +66,25 @@ def main(argv=None) -> int:
     except InputError as exc:
         print(f"dem-lab {args.command}: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        return closed_stdout()
     except OSError as exc:
         print(f"dem-lab {args.command}: {os_error_text(exc)}", file=sys.stderr)
         return 2
+
+
+#: Exit status when the reader of stdout went away (``dem-lab run --check | head -1``): 128 + SIGPIPE,
+#: the status of a program that the signal ends, as in a shell pipeline.
+EXIT_BROKEN_PIPE = 141
+
+
+def closed_stdout() -> int:
+    """The reader of stdout has closed it: point stdout at /dev/null, so that the flush at exit does not
+    fail again, and end quietly with :data:`EXIT_BROKEN_PIPE`."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)
+    return EXIT_BROKEN_PIPE
 
 
 def os_error_text(exc: OSError) -> str:

@@ -9,6 +9,7 @@ process that schedules the tests writes it, atomically (temporary file, then ``o
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -165,5 +166,12 @@ class Manifest:
         self.data["updated"] = now()
         self.directory.mkdir(parents=True, exist_ok=True)
         tmp = self.path.with_name(f"manifest.json.{os.getpid()}.tmp")
-        tmp.write_text(json.dumps(self.data, indent=1), encoding="utf-8")
-        os.replace(tmp, self.path)
+        try:
+            tmp.write_text(json.dumps(self.data, indent=1), encoding="utf-8")
+            os.replace(tmp, self.path)
+        except OSError as exc:
+            with contextlib.suppress(OSError):   # a failed write (a full disk) leaves no partial file
+                tmp.unlink(missing_ok=True)
+            if exc.filename is None:      # write() errors carry no path: name the file being written
+                raise OSError(exc.errno, exc.strerror or str(exc), str(self.path)) from exc
+            raise

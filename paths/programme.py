@@ -103,7 +103,9 @@ def load_programme(path, scale: str = "quick") -> Programme:
 
 
 def parse_programme(text: str, file: str = "<programme>", scale: str = "quick") -> Programme:
-    """Check ``text`` (TOML) at both scales and build the programme at ``scale``."""
+    """Check ``text`` (TOML) at both scales and build the programme at ``scale``. A leading byte order
+    mark (U+FEFF, which some editors write at the start of UTF-8 files) is dropped."""
+    text = text.removeprefix("\ufeff")
     if scale not in schema.SCALES:
         raise ProgrammeError(file, [f"scale = {scale!r}: must be one of {', '.join(schema.SCALES)}"])
     try:

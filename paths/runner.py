@@ -265,6 +265,16 @@ def _init_worker(q, parent: int) -> None:
     _QUEUE = q
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the scheduler stops the pool on Ctrl-C
     die_with_parent(parent)
+    _thread_progress_lock()
+
+
+def _thread_progress_lock() -> None:
+    """Give tqdm a thread lock in a pool worker. Its default lock holds a multiprocessing RLock, a POSIX
+    named semaphore that a worker stopped by the scheduler (SIGTERM, SIGKILL) never unlinks, so the
+    resource tracker warned of a leaked semaphore after every interrupted run. A worker's progress bars
+    are its own (they report through the queue): a thread lock is enough."""
+    from tqdm import tqdm
+    tqdm.set_lock(threading.RLock())
 
 
 def die_with_parent(parent: int) -> None:
@@ -444,11 +454,12 @@ def execute(manifest: Manifest, prog: Programme, workers: int | None = 1, dask=N
 def _run_serial(manifest, prog, todo, bars, check) -> None:
     for t in todo:
         check()
+        since = time.time()
         manifest.set(t.test_id, "running", started=now())
         try:
             result = run_test(prog.task(t, manifest.directory), bars.handle, check)
         except BaseException:
-            _set_quietly(manifest, t.test_id, "pending", note="interrupted; continue with dem-lab resume")
+            _unfinished(manifest, t.test_id, since, "interrupted; continue with dem-lab resume")
             raise
         _record(manifest, bars, result)
 
@@ -492,9 +503,28 @@ def _record(manifest: Manifest, bars: Progress, result: dict) -> None:
     bars.finish(result)
 
 
-def _workers_lost(manifest: Manifest, tid: str, exc: BaseException):
-    """A pool worker died: ``tid`` stays pending (resumable) and the run stops with WorkersLost."""
-    _set_quietly(manifest, tid, "pending", note=f"worker process died ({exc}); continue with dem-lab resume")
+def _unfinished(manifest: Manifest, tid: str, since: float, note: str) -> None:
+    """A test that did not report its end (interrupted, or its worker died): ``pending``, unless its
+    result file was written since ``since`` (``time.time()`` when it started; the write is atomic, so
+    a file there is whole): then ``done``, which the worker only failed to report."""
+    result = manifest.directory / manifest.tests[tid]["file"]
+    try:
+        written = result.stat().st_mtime >= since
+    except OSError:
+        written = False
+    if written:
+        with contextlib.suppress(OSError):   # the checkpoint rule: none for a done test
+            (manifest.directory / CHECKPOINTS / f"{tid}.nc").unlink(missing_ok=True)
+        _set_quietly(manifest, tid, "done", stages_done=manifest.tests[tid]["stages"], finished=now(),
+                     note="result file written; the run ended before the worker reported it")
+    else:
+        _set_quietly(manifest, tid, "pending", note=note)
+
+
+def _workers_lost(manifest: Manifest, tid: str, exc: BaseException, since: float):
+    """A pool worker died: ``tid`` stays pending (resumable; done if its result was written) and the
+    run stops with WorkersLost."""
+    _unfinished(manifest, tid, since, f"worker process died ({exc}); continue with dem-lab resume")
     raise WorkersLost(f"a worker process died while running {tid} ({exc}); finished tests and "
                       f"checkpoints are kept: continue with dem-lab resume {manifest.directory}") from exc
 
@@ -502,17 +532,18 @@ def _workers_lost(manifest: Manifest, tid: str, exc: BaseException):
 def _schedule(manifest, prog, todo, executor, capacity, submit, drain, bars, check) -> None:
     """Keep ``capacity`` tests in flight on ``executor``; drain progress; record results; ``check()``
     (a stop request) at least every quarter second."""
-    pending, inflight = deque(todo), {}
+    pending, inflight, since = deque(todo), {}, {}
     try:
         while pending or inflight:
             check()
             while pending and len(inflight) < capacity:
                 t = pending.popleft()
+                since[t.test_id] = time.time()
                 manifest.set(t.test_id, "running", started=now())
                 try:
                     inflight[submit(prog.task(t, manifest.directory))] = t.test_id
                 except BrokenProcessPool as exc:   # a worker died before this test could start
-                    _workers_lost(manifest, t.test_id, exc)
+                    _workers_lost(manifest, t.test_id, exc, since[t.test_id])
             done, _ = cf.wait(list(inflight), timeout=0.25, return_when=cf.FIRST_COMPLETED)
             drain()
             for fut in done:
@@ -520,14 +551,14 @@ def _schedule(manifest, prog, todo, executor, capacity, submit, drain, bars, che
                 try:
                     result = fut.result()
                 except BrokenProcessPool as exc:   # not the test's fault: it stays resumable
-                    _workers_lost(manifest, tid, exc)
+                    _workers_lost(manifest, tid, exc, since[tid])
                 except Exception as exc:  # noqa: BLE001 - the task could not run (e.g. KilledWorker)
                     result = {"test_id": tid, "status": "failed", "stages_done": 0,
                               "error": f"worker: {type(exc).__name__}: {exc}"}
                 _record(manifest, bars, result)
     except BaseException:
         for tid in inflight.values():
-            _set_quietly(manifest, tid, "pending", note="interrupted; continue with dem-lab resume")
+            _unfinished(manifest, tid, since[tid], "interrupted; continue with dem-lab resume")
         raise
 
 

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dem_lab import bounds
+
 from .records import Test
 
 STAGES = ("compress", "hold", "wet", "shear", "set_suction")
@@ -23,6 +25,10 @@ STRESS = {"kPa": 1.0, "Pa": 1e-3, "MPa": 1e3}
 STRAIN = {"1": 1.0, "-": 1.0, "%": 1e-2}
 UNITS = {"p": STRESS, "q": STRESS, "s": STRESS, "e": {"1": 1.0, "-": 1.0},
          "eps1": STRAIN, "eps3": STRAIN, "epsv": STRAIN}
+# column -> physical plausibility bound on the value in the report's unit (kPa or 1); refused outside it
+PLAUSIBLE = {"p": bounds.LAB_STRESS_KPA, "q": bounds.LAB_DEVIATOR_KPA, "s": bounds.SUCTION_KPA,
+             "e": bounds.LAB_VOID_RATIO, "eps1": bounds.LAB_STRAIN, "eps3": bounds.LAB_STRAIN,
+             "epsv": bounds.LAB_STRAIN}
 HEADER = re.compile(r"^\s*([A-Za-z0-9_]+)\s*(?:\[\s*([^\]]*?)\s*\])?\s*$")
 MISSING = ("", "nan", "NaN", "NA")
 
@@ -106,6 +112,11 @@ def _parse(path: Path, text: str) -> list[Test]:
                     _fail(path, lineno, raw, f"{v!r} is not a number")
                 if not np.isfinite(r[name]):
                     _fail(path, lineno, raw, f"{v!r} is not a finite number")
+                bound = PLAUSIBLE[name]
+                if not bound.accepts(r[name]):
+                    unit = bound.unit or "as a fraction"
+                    _fail(path, lineno, raw, f"{v} is {r[name]:g} {unit}: not physically plausible; "
+                                             f"{bound.range_text()}")
         rows.setdefault(r["test_id"], []).append(r)
     if not rows:
         _fail(path, hrow + 1, "test_id", "no data rows")

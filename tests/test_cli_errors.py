@@ -357,3 +357,85 @@ def test_resume_names_the_manifest_when_its_programme_text_was_edited_with_its_s
     line = one_line(capsys)
     assert line.startswith(f"dem-lab resume: {out / 'manifest.json'}: programme.text (started from "), line
     assert "p_kPa[1] = -5: must be a number in (0, 100000] kPa" in line and "the manifest was edited" in line
+
+
+def test_disk_full_names_the_manifest_and_leaves_no_partial_file(programme, tmp_path, capsys, monkeypatch):
+    """A full disk while the manifest is written (simulated: the write makes the temporary file, then
+    fails with ENOSPC, as a real write does): one line naming manifest.json, no 0-byte
+    ``manifest.json.<pid>.tmp`` left, and resume completes the run once there is space."""
+    import errno
+    import pathlib
+    out = tmp_path / "run"
+    real_write, calls = pathlib.Path.write_text, []
+
+    def full_disk(self, *a, **k):
+        if self.name.startswith("manifest.json.") and self.name.endswith(".tmp"):
+            calls.append(1)
+            if len(calls) > 4:   # create, start_run, running (a), done (a); then running (b) fails
+                self.touch()
+                raise OSError(errno.ENOSPC, "No space left on device")
+        return real_write(self, *a, **k)
+    monkeypatch.setattr(pathlib.Path, "write_text", full_disk)
+    assert cli(["run", str(programme), "--out", str(out), "--workers", "1", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith(f"dem-lab run: {out / 'manifest.json'}: No space left on device") and \
+        f"dem-lab resume {out}" in last, err
+    assert sorted(p.name for p in out.iterdir() if p.name.endswith(".tmp")) == []
+    monkeypatch.setattr(pathlib.Path, "write_text", real_write)
+    assert (out / "a.nc").exists()
+    assert cli(["resume", str(out), "--workers", "1", "--no-progress"]) == 0
+
+
+@pytest.mark.parametrize("column, value, words", [
+    ("p [kPa]", "-20", "-20 is -20 kPa: not physically plausible; must be a number in [0, 100000] kPa"),
+    ("p [kPa]", "2e5", "2e5 is 200000 kPa: not physically plausible"),
+    ("q [kPa]", "-2e5", "-2e5 is -200000 kPa: not physically plausible"),
+    ("s [kPa]", "-1", "-1 is -1 kPa: not physically plausible; must be a number in [0, 1e+06] kPa"),
+    ("e [1]", "1e308", "1e308 is 1e+308 as a fraction: not physically plausible; must be a number in (0, 10]"),
+    ("e [1]", "0", "0 is 0 as a fraction: not physically plausible"),
+    ("eps1 [%]", "250", "250 is 2.5 as a fraction: not physically plausible; must be a number in [-1, 1]"),
+    ("epsv [%]", "-101", "-101 is -1.01 as a fraction: not physically plausible"),
+])
+def test_lab_csv_refuses_physically_implausible_values(tmp_path, column, value, words):
+    """p = -20 kPa, e = 1e308 and eps1 = 250 % used to be read as measurements."""
+    cells = dict(zip(HEADER.split(","), ROW.split(","), strict=True))
+    cells[column] = value
+    f = tmp_path / "lab.csv"
+    f.write_text(HEADER + "\n" + ROW + "\n" + ",".join(cells.values()) + "\n")
+    with pytest.raises(LabDataError) as err:
+        read_lab_csv(f)
+    assert str(err.value).startswith(f"{f}: row 3, column '{column}': {words}"), err.value
+
+
+def test_lab_csv_accepts_the_ends_of_its_plausible_ranges(tmp_path):
+    f = tmp_path / "lab.csv"
+    f.write_text(HEADER + "\nT1,compress,0,-100000,0,10,-100,100,-100\nT1,compress,1e5,1e5,1e6,0.01,0,0,100\n")
+    (t,) = read_lab_csv(f)
+    assert list(t.rec["e"]) == [10.0, 0.01] and list(t.rec["eps1"]) == [-1.0, 0.0]
+
+
+def test_programme_with_a_byte_order_mark_is_read_without_it(programme, tmp_path, capsys):
+    """A UTF-8 BOM used to be refused as 'Invalid statement' without saying why; it is dropped."""
+    from dem_lab.paths import load_programme
+    f = tmp_path / "bom.toml"
+    f.write_bytes(b"\xef\xbb\xbf" + programme.read_bytes())
+    assert cli(["run", str(f), "--check"]) == 0
+    assert "a: figures 6a" in capsys.readouterr().out
+    prog = load_programme(f)
+    assert prog.text == programme.read_text() and [t.test_id for t in prog.tests] == ["a", "b"]
+
+
+def test_check_into_a_closed_pipe_exits_quietly(programme):
+    """``dem-lab run --check | head -1`` used to print '[Errno 32] Broken pipe' and exit 2."""
+    many = programme.read_text() + "".join(
+        f'[[test]]\nid = "t{k}"\nfigures = "6a"\nstages = [{{ stage = "compress", p_kPa = 5 }}]\n' for k in range(3000))
+    f = programme.parent / "many.toml"
+    f.write_text(many)
+    proc = subprocess.run(f"{sys.executable} -m dem_lab run {f} --check | head -1; echo rc=${{PIPESTATUS[0]}}",
+                          shell=True, executable="/bin/bash", capture_output=True, text=True, timeout=300)
+    assert proc.stderr == "", proc.stderr
+    out = proc.stdout.strip().splitlines()
+    assert len(out) == 2 and out[0].startswith(f"{f}: scale quick: 3002 tests"), proc.stdout
+    assert out[1] in ("rc=0", "rc=141"), proc.stdout

@@ -3,7 +3,8 @@
 * SIGKILL of the scheduling process leaves no process behind (pool workers die with it) and a
   directory that ``dem-lab resume`` completes to the files of an uninterrupted run;
 * SIGTERM ends a run within a bound at 1 and 2 workers, repeatedly, with exit code 130, nothing
-  ``running`` in the manifest and every finished test's file on disk;
+  ``running`` in the manifest, every finished test's file on disk and no "leaked semaphore"
+  warning from multiprocessing's resource tracker;
 * ``run`` and ``resume`` on one directory exclude each other (an OS file lock);
 * a signal that arrives while a checkpoint is being written does not cut the write: the run stops
   after it, at the next DEM step call (the cause of the hang of ``--workers 1``).
@@ -197,6 +198,8 @@ def test_sigterm_ends_the_run_within_a_bound(programme, env, tmp_path, workers, 
     while alive(family) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not alive(family), f"processes outlived the run: {sorted(alive(family))}"
+    # the resource tracker (one of the family, now gone) has written its warnings: none
+    assert "leaked semaphore" not in stderr_of(proc), stderr_of(proc)
     status = statuses(out)
     assert "running" not in status.values() and "pending" in status.values()
     for t, s in status.items():

@@ -20,7 +20,7 @@ from dem_lab.paths import parse_programme
 from dem_lab.paths.programme import Programme
 from dem_lab.paths.schema import ProgrammeError
 from dem_lab.reports import read_lab_csv
-from dem_lab.reports.labdata import STAGES, LabDataError
+from dem_lab.reports.labdata import PLAUSIBLE, STAGES, LabDataError
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
@@ -223,6 +223,11 @@ cells = st.one_of(st.sampled_from(["", "nan", "NA", "1e999", "-0", "abc", "T1", 
 LAB_BASE = ["test_id", "stage", "p [kPa]", "q [kPa]", "s [kPa]", "e [1]", "eps1 [%]", "eps3 [%]", "epsv [%]"]
 UNIT_CHOICES = {"p": ["kPa", "Pa", "MPa"], "q": ["kPa", "MPa"], "s": ["kPa"], "e": ["1", "-"], "eps1": ["%", "1"],
                 "eps3": ["%", "-"], "epsv": ["%", "1"]}
+# (column, unit) -> a physically plausible range of values as written (docs/lab_csv.md, "Plausibility")
+PLAUSIBLE_AS_WRITTEN = {("p", "kPa"): (0, 2000), ("p", "Pa"): (0, 2e6), ("p", "MPa"): (0, 2),
+                        ("q", "kPa"): (-100, 2000), ("q", "MPa"): (-0.1, 2), ("s", "kPa"): (0, 2000),
+                        ("e", "1"): (0.01, 5), ("e", "-"): (0.01, 5), **{(n, "%"): (-100, 100) for n in UNIT_CHOICES},
+                        **{(n, u): (-1, 1) for n in UNIT_CHOICES for u in ("1", "-") if n.startswith("eps")}}
 
 
 @st.composite
@@ -230,14 +235,18 @@ def lab_rows(draw) -> list[list[str]]:
     """A valid lab CSV as rows of cells: columns in any order, any listed unit, numbers or empty cells,
     sometimes an unknown column."""
     names = draw(st.permutations(["test_id", "stage", *UNIT_CHOICES]))
-    header = [n if n in ("test_id", "stage") else f"{n} [{draw(st.sampled_from(UNIT_CHOICES[n]))}]" for n in names]
+    units = {n: draw(st.sampled_from(UNIT_CHOICES[n])) for n in UNIT_CHOICES}
+    header = [n if n in ("test_id", "stage") else f"{n} [{units[n]}]" for n in names]
     if draw(st.booleans()):
         header.append("operator")
     rows = [header]
+
+    def value(name):
+        lo, hi = PLAUSIBLE_AS_WRITTEN.get((name, units.get(name)), (-100, 2000))
+        return draw(st.one_of(st.floats(lo, hi).map(repr), st.just(""), st.just("NA")))
     for _ in range(draw(st.integers(1, 4))):
         rows.append([draw(st.sampled_from(["T1", "T2"])) if h == "test_id" else draw(st.sampled_from(STAGES))
-                     if h == "stage" else draw(st.one_of(st.floats(-100, 2000).map(repr), st.just(""), st.just("NA")))
-                     for h in header])
+                     if h == "stage" else value(h.split(" [")[0]) for h in header])
     return rows
 
 
@@ -279,6 +288,7 @@ def _check_lab(path) -> None:
         for k in ("p", "q", "e", "eps1", "eps3", "epsv"):
             v = np.asarray(t.rec[k], dtype=float)
             assert np.all(np.isfinite(v) | np.isnan(v))
+            assert all(PLAUSIBLE[k].accepts(x) for x in v[np.isfinite(v)]), (k, v)   # docs/lab_csv.md
 
 
 @SETTINGS
