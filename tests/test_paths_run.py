@@ -265,7 +265,8 @@ stages = [{ stage = "set_adhesion", P_s_N = 5 }, { stage = "compress", p_kPa = [
             assert (ds.attrs["replicate"], ds.attrs["replicates"], ds.attrs["replicate_of"]) == (r, 2, "iso")
             assert ds.attrs["stage_control"] == "duration 0.0005 s" and ds.attrs["stage_duration"] == 0.0005
             ends = ds["end_reason"].values[ds["end_of_stage"].values == 1].astype(str)
-            assert list(ends) == ["set", "duration", "duration"]
+            # held for the duration, at the target at the end or not (duration_off_target)
+            assert [e.removesuffix("_off_target") for e in ends] == ["set", "duration", "duration"]
             seeds.append(ds.attrs["seed"])
     assert seeds == [4, 5]
 
