@@ -439,3 +439,19 @@ def test_check_into_a_closed_pipe_exits_quietly(programme):
     out = proc.stdout.strip().splitlines()
     assert len(out) == 2 and out[0].startswith(f"{f}: scale quick: 3002 tests"), proc.stdout
     assert out[1] in ("rc=0", "rc=141"), proc.stdout
+
+
+@pytest.mark.parametrize("change, words", [
+    (('figures = "6a"', 'figures = "6a"\npath = "constant_p"'),
+     "test[0].path = 'constant_p': the stages give isotropic"),
+    (('id = "a"', f'id = "{"a" * 300}"'), "a test id is a file name of 300 characters; its length must be an "
+                                          "integer in [1, 200] characters"),
+    (('id = "a"', 'id = "a/b"'), "test[0].id = 'a/b': a test id is a file name"),
+])
+def test_check_refuses_a_programme_that_would_misbehave_when_run(programme, tmp_path, capsys, change, words):
+    """A stated path the stages do not follow, and ids that cannot name a file, used to pass --check."""
+    f = tmp_path / "bad.toml"
+    f.write_text(programme.read_text().replace(*change, 1))
+    assert cli(["run", str(f), "--check"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and f"{f}: " in err and words in err, err
