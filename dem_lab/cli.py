@@ -59,7 +59,9 @@ def main(argv=None) -> int:
     reader (a pipe into ``head``), quietly. A traceback is a bug."""
     args = build_parser().parse_args(argv)
     try:
-        return int(args._main(args) or 0)
+        code = int(args._main(args) or 0)
+        sys.stdout.flush()   # here, so that a reader gone before the last flush is handled below
+        return code
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
