@@ -121,6 +121,8 @@ class Bound:
 STRESS_KPA = Bound(0.0, 1e5, "kPa", lo_open=True, why=(
     "100 MPa: soil grains crush well below it (sands from about 10 MPa), and with Table I stiffness "
     "(kn = 9e9 N/m/m) the mean contact overlap reaches about 1 % of a disc diameter"))
+#: A stress in Pa (``dem-lab bench kernel --stress``): STRESS_KPA in SI units.
+STRESS_PA = Bound(0.0, STRESS_KPA.hi * 1e3, "Pa", lo_open=True, why=STRESS_KPA.why)
 SUCTION_KPA = Bound(0.0, 1e6, "kPa", why=(
     "1 GPa: the suction of oven-dry soil, where every soil-water characteristic curve ends"))
 P_S_N = Bound(0.0, 1e4, "N", why=(
@@ -138,6 +140,14 @@ RELEASE_RATE_KPA_PER_S = Bound(0.0, 1e14, "kPa/s", lo_open=True, why=(
     "releases the largest suction (1e6 kPa) in 1e-8 s, less than one DEM step"))
 WET_INCREMENTS = Bound(1, 1000, integer=True, why="each increment is a stage of its own")
 
+# ----------------------------------------------------------------------------- lab CSV (docs/lab_csv.md)
+LAB_STRESS_KPA = Bound(0.0, STRESS_KPA.hi, "kPa", why=(
+    "a mean net stress of a soil test: not negative (no tension), and below where grains crush (STRESS_KPA)"))
+LAB_DEVIATOR_KPA = Bound(-STRESS_KPA.hi, STRESS_KPA.hi, "kPa", why="a deviator stress, negative in extension")
+LAB_VOID_RATIO = Bound(0.0, 10.0, lo_open=True, why=(
+    "the void ratio of a soil: positive; 10 is above the loosest natural soils (peats, about 8)"))
+LAB_STRAIN = Bound(-1.0, 1.0, why="a strain as a fraction: 1 (100 %) closes every void and more")
+
 # ----------------------------------------------------------------------------- counts and times
 SEED = Bound(0, 2**63, integer=True, hi_open=True, why=(
     "numpy.random.default_rng takes any non-negative integer; result files store the seed as int64"))
@@ -148,6 +158,12 @@ DURATION_S = Bound(0.0, 60.0, "s", lo_open=True, why=(
     "60 s of physical time are 3e8 steps at the paper's dt = 2e-7 s; the cell also refuses a duration "
     "that needs more than Fidelity.max_stage_steps steps"))
 REPLICATES = Bound(1, 1000, integer=True, why="result files per test")
+REPEATS = Bound(1, 1000, integer=True, why="timed repeats of a benchmark (the median is reported)")
+#: A test id names its result file ``<id>.nc``, its checkpoint and the temporary ``<id>.nc.<pid>.tmp`` of an
+#: atomic write; ids are ASCII (letters, digits, ``_ . + -``), so characters are bytes.
+TEST_ID_CHARS = Bound(1, 200, "characters", integer=True, why=(
+    "file systems limit a file name to 255 bytes; 200 leaves room for the .nc suffix and the .<pid>.tmp "
+    "of the atomic write (replicates and sweeps lengthen an id: the limit is on the final id)"))
 E0 = Bound(0.15, 2.0, lo_open=True, hi_open=True, why="the void ratios the specimen generator supports")
 
 # ----------------------------------------------------------------------------- numerics (Fidelity)

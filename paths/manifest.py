@@ -9,6 +9,7 @@ process that schedules the tests writes it, atomically (temporary file, then ``o
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -27,7 +28,7 @@ from dem_lab.bounds import InputError
 from dem_lab.specimen import PERIODIC_PROTOCOL, PROTOCOL
 
 from .programme import Programme, parse_programme
-from .schema import SCALES
+from .schema import SCALES, ProgrammeError
 
 STATUSES = ("pending", "running", "done", "failed")
 FORMAT = "dem-lab programme run, version 1"
@@ -133,7 +134,12 @@ class Manifest:
             raise ManifestError(f"{self.path}: programme.text does not match programme.sha256 (recorded "
                                 f"{p['sha256']}, the text hashes to {digest}): the manifest was edited; refusing to "
                                 "resume a programme other than the one that was started")
-        prog = parse_programme(p["text"], p["file"], self.data["scale"])
+        try:
+            prog = parse_programme(p["text"], p["file"], self.data["scale"])
+        except ProgrammeError as exc:
+            problems = "; ".join(exc.problems)
+            raise ManifestError(f"{self.path}: programme.text (started from {p['file']}) is not a valid programme: "
+                                f"{problems}: the manifest was edited; refusing to resume it") from None
         ids, listed = [t.test_id for t in prog.tests], list(self.tests)
         if sorted(ids) != sorted(listed):
             extra, gone = sorted(set(ids) - set(listed)), sorted(set(listed) - set(ids))
@@ -160,5 +166,12 @@ class Manifest:
         self.data["updated"] = now()
         self.directory.mkdir(parents=True, exist_ok=True)
         tmp = self.path.with_name(f"manifest.json.{os.getpid()}.tmp")
-        tmp.write_text(json.dumps(self.data, indent=1), encoding="utf-8")
-        os.replace(tmp, self.path)
+        try:
+            tmp.write_text(json.dumps(self.data, indent=1), encoding="utf-8")
+            os.replace(tmp, self.path)
+        except OSError as exc:
+            with contextlib.suppress(OSError):   # a failed write (a full disk) leaves no partial file
+                tmp.unlink(missing_ok=True)
+            if exc.filename is None:      # write() errors carry no path: name the file being written
+                raise OSError(exc.errno, exc.strerror or str(exc), str(self.path)) from exc
+            raise

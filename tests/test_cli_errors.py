@@ -297,3 +297,168 @@ def test_restore_of_a_file_missing_a_variable_names_it(saved, tmp_path):
     partial.to_netcdf(bad)
     with pytest.raises(ValueError, match=rf"{bad}: not a complete saved cell: no variable state_omega"):
         TriaxialCell.restore(bad)
+
+
+# -- --dask, --out and edited manifests (each used to be a traceback or a silent default) --------------
+BAD_DASK = [("not an address", "empty or with spaces"), ("", "empty or with spaces"),
+            ("foo://1.2.3.4:5", "unknown address scheme 'foo'"), ("tcp://host", "a host and a port"),
+            ("tcp://h:0", "a host and a port"), ("tcp://:8786", "a host and a port")]
+
+
+@pytest.fixture
+def no_network(monkeypatch):
+    """Fail the test if a Dask client or cluster is started."""
+    pytest.importorskip("distributed")
+    import distributed
+
+    def refuse(*a, **k):
+        raise AssertionError("a Dask connection was tried")
+    monkeypatch.setattr(distributed, "Client", refuse)
+    monkeypatch.setattr(distributed, "LocalCluster", refuse)
+
+
+@pytest.mark.parametrize("address, words", BAD_DASK)
+def test_run_refuses_a_bad_dask_address(programme, tmp_path, capsys, no_network, address, words):
+    out = tmp_path / "run"
+    assert cli(["run", str(programme), "--out", str(out), "--dask", address]) == 2
+    line = one_line(capsys)
+    assert line.startswith(f"dem-lab run: --dask {address!r}: ") and words in line, line
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("address, words", BAD_DASK)
+def test_resume_refuses_a_bad_dask_address(done, capsys, no_network, address, words):
+    before = (done / "manifest.json").read_text()
+    assert cli(["resume", str(done), "--dask", address]) == 2
+    line = one_line(capsys)
+    assert line.startswith(f"dem-lab resume: --dask {address!r}: ") and words in line, line
+    assert (done / "manifest.json").read_text() == before
+
+
+def test_good_dask_addresses_pass_the_check():
+    pytest.importorskip("distributed")
+    from dem_lab.paths.cli_run import dask_address_problem
+    for address in ("local", "tcp://10.0.0.5:8786", "10.0.0.5:8786", "tls://sched.example:8786",
+                    "tcp://[::1]:8786", "inproc://x"):
+        assert dask_address_problem(address) is None, address
+
+
+def test_run_refuses_an_empty_out(programme, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert cli(["run", str(programme), "--out", "", "--workers", "1"]) == 2
+    assert one_line(capsys).startswith("dem-lab run: --out '': an empty directory name")
+    assert not (tmp_path / "runs").exists()
+
+
+def test_resume_names_the_manifest_when_its_programme_text_was_edited_with_its_sha256(done, tmp_path, capsys):
+    """The edited text is not a valid programme: the error used to be a ProgrammeError naming only
+    the original programme file."""
+    import hashlib
+    out = tmp_path / "copy"
+    shutil.copytree(done, out)
+    m = json.loads((out / "manifest.json").read_text())
+    m["programme"]["text"] = m["programme"]["text"].replace("p_kPa = [1, 5]", "p_kPa = [1, -5]")
+    m["programme"]["sha256"] = hashlib.sha256(m["programme"]["text"].encode()).hexdigest()
+    (out / "manifest.json").write_text(json.dumps(m))
+    assert cli(["resume", str(out), "--workers", "1", "--no-progress"]) == 2
+    line = one_line(capsys)
+    assert line.startswith(f"dem-lab resume: {out / 'manifest.json'}: programme.text (started from "), line
+    assert "p_kPa[1] = -5: must be a number in (0, 100000] kPa" in line and "the manifest was edited" in line
+
+
+def test_disk_full_names_the_manifest_and_leaves_no_partial_file(programme, tmp_path, capsys, monkeypatch):
+    """A full disk while the manifest is written (simulated: the write makes the temporary file, then
+    fails with ENOSPC, as a real write does): one line naming manifest.json, no 0-byte
+    ``manifest.json.<pid>.tmp`` left, and resume completes the run once there is space."""
+    import errno
+    import pathlib
+    out = tmp_path / "run"
+    real_write, calls = pathlib.Path.write_text, []
+
+    def full_disk(self, *a, **k):
+        if self.name.startswith("manifest.json.") and self.name.endswith(".tmp"):
+            calls.append(1)
+            if len(calls) > 4:   # create, start_run, running (a), done (a); then running (b) fails
+                self.touch()
+                raise OSError(errno.ENOSPC, "No space left on device")
+        return real_write(self, *a, **k)
+    monkeypatch.setattr(pathlib.Path, "write_text", full_disk)
+    assert cli(["run", str(programme), "--out", str(out), "--workers", "1", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith(f"dem-lab run: {out / 'manifest.json'}: No space left on device") and \
+        f"dem-lab resume {out}" in last, err
+    assert sorted(p.name for p in out.iterdir() if p.name.endswith(".tmp")) == []
+    monkeypatch.setattr(pathlib.Path, "write_text", real_write)
+    assert (out / "a.nc").exists()
+    assert cli(["resume", str(out), "--workers", "1", "--no-progress"]) == 0
+
+
+@pytest.mark.parametrize("column, value, words", [
+    ("p [kPa]", "-20", "-20 is -20 kPa: not physically plausible; must be a number in [0, 100000] kPa"),
+    ("p [kPa]", "2e5", "2e5 is 200000 kPa: not physically plausible"),
+    ("q [kPa]", "-2e5", "-2e5 is -200000 kPa: not physically plausible"),
+    ("s [kPa]", "-1", "-1 is -1 kPa: not physically plausible; must be a number in [0, 1e+06] kPa"),
+    ("e [1]", "1e308", "1e308 is 1e+308 as a fraction: not physically plausible; must be a number in (0, 10]"),
+    ("e [1]", "0", "0 is 0 as a fraction: not physically plausible"),
+    ("eps1 [%]", "250", "250 is 2.5 as a fraction: not physically plausible; must be a number in [-1, 1]"),
+    ("epsv [%]", "-101", "-101 is -1.01 as a fraction: not physically plausible"),
+])
+def test_lab_csv_refuses_physically_implausible_values(tmp_path, column, value, words):
+    """p = -20 kPa, e = 1e308 and eps1 = 250 % used to be read as measurements."""
+    cells = dict(zip(HEADER.split(","), ROW.split(","), strict=True))
+    cells[column] = value
+    f = tmp_path / "lab.csv"
+    f.write_text(HEADER + "\n" + ROW + "\n" + ",".join(cells.values()) + "\n")
+    with pytest.raises(LabDataError) as err:
+        read_lab_csv(f)
+    assert str(err.value).startswith(f"{f}: row 3, column '{column}': {words}"), err.value
+
+
+def test_lab_csv_accepts_the_ends_of_its_plausible_ranges(tmp_path):
+    f = tmp_path / "lab.csv"
+    f.write_text(HEADER + "\nT1,compress,0,-100000,0,10,-100,100,-100\nT1,compress,1e5,1e5,1e6,0.01,0,0,100\n")
+    (t,) = read_lab_csv(f)
+    assert list(t.rec["e"]) == [10.0, 0.01] and list(t.rec["eps1"]) == [-1.0, 0.0]
+
+
+def test_programme_with_a_byte_order_mark_is_read_without_it(programme, tmp_path, capsys):
+    """A UTF-8 BOM used to be refused as 'Invalid statement' without saying why; it is dropped."""
+    from dem_lab.paths import load_programme
+    f = tmp_path / "bom.toml"
+    f.write_bytes(b"\xef\xbb\xbf" + programme.read_bytes())
+    assert cli(["run", str(f), "--check"]) == 0
+    assert "a: figures 6a" in capsys.readouterr().out
+    prog = load_programme(f)
+    assert prog.text == programme.read_text() and [t.test_id for t in prog.tests] == ["a", "b"]
+
+
+def test_check_into_a_closed_pipe_exits_quietly(programme):
+    """``dem-lab run --check | head -1`` used to print '[Errno 32] Broken pipe' and exit 2."""
+    many = programme.read_text() + "".join(
+        f'[[test]]\nid = "t{k}"\nfigures = "6a"\nstages = [{{ stage = "compress", p_kPa = 5 }}]\n' for k in range(3000))
+    f = programme.parent / "many.toml"
+    f.write_text(many)
+    proc = subprocess.run(f"{sys.executable} -m dem_lab run {f} --check | head -1; echo rc=${{PIPESTATUS[0]}}",
+                          shell=True, executable="/bin/bash", capture_output=True, text=True, timeout=300)
+    assert proc.stderr == "", proc.stderr
+    out = proc.stdout.strip().splitlines()
+    assert len(out) == 2 and out[0].startswith(f"{f}: scale quick: 3002 tests"), proc.stdout
+    assert out[1] in ("rc=0", "rc=141"), proc.stdout
+
+
+@pytest.mark.parametrize("change, words", [
+    (('figures = "6a"', 'figures = "6a"\npath = "constant_p"'),
+     "test[0].path = 'constant_p': the stages give isotropic"),
+    (('id = "a"', f'id = "{"a" * 300}"'), "a test id is a file name of 300 characters; its length must be an "
+                                          "integer in [1, 200] characters"),
+    (('id = "a"', 'id = "a/b"'), "test[0].id = 'a/b': a test id is a file name"),
+])
+def test_check_refuses_a_programme_that_would_misbehave_when_run(programme, tmp_path, capsys, change, words):
+    """A stated path the stages do not follow, and ids that cannot name a file, used to pass --check."""
+    f = tmp_path / "bad.toml"
+    f.write_text(programme.read_text().replace(*change, 1))
+    assert cli(["run", str(f), "--check"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and f"{f}: " in err and words in err, err
