@@ -6,11 +6,11 @@
 
 __version__ = "0.1.0"
 
-from .cell import Fidelity, HookError, StageError, SuctionModel, TriaxialCell  # noqa: E402
+from .cell import Fidelity, HookError, RestoreError, StageError, SuctionModel, TriaxialCell  # noqa: E402
 from .core import Material, Simulation, SimulationError  # noqa: E402
 from .specimen import Specimen  # noqa: E402
 
-__all__ = ["Fidelity", "HookError", "Material", "Simulation", "SimulationError", "Specimen", "StageError",
-           "SuctionModel", "TriaxialCell", "__version__"]
+__all__ = ["Fidelity", "HookError", "Material", "RestoreError", "Simulation", "SimulationError", "Specimen",
+           "StageError", "SuctionModel", "TriaxialCell", "__version__"]
 
 from . import envs as _envs  # noqa: E402,F401  registers Gymnasium ids

@@ -11,10 +11,10 @@ Each ``.vtu`` holds, in metres with z = 0:
   ``contacts`` (contacts carrying force) and ``f_n_sum`` (N, the sum of the normal forces on the
   disc); 0 at the corners. The net force on a disc is not stored in result files.
 * **cells**: a ``vertex`` per disc, a ``line`` per contact between the two centres (in a periodic
-  cell only those inside it: the centres are wrapped, :func:`inside_cell`) and the 4 wall (or
-  cell) lines; cell data ``f_n`` (N, the contact normal force ``N + P_s``, seed Eq. 7; 0 on the other
-  cells) and ``cell_kind`` (0 disc, 1 contact, 2 wall), so that ParaView's Threshold filter
-  separates them.
+  cell only those inside it: the centres are wrapped, :func:`inside_cell`; no such block in a
+  snapshot without contacts) and the 4 wall (or cell) lines; cell data ``f_n`` (N, the contact
+  normal force ``N + P_s``, seed Eq. 7; 0 on the other cells) and ``cell_kind`` (0 disc,
+  1 contact, 2 wall), so that ParaView's Threshold filter separates them.
 
 The ``.pvd`` lists the snapshots in time order with ``timestep`` = the record's ``time``; a
 snapshot of the same record as the one before it (``start:wet`` after the closing snapshot of the
@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 import xarray as xr
+
+from .validation import RestoreError, check_snapshots, read_dataset
 
 VTK_EXTRA = "pip install 'dem-lab[vtk]'  (meshio)"
 
@@ -73,12 +75,15 @@ def snapshot_mesh(ds: xr.Dataset, k: int):
     if ds.attrs.get("boundary") == "periodic":
         drawn = inside_cell(x, y, ci, cj, right - left, top - bottom)
         ci, cj, fn = ci[drawn], cj[drawn], fn[drawn]
+    blocks = [("vertex", np.arange(n, dtype=np.int64)[:, None], np.zeros(n), 0),
+              ("line", np.c_[ci, cj], fn, 1), ("line", walls, pad, 2)]
+    blocks = [b for b in blocks if b[1].shape[0]]   # a snapshot without contacts has no contact block
     return meshio.Mesh(
         np.c_[np.r_[x, corners[:, 0]], np.r_[y, corners[:, 1]], np.zeros(n + 4)],
-        [("vertex", np.arange(n, dtype=np.int64)[:, None]), ("line", np.c_[ci, cj]), ("line", walls)],
+        [(kind, cells) for kind, cells, _, _ in blocks],
         point_data=point_data,
-        cell_data={"f_n": [np.zeros(n), fn, pad],
-                   "cell_kind": [np.zeros(n, np.int32), np.ones(ci.size, np.int32), np.full(4, 2, np.int32)]},
+        cell_data={"f_n": [values for _, _, values, _ in blocks],
+                   "cell_kind": [np.full(cells.shape[0], code, np.int32) for _, cells, _, code in blocks]},
     )
 
 
@@ -105,20 +110,20 @@ def export_vtk(source, out_dir=None) -> list[Path]:
     """VTK files of every snapshot of ``source``: a result file, or a run directory (every ``*.nc``).
 
     ``out_dir`` defaults to ``DIR/vtk`` (beside a single file: ``<file>_vtk``). Returns the ``.pvd``
-    files written, one per result file with snapshots.
+    files written, one per result file with snapshots. Every file is checked first
+    (``validation.check_snapshots``): one that is not a readable result file is a ``RestoreError``
+    naming it, and then nothing is written.
     """
     src = Path(source)
     files = sorted(src.glob("*.nc")) if src.is_dir() else [src]
     if not files or not all(f.is_file() for f in files):
         raise FileNotFoundError(f"{src}: no result files (*.nc)")
     out = Path(out_dir) if out_dir is not None else (src / "vtk" if src.is_dir() else src.with_name(src.stem + "_vtk"))
-    written = []
-    for f in files:
-        with xr.open_dataset(f, engine="netcdf4") as ds:
-            if "snap_x" not in ds or ds.sizes.get("snapshot", 0) == 0:
-                continue
-            written.append(export_dataset(ds.load(), out, str(ds.attrs.get("test_id", f.stem))))
-    return written
+    datasets = [(f, read_dataset(f)) for f in files]
+    for f, ds in datasets:   # every file checked before anything is written
+        check_snapshots(ds, f)
+    return [export_dataset(ds, out, str(ds.attrs.get("test_id", f.stem))) for f, ds in datasets
+            if "snap_x" in ds and ds.sizes.get("snapshot", 0) > 0]
 
 
 # -- command line -----------------------------------------------------------------------------------
@@ -137,7 +142,7 @@ def main(args: argparse.Namespace) -> int:
         return 2
     try:
         written = export_vtk(args.source, args.out)
-    except (FileNotFoundError, ModuleNotFoundError, OSError, KeyError) as exc:
+    except (FileNotFoundError, ModuleNotFoundError, OSError, KeyError, RestoreError) as exc:
         print(f"dem-lab export: {exc}", file=sys.stderr)
         return 2
     for p in written:

@@ -10,7 +10,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import xarray as xr
+
+from dem_lab.validation import RestoreError, check_snapshots, read_dataset
 
 from .records import Test
 
@@ -43,10 +44,10 @@ def _figures(attrs: dict) -> frozenset[str]:
 
 def read_result(path: Path) -> Test:
     """One result file -> :class:`Test` (per-record variables of ``docs/results.md``). A file with the
-    word SYNTHETIC in any attribute is marked synthetic (test data, not a simulation)."""
-    ds = xr.open_dataset(path, engine="netcdf4")
-    ds.load()
-    ds.close()
+    word SYNTHETIC in any attribute is marked synthetic (test data, not a simulation). A file that
+    fails ``validation.check_snapshots`` is a ``RestoreError`` naming it and its first inconsistency."""
+    ds = read_dataset(path)
+    check_snapshots(ds, path)
     rec = {k: ds[k].values.astype(float) for k in ("p", "q", "stress_ratio", "eps1", "eps3", "epsv", "e")}
     rec["stage"] = ds["stage"].values.astype(str)
     for k in ("stage_index", "end_of_stage"):
@@ -85,6 +86,10 @@ def load_programme(directory: str | Path) -> Programme:
     for f in sorted(d.glob("*.nc")):
         try:
             t = read_result(f)
+        except RestoreError as exc:
+            prog.problems.append(f"{f.name}: not a readable result file ({exc.reason})")
+            prog.unreadable.append(prog.problems[-1])
+            continue
         except (OSError, KeyError, ValueError) as exc:
             prog.problems.append(f"{f.name}: not a readable result file ({type(exc).__name__}: {exc})")
             prog.unreadable.append(prog.problems[-1])

@@ -217,7 +217,7 @@ def test_report_of_unreadable_files(done, tmp_path, capsys):
     assert cli(["report", str(only)]) == 2
     err = capsys.readouterr().err
     assert f"{only / 'broken.nc'}: not a readable result file (OSError" in err
-    assert f"{only / 'foreign.nc'}: not a readable result file (KeyError" in err and "nothing to report" in err
+    assert f"{only / 'foreign.nc'}: not a readable result file (no variable" in err and "nothing to report" in err
     mixed = tmp_path / "mixed"
     shutil.copytree(done, mixed)
     shutil.copy(only / "broken.nc", mixed / "broken.nc")

@@ -18,31 +18,15 @@ import numpy as np
 import xarray as xr
 
 from ..core import Material, PeriodicSimulation, Simulation
-from ..core.state import PAIR_FIELDS, WALL_HISTORY_FIELDS
 from ..specimen import Specimen
+from ..validation import FILE_FORMAT, FORMAT_ATTR, RestoreError, check_saved, read_dataset, state_dims
 from .fidelity import Fidelity
 from .records import RecordBuffer, encoding
 from .suction import SuctionModel
 
-# dimensions of each state array in the file (every array of Simulation.state_dict but the radius,
-# which the results hold); a periodic cell's (PeriodicSimulation.state_dict) has the cell's in place of the walls'
-_DISC_DIMS = {"pos": ("particle", "xy"), "vel": ("particle", "xy"), "omega": ("particle",),
-              "pos_ref": ("particle", "xy"), "force": ("particle", "xy"), "torque": ("particle",),
-              **{name: ("particle", "wall") for name in WALL_HISTORY_FIELDS},
-              **{name: ("pair",) for name in PAIR_FIELDS}}
-_DIMS = {**_DISC_DIMS, **{name: ("wall",) for name in ("wall_pos", "wall_vel", "wall_load", "wall_shear",
-                                                       "wall_load_mean", "wall_contacts")}}
-_CELL_DIMS = {**_DISC_DIMS, **{name: ("xy", "edge") for name in ("cell_h", "cell_grad", "cell_h_ref")}}
 # state_json keys of the simulation (local_damping and mass_scale come from the fidelity) and of the cell
 _SIM_KEYS = ("step_count", "time", "rebuilds", "dt", "p_s", "needs_build", "skin")
 _CELL_KEYS = ("suction", "target", "stage_index")
-#: variables a saved cell has besides the records, all needed by :func:`restore_cell`
-SAVED_STATE = ("radius", *(f"state_{name}" for name in _DIMS))
-SAVED_CELL_STATE = ("radius", *(f"state_{name}" for name in _CELL_DIMS))
-
-
-def _dims(periodic: bool) -> dict:
-    return _CELL_DIMS if periodic else _DIMS
 
 
 def write_atomic(ds: xr.Dataset, path) -> None:
@@ -63,11 +47,12 @@ def saved_dataset(cell) -> xr.Dataset:
     of it restores (:func:`restore_cell`) to a cell that continues bit-identically."""
     ds = cell.results
     state = cell.sim.state_dict()
-    for name, dims in _dims(cell.sim.boundary == "periodic").items():
+    for name, dims in state_dims(cell.sim.boundary == "periodic").items():
         ds["state_" + name] = (dims, state[name], {"long_name": "saved simulation state (restart)", "units": "SI"})
     saved = {k: (bool(state[k]) if k == "needs_build" else state[k]) for k in _SIM_KEYS}
     saved.update({k: getattr(cell, k) for k in _CELL_KEYS})
     ds.attrs["state_json"] = json.dumps(saved)
+    ds.attrs[FORMAT_ATTR] = FILE_FORMAT
     return ds
 
 
@@ -81,23 +66,29 @@ def restore_cell(cls, path, autosave=None, progress: bool | None = None, threads
     """The cell of class ``cls`` saved in ``path`` by :func:`save_cell`, continuing exactly as the
     original would (on any ``threads``: a performance setting, not saved). The hooks ``on_record``
     and ``every_n_steps`` are not saved either (functions cannot be) and are given again here."""
+    ds = read_dataset(path, "a saved cell")
+    st = check_saved(ds, path)
     try:
-        with xr.open_dataset(path, engine="netcdf4") as ds:
-            ds = ds.load()
-    except (OSError, ValueError) as exc:   # missing, truncated or not netCDF
-        raise ValueError(f"{path}: cannot read a saved cell: {type(exc).__name__}: {exc}") from exc
-    if "state_json" not in ds.attrs:
-        raise ValueError(f"{path}: not a saved cell (no state_json attribute); "
-                         "results-only files cannot be restored")
+        spec, material, fidelity, model, sim = _rebuild(ds, st)
+    except (ValueError, TypeError) as exc:   # what the constructors refuse beyond check_saved (dt, cell width)
+        raise RestoreError(path, str(exc)) from exc
+    duration = float(ds.attrs.get("stage_duration", math.nan))
+    cell = cls(spec, material, fidelity, model, bool(ds.attrs["suction_track_void_ratio"]), autosave=autosave,
+               progress=progress, threads=threads, stage_duration=None if math.isnan(duration) else duration, sim=sim,
+               on_record=on_record, every_n_steps=every_n_steps)
+    cell.suction, cell.target, cell.stage_index = (st[k] for k in _CELL_KEYS)
+    cell.records = RecordBuffer.from_dataset(ds)
+    return cell
+
+
+def _rebuild(ds: xr.Dataset, st: dict) -> tuple:
+    """``(specimen, material, fidelity, suction model, simulation)`` of a Dataset that passed
+    ``validation.check_saved``."""
     periodic = ds.attrs.get("boundary", "walls") == "periodic"
-    missing = [v for v in (SAVED_CELL_STATE if periodic else SAVED_STATE) if v not in ds.variables]
-    if missing:
-        raise ValueError(f"{path}: not a complete saved cell: no variable {', '.join(missing)}")
-    st = json.loads(ds.attrs["state_json"])
     attrs = ds.attrs
     material = Material.from_attrs(attrs)
     fidelity = Fidelity.from_attrs(attrs)
-    state = {name: ds["state_" + name].values for name in _dims(periodic)}
+    state = {name: ds["state_" + name].values for name in state_dims(periodic)}
     state["radius"] = ds["radius"].values
     state.update({k: st[k] for k in _SIM_KEYS})
     state.update(local_damping=fidelity.local_damping, mass_scale=fidelity.mass_scale)
@@ -108,11 +99,4 @@ def restore_cell(cls, path, autosave=None, progress: bool | None = None, threads
     else:
         spec = Specimen(state["pos"], state["radius"], np.array(json.loads(attrs["cell_initial_wall_pos"])),
                         json.loads(attrs["specimen_json"]))
-    model = SuctionModel(float(attrs["suction_a"]), float(attrs["suction_b"]))
-    duration = float(attrs.get("stage_duration", math.nan))
-    cell = cls(spec, material, fidelity, model, bool(attrs["suction_track_void_ratio"]), autosave=autosave,
-               progress=progress, threads=threads, stage_duration=None if math.isnan(duration) else duration, sim=sim,
-               on_record=on_record, every_n_steps=every_n_steps)
-    cell.suction, cell.target, cell.stage_index = (st[k] for k in _CELL_KEYS)
-    cell.records = RecordBuffer.from_dataset(ds)
-    return cell
+    return spec, material, fidelity, SuctionModel(float(attrs["suction_a"]), float(attrs["suction_b"])), sim
