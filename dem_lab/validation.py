@@ -214,8 +214,10 @@ def _snapshots(ds) -> None:
     if "radius" in ds.variables:
         r = _var(ds, "radius", ("particle",))
         _finite("radius", r)
-        if r.size == 0 or r.min() <= 0.0:
-            raise _Bad(f"radius: need at least one disc and every radius > 0 m (smallest {r.min(initial=0.0)!r} m)")
+        if r.size == 0:
+            raise _Bad("radius: no discs (dimension particle has size 0)")
+        if r.min() <= 0.0:
+            raise _Bad(f"radius = {r.min().item()!r} m (disc {int(r.argmin())}): every radius must be > 0 m")
     if ds.sizes.get("snapshot", 0) == 0:
         return
     n = ds.sizes.get("particle", 0)
@@ -306,6 +308,9 @@ def _attributes(ds, periodic_cell: bool) -> None:
         if name not in attrs:
             raise _Bad(f"no attribute {name}")
         _number(f"attribute {name}", attrs[name], integer=integer, nan=name == "cell_dt")
+    if "material_capillary_range" in attrs:   # older files have none: 0, the seed's rupture rule
+        _number("attribute material_capillary_range (m)", attrs["material_capillary_range"],
+                bounds.CAPILLARY_RANGE_M.lo, bounds.CAPILLARY_RANGE_M.hi)
     if attrs["suction_track_void_ratio"] not in (0, 1):
         raise _Bad(f"attribute suction_track_void_ratio = {attrs['suction_track_void_ratio']!r}: must be 0 or 1")
     if "stage_duration" in attrs:   # NaN: stages end at equilibrium

@@ -338,6 +338,15 @@ def test_a_cut_file_is_refused_before_compress(sources, tmp_path):
         TriaxialCell.restore(cut).compress(p=20)
 
 
+def test_report_names_a_cut_file_and_leaves_it_out(sources, tmp_path, capsys):
+    """The report reads no file that fails the checks: the cut file is named on stderr with its first
+    inconsistency, and with nothing else to report the command exits 2 (docs/limits.md)."""
+    _load(sources["periodic"]).isel(particle=slice(0, 25)).to_netcdf(tmp_path / "cut.nc")
+    assert cli(["report", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert f"dem-lab report: {tmp_path / 'cut.nc'}: not a readable result file (snap_contact_i = " in err
+
+
 @pytest.mark.parametrize("edit, words", [
     (lambda ds: ds.attrs.__setitem__("state_json", ds.attrs["state_json"][:-5]),
      "attribute state_json is not valid JSON"),
