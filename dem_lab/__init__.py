@@ -2,15 +2,28 @@
 
 >>> from dem_lab import Specimen, TriaxialCell
 >>> cell = TriaxialCell(Specimen.paper(n=800, seed=0))
+
+The names below load their layer on first use, so ``import dem_lab`` loads neither Gymnasium nor
+matplotlib; ``import dem_lab.envs`` registers the Gymnasium ids (``dem_lab/WettingPath-v0``).
 """
 
 __version__ = "0.1.0"
 
-from .cell import Fidelity, HookError, StageError, SuctionModel, TriaxialCell  # noqa: E402
-from .core import Material, Simulation, SimulationError  # noqa: E402
-from .specimen import Specimen  # noqa: E402
+#: public name -> the module that defines it (imported on first access)
+_LAZY = {
+    "Fidelity": "cell", "HookError": "cell", "StageError": "cell", "SuctionModel": "cell", "TriaxialCell": "cell",
+    "Material": "core", "Simulation": "core", "SimulationError": "core",
+    "Specimen": "specimen",
+}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = ["Fidelity", "HookError", "Material", "Simulation", "SimulationError", "Specimen", "StageError",
            "SuctionModel", "TriaxialCell", "__version__"]
-
-from . import envs as _envs  # noqa: E402,F401  registers Gymnasium ids

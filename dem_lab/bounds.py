@@ -28,6 +28,13 @@ class InputError(ValueError):
     """
 
 
+def os_error_text(exc: OSError) -> str:
+    """One line for a file-system error, as the command line prints it with status 2: the path(s) and the
+    reason, without the errno number."""
+    where = " -> ".join(str(f) for f in (exc.filename, exc.filename2) if f is not None)
+    return f"{where}: {exc.strerror or exc}" if where else str(exc)
+
+
 class BoundsError(InputError):
     """A value of the wrong type or outside its range."""
 

@@ -11,7 +11,7 @@ import argparse
 import importlib
 import sys
 
-from .bounds import InputError
+from .bounds import InputError, os_error_text
 
 # subcommand -> module that defines ``add_arguments(parser)`` and ``main(args) -> int``
 SUBCOMMANDS = {
@@ -67,12 +67,6 @@ def main(argv=None) -> int:
     except OSError as exc:
         print(f"dem-lab {args.command}: {os_error_text(exc)}", file=sys.stderr)
         return 2
-
-
-def os_error_text(exc: OSError) -> str:
-    """One line for a file-system error: the path(s) and the reason, without the errno number."""
-    where = " -> ".join(str(f) for f in (exc.filename, exc.filename2) if f is not None)
-    return f"{where}: {exc.strerror or exc}" if where else str(exc)
 
 
 if __name__ == "__main__":

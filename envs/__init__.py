@@ -1,11 +1,11 @@
-"""Gymnasium environments over the virtual cell; ``import dem_lab`` registers their ids.
+"""Gymnasium environments over the virtual cell; ``import dem_lab.envs`` registers their ids.
 
 * ``dem_lab/WettingPath-v0`` - :class:`~dem_lab.envs.wetting_path.WettingPathEnv` (choose a
   loading and wetting path), natively vectorized by
   :class:`~dem_lab.envs.vector.WettingPathVectorEnv` (``gymnasium.make_vec``), which
   :class:`~dem_lab.envs.sb3.SB3VecEnv` hands to Stable-Baselines3 as one ``VecEnv``.
 
-Registration uses string entry points only, so importing ``dem_lab`` does not import the env
+Registration uses string entry points only, so importing ``dem_lab.envs`` does not import the env
 modules (or matplotlib).
 """
 

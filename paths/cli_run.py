@@ -12,8 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from dem_lab.bounds import InputError
-from dem_lab.cli import os_error_text
+from dem_lab.bounds import InputError, os_error_text
 
 from .schema import SCALES
 

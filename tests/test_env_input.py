@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import warnings
 
+import dem_lab.envs  # noqa: F401  registers the env
 import gymnasium as gym
 import numpy as np
 import pytest
 from dem_lab.envs.vector import WettingPathVectorEnv
 from dem_lab.envs.wetting_path import WettingPathEnv
-
-import dem_lab  # noqa: F401  registers the env
 
 ENV_ID = "dem_lab/WettingPath-v0"
 TINY = {"n": 80, "specimen_seeds": (0,), "max_dem_steps": 20_000}

@@ -1,0 +1,35 @@
+"""What ``import dem_lab`` loads: no Gymnasium, no matplotlib; the lab's names on first use; no import loop
+between the command line and its subcommands."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+
+def _python(code: str) -> str:
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return r.stdout.strip()
+
+
+def test_import_dem_lab_loads_neither_gymnasium_nor_matplotlib():
+    assert _python("import dem_lab, sys; print('gymnasium' in sys.modules, 'matplotlib' in sys.modules)") \
+        == "False False"
+
+
+def test_the_lab_names_load_their_layer_on_first_use():
+    out = _python("import sys, dem_lab; from dem_lab import Specimen, TriaxialCell; "
+                  "from dem_lab.cell import TriaxialCell as cell; from dem_lab.specimen import Specimen as spec; "
+                  "print(TriaxialCell is cell, Specimen is spec, 'gymnasium' in sys.modules, "
+                  "[n for n in dem_lab.__all__ if not hasattr(dem_lab, n)])")
+    assert out == "True True False []"
+
+
+def test_import_dem_lab_envs_registers_the_env_id():
+    assert _python("import dem_lab.envs, gymnasium; print('dem_lab/WettingPath-v0' in gymnasium.registry)") == "True"
+
+
+def test_the_run_subcommand_does_not_import_the_command_line_back():
+    """``dem_lab.cli`` imports its subcommands (``import_module``); a subcommand imports none of it."""
+    assert _python("import sys, dem_lab.paths.cli_run; print('dem_lab.cli' in sys.modules)") == "False"
