@@ -13,7 +13,7 @@ our kernel is timed on the identical assembly for the same number of steps in th
 run, before and after each LAMMPS run. The ratio printed is ours / LAMMPS particle-steps per
 second (medians of the repeats, and of the best runs); a JSON result is written.
 
-Parameter mapping (SI, slab of thickness ``t``; ``Material.contact_params``)
+Parameter mapping (SI, slab of thickness ``t``; ``Material.pair_law``, ``Material.wall_law``)
 ---------------------------------------------------------------------------
 * ``units si``, ``dimension 2``, ``atom_style sphere``, ``fix nve/sphere`` + ``fix enforce2d``.
 * mass: ``set group all density/disc (rho t)`` gives ``m = rho t pi r^2`` (kg), our disc mass.
@@ -29,7 +29,7 @@ Parameter mapping (SI, slab of thickness ``t``; ``Material.contact_params``)
   ``x_gamma_t = etas / etan``: an exact match of the Table I dashpots.
 * friction ``xmu = tan(phi_mu)`` (16 deg), tangential damping on (``dampflag = 1``).
 * walls: ``fix wall/gran`` with the particle-platen values on ``xplane`` and ``yplane`` at our
-  wall positions (friction per wall pair as ``Material.contact_params`` gives it).
+  wall positions (friction per wall pair as ``Material.wall_law`` gives it).
 * neighbour skin: ours (``Simulation.skin``), ``neigh_modify delay 0 every 1 check yes``.
 
 Known differences that do not change the work per step: LAMMPS keeps tensile normal forces at
@@ -83,7 +83,9 @@ def _inv_meff_mean(sim) -> tuple[float, dict]:
 def write_lammps_input(sim, steps: int, repeat: int, folder: Path, style: str) -> tuple[Path, dict]:
     """Write ``data.discs`` and ``in.discs`` for the assembly of ``sim``; return the input path and the mapping."""
     mat = sim.material
-    kn, ks, etan, etas, mu, kn_w, ks_w, etan_w, etas_w, mu_w = mat.contact_params()
+    pair, wall = mat.pair_law(), mat.wall_law()
+    kn, ks, etan, etas, mu = pair.kn, pair.ks, pair.etan, pair.etas, pair.mu
+    kn_w, ks_w, etan_w, etas_w, mu_w = wall.kn, wall.ks, wall.etan, wall.etas, wall.mu
     # wall friction: one coefficient, or one per wall [left, right, bottom, top]
     mu_x, _, mu_y, _ = (float(v) for v in np.broadcast_to(np.asarray(mu_w, dtype=float), (4,)))
     inv_meff, types = _inv_meff_mean(sim)

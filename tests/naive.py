@@ -23,7 +23,7 @@ and no cleverness, so that a disagreement with a kernel points at the kernel; on
   Verlet list at every step, every pair, one disc after another, the cell's shape after each step.
 
 Units are SI for the slab of out-of-plane thickness ``t``: stiffness N/m, dashpot N s/m,
-forces N, lengths m, times s (``Material.contact_params``).
+forces N, lengths m, times s (``Material.pair_law``, ``Material.wall_law``).
 """
 
 from __future__ import annotations
@@ -33,12 +33,12 @@ import math
 import numpy as np
 
 from dem_lab.core import periodic
-from dem_lab.core.contact_law import pair_forces
+from dem_lab.core.contact_law import PairLaw, pair_forces
 from dem_lab.core.integrator import advance_disc
 from dem_lab.core.jit import kernel
 from dem_lab.core.neighbours import rebuild_verlet
 from dem_lab.core.stepping import STATUS_ESCAPED, STATUS_NONFINITE, STATUS_OK, STATUS_OVERFLOW
-from dem_lab.core.walls import wall_contact
+from dem_lab.core.walls import WallLaw, wall_contact
 
 
 # -- neighbour search -----------------------------------------------------------------------------
@@ -226,20 +226,19 @@ def integrate_collision(k, eta, m_eff, v0, dt):
 
 
 # -- a small integrator harness with an external force --------------------------------------------
-def leapfrog_with_external_force(pos, vel, omega, radius, inv_mass, inv_inertia, f_ext, params, p_s, dt, n_steps,
-                                 pair_fs=None, capillary_range=0.0):
+def leapfrog_with_external_force(pos, vel, omega, radius, inv_mass, inv_inertia, f_ext, law, dt, n_steps,
+                                 pair_fs=None):
     """Advance free discs (no walls) ``n_steps`` leap-frog steps with a constant external force.
 
     The same update as ``integrator.advance_disc`` (forces at ``x_n`` with dashpots at
     ``v_{n-1/2}``, then ``v += F (1/m) dt``, ``x += v dt``, in the kernel's operation order so
     that with ``f_ext = 0`` it reproduces ``Simulation.run`` to round-off), with contact forces from the real
     :func:`dem_lab.core.contact_law.pair_forces` kernel over *all* pairs (no Verlet list, so no
-    neighbour search is involved) plus ``f_ext`` (N, shape (N, 2)) on every disc. ``params`` is
-    ``Material.contact_params()``, ``capillary_range`` (m) the bridge range. Arrays change in place; returns the
+    neighbour search is involved) plus ``f_ext`` (N, shape (N, 2)) on every disc. ``law`` is the pair law
+    (``Material.pair_law(p_s)``). Arrays change in place; returns the
     pair table
     ``(pair_i, pair_j, pair_fs, pair_fn, pair_ft)``.
     """
-    law = (*params[:5], p_s, capillary_range)
     n = len(radius)
     pi_, pj_ = np.triu_indices(n, 1)
     pair_i = np.ascontiguousarray(pi_, dtype=np.int64)
@@ -292,11 +291,12 @@ def reference_wall_forces(discs, walls, contacts, wall_law, dt):
 def run_steps_reference(discs, walls, contacts, params, n_steps, force_rebuild, info):
     """``stepping.run_steps`` (same arguments, less ``n_ranges``), one step at a time: rebuild,
     every pair, every disc against every wall, the wall sums, then every disc's update. The Verlet list
-    holds the pairs within ``skin + capillary_range`` of touching (``pair_law[6]``)."""
+    holds the pairs within ``skin + capillary_range`` of touching."""
     pos, vel, omega, radius, inv_mass, inv_inertia, pos_ref, force, torque = discs
     wall_pos, wall_vel, wall_axis, wall_side, wall_load, wall_shear, wall_contacts, wall_load_mean = walls
     pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs_io, wall_fs, wall_fn, wall_ft = contacts
-    pair_law, wall_law, dt, alpha, skin = params
+    pair_values, wall_values, dt, alpha, skin = params
+    pair_law, wall_law = PairLaw(*pair_values), WallLaw(*wall_values)
     n = pos.shape[0]
     n_pairs = n_pairs_io[0]
     half_skin2 = 0.25 * skin * skin
@@ -305,8 +305,8 @@ def run_steps_reference(discs, walls, contacts, params, n_steps, force_rebuild, 
     load_sum = np.zeros(4)
     for step in range(n_steps + 1):
         if need_rebuild:
-            count = rebuild_verlet(pos, radius, skin + pair_law[6], pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs,
-                                   pos_ref)
+            count = rebuild_verlet(pos, radius, skin + pair_law.capillary_range, pair_i, pair_j, pair_fs, pair_fn,
+                                   pair_ft, n_pairs, pos_ref)
             if count < 0:
                 info[1] = STATUS_OVERFLOW
                 info[2] = -count
@@ -409,7 +409,8 @@ def run_steps_periodic_reference(discs, cell, contacts, params, n_steps, force_r
     h, grad = cell[0], cell[1]
     pair_i, pair_j, pair_fs, pair_fn, pair_ft, n_pairs_io = (contacts[0], contacts[1], contacts[2], contacts[3],
                                                               contacts[4], contacts[5])
-    pair_law, wall_law, dt, alpha, skin = params
+    pair_values, _, dt, alpha, skin = params
+    pair_law = PairLaw(*pair_values)
     n = pos.shape[0]
     n_pairs = n_pairs_io[0]
     info[:] = 0

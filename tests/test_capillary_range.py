@@ -131,8 +131,7 @@ def _bridges(sim):
 def test_kernel_on_the_verlet_list_equals_the_naive_law_over_every_pair(bridged):
     sim = bridged()
     material = sim.material
-    kn, ks, etan, etas, mu = material.contact_params()[:5]
-    law = (kn, ks, etan, etas, mu, sim.p_s, material.capillary_range)
+    law = sim.pair_law()
     n_bridged = []
     for _ in range(4):
         sim.run(700)  # rebuilds happen inside these calls (the walls move)
@@ -147,8 +146,8 @@ def test_kernel_on_the_verlet_list_equals_the_naive_law_over_every_pair(bridged)
                     force, torque)
         history = {(int(i), int(j)): s for i, j, s in zip(c.pair_i[:k], c.pair_j[:k], c.pair_fs[:k], strict=True)}
         f_ref, t_ref, *_ = naive_pair_forces(sim.pos, sim.vel, sim.omega, sim.radius, every,
-                                             [history[p] for p in every], kn, ks, etan, etas, mu, sim.p_s, sim.dt,
-                                             material.capillary_range)
+                                             [history[p] for p in every], law.kn, law.ks, law.etan, law.etas,
+                                             law.mu, law.p_s, sim.dt, law.capillary_range)
         scale = np.abs(f_ref).max()
         np.testing.assert_allclose(force, f_ref, rtol=1e-10, atol=1e-11 * scale)
         np.testing.assert_allclose(torque, t_ref, rtol=1e-10, atol=1e-11 * scale * 5e-3)
@@ -163,10 +162,10 @@ def test_network_counts_bridges_apart_and_adds_their_pull_to_the_love_weber_sum(
 
     sim = bridged()
     sim.run(300)
-    on = network_sums(sim, sim.material.mu_pp, 18)
+    on = network_sums(sim, 18)
     b = _bridges(sim)
     sim.material = Material()  # the same state seen without bridges
-    off = network_sums(sim, sim.material.mu_pp, 18)
+    off = network_sums(sim, 18)
     assert on.n_bridges == len(b) > 50 and off.n_bridges == 0
     assert on.n_pp == off.n_pp
     np.testing.assert_array_equal(on.per_disc, off.per_disc)

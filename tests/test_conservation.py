@@ -30,7 +30,8 @@ def energy_series(sim, n_samples, every):
     Returns an array ``(n_samples, 3)`` of (kinetic, normal, tangential) energy and the largest
     stability index ``rho = |T| / (mu (N + P_s))`` (seed Eq. 6) met at the samples (1 = slip).
     """
-    kn, ks, _, _, mu = sim.material.contact_params()[:5]
+    law = sim.material.pair_law()
+    kn, ks, mu = law.kn, law.ks, law.mu
     out = []
     rho_max = 0.0
     for _ in range(n_samples):
@@ -85,7 +86,7 @@ def test_energy_conserved_frictional_adhering_lattice(make_lattice):
     ``v_t`` (docs/physics.md) makes this energy grow without bound.
     """
     mat = undamped()
-    kn = mat.contact_params()[0]
+    kn = mat.pair_law().kn
     p_s = 5.0
     pos, radius = make_lattice(6, 6, overlap=p_s / kn)
     rng = np.random.default_rng(1)
@@ -129,7 +130,6 @@ def test_momentum_conserved_free_assembly(small_specimen):
 def test_action_equals_reaction(make_random_assembly):
     """The particle-particle forces of a dense, overlapping random state sum to zero to round-off."""
     mat = Material()
-    kn, ks, etan, etas, mu = mat.contact_params()[:5]
     for seed in range(3):
         pos, radius, box = make_random_assembly(n=200, seed=seed, phi=0.95)
         rng = np.random.default_rng(seed)
@@ -141,7 +141,7 @@ def test_action_equals_reaction(make_random_assembly):
         fs = rng.normal(0.0, 1.0, k)
         fn, ft = np.zeros(k), np.zeros(k)
         force, torque = np.zeros_like(pos), np.zeros(radius.size)
-        pair_forces(pos, vel, omega, radius, pi_, pj_, fs, fn, ft, k, (kn, ks, etan, etas, mu, 5.0, 0.0), 2e-7,
+        pair_forces(pos, vel, omega, radius, pi_, pj_, fs, fn, ft, k, mat.pair_law(5.0), 2e-7,
                     force, torque)
         assert np.count_nonzero(fn) > radius.size  # a real contact network
         total = force.sum(axis=0)
@@ -151,7 +151,7 @@ def test_action_equals_reaction(make_random_assembly):
 def test_lattice_at_rest_stays_at_rest(make_lattice):
     """A lattice of adhering discs at the equilibrium overlap ``P_s / kn`` feels no force (Eq. 5)."""
     mat = Material()
-    kn = mat.contact_params()[0]
+    kn = mat.pair_law().kn
     pos, radius = make_lattice(5, 4, r=R_SMALL, overlap=5.0 / kn)
     sim = Simulation(pos, radius, FAR_WALLS, material=mat, p_s=5.0)
     sim.run(100)

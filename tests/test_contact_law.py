@@ -70,7 +70,7 @@ def test_two_disc_collision_matches_spring_dashpot_solution(make_two_discs, mate
     leap-frog (dashpot at ``v_{n-1/2}``) measured 0.02 % (underdamped) and 0.3 % (overdamped, e ~ 0.03)
     restitution error and a duration within 3 steps; tolerances are 0.1 % / 1 % and 5 steps.
     """
-    kn, _, etan = material.contact_params()[:3]
+    kn, etan = material.pair_law().kn, material.pair_law().etan
     m_eff = _m_eff(R_SMALL, r_j, material)
     v0 = 0.5
     t_c, e, _ = collision_reference(kn, etan, m_eff, v0)
@@ -90,7 +90,7 @@ def test_two_disc_collision_matches_spring_dashpot_solution(make_two_discs, mate
 @pytest.mark.parametrize("wall", ["right", "top"])
 def test_disc_wall_collision_matches_spring_dashpot_solution(material, wall):
     """A disc hitting a rigid platen: ``m_eff = m`` with the particle-platen ``kn'``, ``etan'`` (Table I)."""
-    *_, kn_w, _, etan_w, _, _ = material.contact_params()
+    kn_w, etan_w = material.wall_law().kn, material.wall_law().etan
     m, _ = disc_mass(np.array([R_SMALL]), material.density, material.thickness)
     v0 = 0.5
     t_c, e, _ = collision_reference(kn_w, etan_w, float(m[0]), v0)
@@ -124,7 +124,7 @@ def _spin_shear(material, p_s, overlap, n_steps, dt=2e-7):
     at the constant relative tangential velocity ``v_t = -omega_i r_i`` (contact_law sign
     convention). Returns per-step arrays (T, torque_i, torque_j, force_i) and (N, v_t, s(t)).
     """
-    kn, ks, etan, etas, mu = material.contact_params()[:5]
+    law = material.pair_law(p_s)
     pos = np.array([[0.0, 0.0], [R_SMALL + R_LARGE - overlap, 0.0]])
     radius = np.array([R_SMALL, R_LARGE])
     vel = np.zeros((2, 2))
@@ -135,15 +135,14 @@ def _spin_shear(material, p_s, overlap, n_steps, dt=2e-7):
     for _ in range(n_steps):
         force = np.zeros((2, 2))
         torque = np.zeros(2)
-        pair_forces(pos, vel, omega, radius, pi_, pj_, fs, fn, ft, 1, (kn, ks, etan, etas, mu, p_s, 0.0), dt, force,
-                    torque)
+        pair_forces(pos, vel, omega, radius, pi_, pj_, fs, fn, ft, 1, law, dt, force, torque)
         out_t.append(ft[0])
         out_ti.append(torque[0])
         out_tj.append(torque[1])
         out_fi.append(force[0].copy())
     v_t = -omega[0] * R_SMALL
     s = v_t * dt * np.arange(1, n_steps + 1)
-    return np.array(out_t), np.array(out_ti), np.array(out_tj), np.array(out_fi), kn * overlap, v_t, s
+    return np.array(out_t), np.array(out_ti), np.array(out_tj), np.array(out_fi), law.kn * overlap, v_t, s
 
 
 @pytest.mark.parametrize("p_s", [0.0, 5.0], ids=["dry", "P_s=5N"])
@@ -155,7 +154,8 @@ def test_tangential_elastic_then_coulomb_slip(p_s, etas_pp):
     tangential force on i is ``+T t`` and ``P_s`` pulls i towards j along ``n`` (Eq. 5).
     """
     material = with_params(etas_pp=etas_pp)
-    _, ks, _, etas, mu = material.contact_params()[:5]
+    law = material.pair_law()
+    ks, etas, mu = law.ks, law.etas, law.mu
     overlap = 1e-6  # m
     T, ti, tj, fi, N, v_t, s = _spin_shear(material, p_s, overlap, 3000)
     limit = mu * (N + p_s)
@@ -186,8 +186,8 @@ def _random_path_check(n_discs, seed, p_s, capillary_range=0.0):
 
     Returns the counts of touching, slipping and bridged (gap in ``[0, capillary_range)``) pair-steps."""
     rng = np.random.default_rng(seed)
-    material = Material()
-    kn, ks, etan, etas, mu = material.contact_params()[:5]
+    law = Material(capillary_range=capillary_range).pair_law(p_s)
+    kn, ks, etan, etas, mu = law.kn, law.ks, law.etan, law.etas, law.mu
     radius = rng.uniform(2.5e-3, 4.5e-3, n_discs)
     # every pair starts 2 um into overlap: disc 0 at the origin, disc 1 on +x, disc 2 above
     d = {(i, j): radius[i] + radius[j] - 2e-6 for i in range(n_discs) for j in range(i + 1, n_discs)}
@@ -209,7 +209,6 @@ def _random_path_check(n_discs, seed, p_s, capillary_range=0.0):
         vel = rng.normal(0.0, 0.05, (n_discs, 2))
         omega = rng.normal(0.0, 200.0, n_discs)
         force, torque = np.zeros((n_discs, 2)), np.zeros(n_discs)
-        law = (kn, ks, etan, etas, mu, p_s, capillary_range)
         pair_forces(pos, vel, omega, radius, pi_, pj_, fs, fn, ft, len(pairs), law, dt, force, torque)
         f_ref, t_ref, fs_ref, fn_ref, ft_ref, slip = naive_pair_forces(pos, vel, omega, radius, pairs, fs_ref,
                                                                  kn, ks, etan, etas, mu, p_s, dt, capillary_range)
@@ -252,11 +251,12 @@ def test_pair_forces_equal_naive_contact_law_with_a_capillary_range(n_discs):
 
 def test_wall_forces_equal_naive_wall_contact():
     """``walls.wall_contact`` (every disc against every wall) reproduces :func:`naive.naive_wall_contact`
-    on all four walls, with wall motion (wall friction as ``Material.contact_params`` gives it: one
+    on all four walls, with wall motion (wall friction as ``Material.wall_law`` gives it: one
     coefficient or one per wall)."""
     rng = np.random.default_rng(3)
     material = Material()
-    *_, kn_w, ks_w, etan_w, etas_w, mu_w = material.contact_params()
+    wall = material.wall_law()
+    kn_w, ks_w, etan_w, etas_w, mu_w = wall.kn, wall.ks, wall.etan, wall.etas, wall.mu
     mu_each = np.broadcast_to(np.asarray(mu_w, dtype=float), (4,))  # one value, or one per wall
     radius = np.array([R_SMALL, R_LARGE, R_SMALL, R_LARGE])
     walls = np.array([0.0, 0.02, 0.0, 0.03])
@@ -276,7 +276,7 @@ def test_wall_forces_equal_naive_wall_contact():
         reference_wall_forces((pos, vel, omega, radius, None, None, None, force, torque),
                               (walls, wall_vel, WALL_AXIS, WALL_SIDE, load, shear, cnt),
                               (None, None, None, None, None, None, wall_fs, wfn, wft),
-                              (kn_w, ks_w, etan_w, etas_w, mu_w), dt)
+                              wall, dt)
         f_ref, t_ref, load_ref = np.zeros((4, 2)), np.zeros(4), np.zeros(4)
         for i in range(4):
             for w, name in enumerate(WALL_NAMES):
@@ -295,7 +295,7 @@ def test_wall_forces_equal_naive_wall_contact():
 
 # -- adhesion: a pull of P_s separates two discs (Eq. 5) ----------------------------------------------
 def _adhering_pair(material, p_s):
-    kn = material.contact_params()[0]
+    kn = material.pair_law().kn
     radius = np.array([R_SMALL, R_LARGE])
     pos = np.array([[0.0, 0.0], [R_SMALL + R_LARGE - p_s / kn, 0.0]])  # at the P_s / kn equilibrium
     m, inertia = disc_mass(radius, material.density, material.thickness)
@@ -311,7 +311,7 @@ def test_external_force_harness_reproduces_simulation(make_two_discs):
     pos, vel, omega = sim.pos.copy(), sim.vel.copy(), sim.omega.copy()
     sim.run(600)
     leapfrog_with_external_force(pos, vel, omega, sim.radius, sim.inv_mass, sim.inv_inertia, np.zeros((2, 2)),
-                                 sim.material.contact_params(), sim.p_s, sim.dt, 600)
+                                 sim.pair_law(), sim.dt, 600)
     np.testing.assert_allclose(pos, sim.pos, rtol=0, atol=1e-12 * R_SMALL)
     np.testing.assert_allclose(vel, sim.vel, rtol=0, atol=1e-9 * 0.3)
     np.testing.assert_allclose(omega, sim.omega, rtol=0, atol=1e-9 * 30.0)
@@ -322,14 +322,14 @@ def test_adhering_discs_separate_only_under_a_pull_above_ps(p_s):
     """Two discs bonded by ``P_s`` (Eq. 5) hold under a pull ``F = 0.95 P_s`` - the overlap settles
     at ``(P_s - F) / kn`` - and separate under ``F = 1.05 P_s`` (Table I dashpots, dt = 2e-7 s)."""
     material = Material()
-    kn = material.contact_params()[0]
+    kn = material.pair_law().kn
     for factor, holds in ((0.95, True), (1.05, False)):
         pos, vel, omega, radius, inv_m, inv_i = _adhering_pair(material, p_s)
         f_ext = np.array([[-factor * p_s, 0.0], [factor * p_s, 0.0]])  # N, pulling apart along n = +x
         gaps = []
         for _ in range(4):
-            leapfrog_with_external_force(pos, vel, omega, radius, inv_m, inv_i, f_ext, material.contact_params(),
-                                         p_s, 2e-7, 1000)
+            leapfrog_with_external_force(pos, vel, omega, radius, inv_m, inv_i, f_ext, material.pair_law(p_s), 2e-7,
+                                         1000)
             gaps.append(pos[1, 0] - pos[0, 0] - radius.sum())
         if holds:
             assert gaps[-1] == pytest.approx(-(1.0 - factor) * p_s / kn, rel=1e-6)
@@ -341,7 +341,7 @@ def test_adhering_discs_separate_only_under_a_pull_above_ps(p_s):
 def test_adhering_pair_in_simulation_settles_at_ps_over_kn(make_two_discs):
     """Two just-touching discs with ``P_s`` pull into an overlap ``P_s / kn`` and stay (no external force)."""
     sim = make_two_discs(r_i=R_SMALL, r_j=R_LARGE, gap=-1e-9, material=Material(), dt=2e-7, p_s=10.0)
-    kn = sim.material.contact_params()[0]
+    kn = sim.material.pair_law().kn
     sim.run(5000)
     overlap = sim.radius.sum() - (sim.pos[1, 0] - sim.pos[0, 0])
     assert overlap == pytest.approx(10.0 / kn, rel=1e-6)
@@ -358,14 +358,14 @@ def test_critical_time_step_is_the_sharp_limit_of_one_contact():
     p_s = 5.0
     radius = np.array([R_SMALL, R_SMALL])
     dt_c = critical_time_step(radius, material)
-    kn = material.contact_params()[0]
+    kn = material.pair_law().kn
     m, inertia = disc_mass(radius, material.density, material.thickness)
     for factor, stable in ((0.99, True), (1.01, False)):
         pos = np.array([[0.0, 0.0], [2 * R_SMALL - p_s / kn, 0.0]])
         vel = np.array([[0.0, 0.0], [1e-6, 0.0]])
         omega = np.zeros(2)
         leapfrog_with_external_force(pos, vel, omega, radius, 1 / m, 1 / inertia, np.zeros((2, 2)),
-                                     material.contact_params(), p_s, factor * dt_c, 1000)
+                                     material.pair_law(p_s), factor * dt_c, 1000)
         v_rel = abs(vel[1, 0] - vel[0, 0])
         assert (v_rel < 1e-9) if stable else (v_rel > 1e-5)
 
@@ -380,12 +380,12 @@ def test_collision_at_critical_step_stays_bounded(make_two_discs, target):
     material = Material()
     dt = 0.99 * critical_time_step(np.array([R_SMALL]), material)
     v0 = 1.0
-    kn, _, etan, *_ = material.contact_params()
+    kn, etan = material.pair_law().kn, material.pair_law().etan
     if target == "pair":
         sim = make_two_discs(gap=1e-9, v_rel=v0, material=material, dt=dt)
         _, _, x_max = collision_reference(kn, etan, _m_eff(R_SMALL, R_SMALL, material), v0)
     else:
-        *_, kn_w, _, etan_w, _, _ = material.contact_params()
+        kn_w, etan_w = material.wall_law().kn, material.wall_law().etan
         m, _ = disc_mass(np.array([R_SMALL]), material.density, material.thickness)
         sim = Simulation([[0.1 - R_SMALL - 1e-9, 0.0]], [R_SMALL], [-0.1, 0.1, -0.1, 0.1], material=material,
                          dt=dt, vel=[[v0, 0.0]])
@@ -410,7 +410,7 @@ def test_collision_restitution_accurate_below_half_critical_step(make_two_discs,
     2e-7 s, 0.017-0.033). Five collision phases relative to the step grid are tried."""
     material = Material()
     dt_c = critical_time_step(np.array([R_SMALL]), material)
-    kn, _, etan, *_ = material.contact_params()
+    kn, etan = material.pair_law().kn, material.pair_law().etan
     t_c, e, _ = collision_reference(kn, etan, _m_eff(R_SMALL, R_SMALL, material), 1.0)
     dt = 2e-7 if fraction == "paper-dt" else fraction * dt_c  # Table I time increment, or a fraction
     for phase in np.linspace(0.0, 1.0, 5, endpoint=False):
@@ -420,15 +420,17 @@ def test_collision_restitution_accurate_below_half_critical_step(make_two_discs,
         assert abs((sim.vel[1, 0] - sim.vel[0, 0]) - e) < 0.03
 
 
-def test_contact_params_cache_follows_the_material():
-    """``Material.contact_params`` is computed once per material; a changed copy gets its own."""
+def test_contact_laws_follow_the_material():
+    """``Material.wall_law`` is computed once per material, a changed copy gets its own; ``pair_law``
+    carries the slab values, ``P_s`` and the capillary range by name."""
     from dataclasses import replace
 
     m = Material()
-    first = m.contact_params()
-    assert m.contact_params() is first
-    stiffer = replace(m, kn_pp=2 * m.kn_pp, phi_pw_deg=10.0)
-    kn, *_, mu_w = stiffer.contact_params()
-    assert kn == 2 * first[0]
-    assert mu_w[2] == pytest.approx(math.tan(math.radians(10.0)))
-    assert first[0] == m.kn_pp * m.thickness
+    first = m.wall_law()
+    assert m.wall_law() is first
+    stiffer = replace(m, kn_pp=2 * m.kn_pp, phi_pw_deg=10.0, capillary_range=1e-4)
+    assert stiffer.wall_law().mu[2] == pytest.approx(math.tan(math.radians(10.0)))
+    assert first.mu[2] == pytest.approx(math.tan(math.radians(16.0)))
+    law = stiffer.pair_law(5.0)
+    assert law.kn == 2 * m.pair_law().kn == 2 * m.kn_pp * m.thickness
+    assert (law.p_s, law.capillary_range, law.mu) == (5.0, 1e-4, m.mu_pp)

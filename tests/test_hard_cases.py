@@ -81,7 +81,7 @@ def elastic_energy(sim) -> float:
     """Energy (J) stored in the normal springs of the particle contacts, sum N^2 / (2 k_N)."""
     c = sim.contacts
     fn = c.pair_fn[: int(c.n_pairs[0])]
-    return float(np.sum(fn**2) / (2.0 * sim.material.contact_params()[0]))
+    return float(np.sum(fn**2) / (2.0 * sim.material.pair_law().kn))
 
 
 def max_overlap_naive(sim) -> float:
@@ -212,7 +212,7 @@ def test_size_ratio_1_to_10(size_ratio_10):
     spec = size_ratio_10
     material = Material()
     m, _ = disc_mass(np.array([5e-4]), material.density, material.thickness)
-    kn, _, etan, *_ = material.contact_params()
+    kn, etan = material.pair_law().kn, material.pair_law().etan
     assert critical_time_step(spec.radius, material) <= single_contact_dt_limit(kn, etan, m[0] / 2)
     cell = make_cell(spec, fast(dt_fraction=0.33))
     assert cell.sim.dt <= 0.33 * single_contact_dt_limit(kn, etan, m[0] / 2)

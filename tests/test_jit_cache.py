@@ -31,7 +31,7 @@ other = Simulation(spec.pos, spec.radius, spec.wall_pos, threads=1)
 assert step_batch([sim, other], [200, 200]) == [None, None]
 c = sim.contacts
 net = measure.contact_network(sim.pos, sim.radius, c.pair_i, c.pair_j, c.pair_fn, c.pair_ft, int(c.n_pairs[0]),
-                              c.wall_fn, c.wall_ft, WALL_AXIS, WALL_SIDE, sim.wall_pos, sim.p_s, 0.0, 0.29, 18)
+                              c.wall_fn, c.wall_ft, WALL_AXIS, WALL_SIDE, sim.wall_pos, sim.pair_law(), 18)
 print(repr(float(pair.vel[0, 0])), repr(float(np.sum(sim.pos))), repr(float(np.sum(other.vel))),
       repr(float(np.sum(net[0]))), net[6])
 print(first_call)

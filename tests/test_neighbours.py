@@ -108,7 +108,7 @@ def test_tangential_history_survives_rebuilds():
     so the pair moves within the table. The pair's history, forces and motion must be bit-identical.
     """
     mat = with_params(etas_pp=0.0)
-    kn = mat.contact_params()[0]
+    kn = mat.pair_law().kn
     p_s = 5.0
     d = R_SMALL + R_LARGE - p_s / kn
     pair_pos = np.array([[0.3, 0.3], [0.3 + d, 0.3]])

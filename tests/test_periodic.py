@@ -340,13 +340,13 @@ def test_love_weber_stress_of_a_compressed_lattice_is_the_analytic_one(make_latt
     sim.run(1)
     kn, t = mat.kn_pp * mat.thickness, mat.thickness
     want = math.sqrt(3) * kn * delta / (a * t)
-    net = network_sums(sim, mat.mu_pp, 18)
+    net = network_sums(sim, 18)
     assert net.n_pp == 3 * sim.n
     area_t = sim.area * t
     np.testing.assert_allclose(-np.array(net.love_weber) / area_t, [want, 0, 0, want], rtol=1e-6, atol=1e-6 * want)
     c = sim.contacts
-    lw, across = elastic_cell_sums(sim.pos, sim.radius, c.pair_i, c.pair_j, c.pair_fs, int(c.n_pairs[0]), kn, 0.0,
-                                   cell_frame(sim))
+    lw, across = elastic_cell_sums(sim.pos, sim.radius, c.pair_i, c.pair_j, c.pair_fs, int(c.n_pairs[0]),
+                                   mat.pair_law(), cell_frame(sim))
     np.testing.assert_allclose(-lw / area_t, [want, 0, 0, want], rtol=1e-6, atol=1e-6 * want)
     # the pairs a vertical line cuts: 2 per row (one horizontal bond, and one of the two slanted ones
     # per row crosses) - and a horizontal line: 2 per column
@@ -360,8 +360,7 @@ def test_network_sums_use_the_minimum_image(scene):
 
     sim = scene()
     sim.run(200)
-    mat = Material()
-    net = network_sums(sim, mat.mu_pp, 18)
+    net = network_sums(sim, 18)
     lw, touching = naive_cell_love_weber(sim)
     assert net.n_pp == touching == len(sim.active_pairs())
     np.testing.assert_allclose(net.love_weber, lw.ravel(), rtol=1e-10, atol=1e-12 * np.abs(lw).max())

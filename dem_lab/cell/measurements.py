@@ -111,7 +111,7 @@ class CellMeasurements:
 
     def network(self) -> NetworkSums:
         """The sums over the contact network (``core.measure.network_sums``)."""
-        return network_sums(self.sim, self.material.mu_pp, self.n_angle_bins)
+        return network_sums(self.sim, self.n_angle_bins)
 
     def area(self) -> float:
         """The specimen's area (m^2 of the slab's plane): the box the walls bound."""
@@ -192,10 +192,10 @@ class PeriodicMeasurements(CellMeasurements):
         """``(sigma1, sigma3)`` (kPa) of the elastic contact forces, and the touching pairs that reach
         across the cell's edges ``[x, y]`` (``core.measure.elastic_cell_sums``). Kept for the step it was
         taken at (:meth:`cut_pairs`)."""
-        sim, m = self.sim, self.material
+        sim = self.sim
         c = sim.contacts
         lw, across = elastic_cell_sums(sim.pos, sim.radius, c.pair_i, c.pair_j, c.pair_fs, int(c.n_pairs[0]),
-                                       m.contact_params()[0], sim.p_s, cell_frame(sim), m.capillary_range)
+                                       sim.pair_law(), cell_frame(sim))
         self._cut = (sim.step_count, across)
         return self.love_weber_stresses(lw)
 

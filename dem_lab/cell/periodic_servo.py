@@ -33,7 +33,7 @@ class PeriodicServo(WallServo):
         arguments as ``WallServo.update``."""
         width, height = sim.cell_h[0, 0], sim.cell_h[1, 1]
         grad = sim.cell_grad
-        c_pp = self.material.etan_pp * self.material.thickness
+        c_pp = self.material.pair_law().etan
         cut = self.measure.cut_pairs()
         v3, v1 = self.inward_speeds(
             sim, (width, height), (c_pp * max(1, cut[0]), c_pp * max(1, cut[1])),

@@ -1,11 +1,11 @@
 """Batched kernel: many independent specimens (any sizes) advanced in one call.
 
 :func:`run_steps_batch` is one compiled call that advances the specimens listed in ``order``,
-each by the step kernel :func:`~dem_lab.core.stepping.run_steps` on one disc range (the serial
+each by the step loop :func:`~dem_lab.core.stepping.step_loop` on one disc range (the serial
 kernel of ``Simulation.run``). Its arguments are ``numba.typed.List`` of each specimen's
 ``discs``, ``walls`` (the boundary: walls or periodic cells, one kind per call) and ``contacts``
 tuples (``state.DISC_FIELDS`` ...: the simulations' own arrays, no copies; the kernel writes them
-in place) and one row of parameters per specimen.
+in place) and each specimen's contact laws and step parameters, as arrays of one entry per specimen.
 Specimens share nothing, so there are no races and every specimen's result is bit-identical to
 ``Simulation.run`` on its own.
 
@@ -37,36 +37,36 @@ import numba
 import numpy as np
 from numba import typed
 
+from .contact_law import PairLaw, pair_law_of
 from .jit import kernel
 from .simulation import Simulation, SimulationError
 from .state import contacts_of, discs_of
-from .stepping import run_steps
-
-#: a row of ``run_steps_batch``'s ``params``: ``Material.contact_params()`` without ``mu_w``, then these
-PARAM_ROW = ("kn", "ks", "etan", "etas", "mu", "kn_w", "ks_w", "etan_w", "etas_w", "p_s", "dt", "alpha", "skin",
-             "capillary_range")
-
-
-@kernel(inline="always")
-def params_of(row, mu_w):
-    """``stepping.run_steps``' ``params`` from a row of ``PARAM_ROW`` and the four wall frictions."""
-    return (row[0], row[1], row[2], row[3], row[4], row[9], row[13]), (row[5], row[6], row[7], row[8], mu_w), \
-        row[10], row[11], row[12]
+from .stepping import step_loop
+from .walls import WallLaw, wall_law_of
 
 
 @kernel(nogil=True)
-def run_steps_batch(discs, walls, contacts, params, mu_w, n_steps, force_rebuild, order, info):
-    """Advance specimen ``b`` by ``n_steps[b]`` steps of ``stepping.run_steps`` (one disc range) for each
+def run_steps_batch(discs, walls, contacts, pair_laws, wall_laws, steps, n_steps, force_rebuild, order, info):
+    """Advance specimen ``b`` by ``n_steps[b]`` steps of ``stepping.step_loop`` (one disc range) for each
     ``b`` in ``order``; ``info[b]`` is its ``info``.
 
-    ``discs[b]``, ``walls[b]``, ``contacts[b]`` are specimen ``b``'s tuples; ``params[b]`` its row
-    of ``PARAM_ROW``, ``mu_w[b]`` its four wall friction coefficients. Calls with disjoint
-    ``order`` may run concurrently.
+    ``discs[b]``, ``walls[b]``, ``contacts[b]`` are specimen ``b``'s tuples; ``pair_laws`` and
+    ``wall_laws`` the fields of ``contact_law.PairLaw`` and ``walls.WallLaw`` as arrays, one entry per
+    specimen (:func:`columns`), and ``steps = (dt, alpha, skin)`` arrays of the same kind. Calls with
+    disjoint ``order`` may run concurrently.
     """
+    pair, wall = PairLaw(*pair_laws), WallLaw(*wall_laws)
+    dt, alpha, skin = steps
     for q in range(order.shape[0]):
         b = order[q]
-        run_steps(discs[b], walls[b], contacts[b], params_of(params[b], mu_w[b]), n_steps[b], force_rebuild[b],
-                  info[b], 1)
+        step_loop(discs[b], walls[b], contacts[b], (pair_law_of(pair, b), wall_law_of(wall, b), dt[b], alpha[b],
+                                                    skin[b]), n_steps[b], force_rebuild[b], info[b], 1)
+
+
+def columns(records) -> tuple:
+    """Records of one kind (one per specimen) as a tuple of arrays, one per field: entry ``b`` of each is
+    record ``b``'s field (an array field becomes a row)."""
+    return tuple(map(np.array, zip(*records, strict=True)))
 
 
 # A request smaller than this many particle-steps per thread runs faster on one thread: waking a
@@ -181,16 +181,11 @@ def step_batch(sims, steps) -> list:
             return errors
         group = [sims[k] for k in live]
         n_steps = remaining[live]
-        params = np.empty((len(group), len(PARAM_ROW)))
-        mu_w = np.empty((len(group), 4))
-        for b, s in enumerate(group):
-            *c, mu = s.material.contact_params()
-            params[b, :9] = c
-            params[b, 9:] = s.p_s, s.dt, s.local_damping, s.skin, s.material.capillary_range
-            mu_w[b] = mu
+        laws = (columns([s.pair_law() for s in group]), columns([s.material.wall_law() for s in group]),
+                columns([(s.dt, s.local_damping, s.skin) for s in group]))
         rebuild = np.array([bool(s.needs_build) for s in group])
         info = np.zeros((len(group), 4), dtype=np.int64)
-        args = (*_cache.get(group), params, mu_w, n_steps, rebuild)
+        args = (*_cache.get(group), *laws, n_steps, rebuild)
         work = tuple(int(n) * s.n for n, s in zip(n_steps, group, strict=True))
         orders = groups_by_work(work, thread_count(sum(work), len(group)))
         pending = [_pool.get(len(orders) - 1).submit(run_steps_batch, *args, order, info) for order in orders[1:]]

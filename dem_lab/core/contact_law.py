@@ -27,9 +27,8 @@ with the constant ``P_s`` of Eq. 5 over the whole range.
 
 :func:`pair_contact` is the contact of two discs, inlined into every kernel that evaluates a
 pair (:func:`pair_forces` here, the border pairs of ``parallel``), so a pair gives the same bits
-in every kernel. Its parameters come as one tuple
-``law = (kn, ks, etan, etas, mu, p_s, capillary_range)`` (slab values,
-``Material.contact_params``, ``P_s`` in N and ``Material.capillary_range`` in m).
+in every kernel. Its parameters come as one record, :class:`PairLaw`, built by
+``Material.pair_law`` and read by name in every kernel.
 
 In a periodic cell (``periodic``) the pair's branch vector is the minimum image and its relative
 velocity adds the homogeneous flow across the branch (``periodic.minimum_image``,
@@ -41,11 +40,39 @@ same.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
 from .jit import kernel
 from .periodic import flow_velocity, minimum_image
+
+
+class PairLaw(NamedTuple):
+    """The parameters of the particle-particle contact, slab values in SI (``material``: Table I values
+    times the thickness ``t``). Built in one place, ``Material.pair_law``; a new parameter is a field
+    here, its value there, and its use in :func:`pair_contact`.
+
+    Numba passes a named tuple as cheaply as a plain one inside compiled code, and reads a field by
+    name at no cost. From Python the kernels take ``tuple(law)`` and name it again,
+    ``PairLaw(*values)`` (``stepping.run_steps``): Numba types a plain tuple at a call in C, a named
+    one in Python (docs/benchmarks.md, "Current figures").
+    """
+
+    kn: float               #: normal stiffness k_N t (N/m)
+    ks: float               #: tangential stiffness k_S t (N/m)
+    etan: float             #: normal dashpot eta_N t (N s/m)
+    etas: float             #: tangential dashpot eta_S t (N s/m)
+    mu: float               #: friction coefficient tan(phi_mu)
+    p_s: float              #: adhesive force P_s per contact (N), seed Eq. 5
+    capillary_range: float  #: gap (m) below which a capillary bridge pulls with P_s (0: the seed's rule)
+
+
+@kernel(inline="always")
+def pair_law_of(laws, b):
+    """Specimen ``b``'s :class:`PairLaw` from a ``PairLaw`` of per-specimen arrays (``core.batch``)."""
+    return PairLaw(kn=laws.kn[b], ks=laws.ks[b], etan=laws.etan[b], etas=laws.etas[b], mu=laws.mu[b],
+                   p_s=laws.p_s[b], capillary_range=laws.capillary_range[b])
 
 
 @kernel(inline="always")
@@ -91,7 +118,8 @@ def bridge_pull(dx, dy, dist2, reach, capillary_range, p_s):
 
 @kernel(inline="always")
 def pair_contact(pos, vel, omega, radius, i, j, spring_old, law, dt, frame):
-    """Contact of discs ``i`` and ``j`` (unsigned indices) from their state (seed Eq. 5, 7-8);
+    """Contact of discs ``i`` and ``j`` (unsigned indices) from their state (seed Eq. 5, 7-8) under the
+    :class:`PairLaw` ``law``;
     ``frame`` is ``None`` between walls or a periodic cell's frame (module docstring).
 
     Returns ``(touching, fx, fy, T, spring, N)``: the force ``(fx, fy)`` on ``i`` (``-(fx, fy)``
@@ -102,7 +130,6 @@ def pair_contact(pos, vel, omega, radius, i, j, spring_old, law, dt, frame):
     one function, so a pair evaluated twice (by the two threads owning its discs, ``parallel``)
     gives the same bits. Signs: module docstring.
     """
-    kn, ks, etan, etas, mu, p_s, capillary_range = law
     dx = pos[j, 0] - pos[i, 0]
     dy = pos[j, 1] - pos[i, 1]
     if frame is not None:
@@ -110,7 +137,7 @@ def pair_contact(pos, vel, omega, radius, i, j, spring_old, law, dt, frame):
     dist2 = dx * dx + dy * dy
     reach = radius[i] + radius[j]
     if dist2 >= reach * reach:
-        bridged, fx, fy = bridge_pull(dx, dy, dist2, reach, capillary_range, p_s)
+        bridged, fx, fy = bridge_pull(dx, dy, dist2, reach, law.capillary_range, law.p_s)
         return bridged, fx, fy, 0.0, 0.0, 0.0
     dist = math.sqrt(dist2)
     nx = dx / dist
@@ -123,9 +150,9 @@ def pair_contact(pos, vel, omega, radius, i, j, spring_old, law, dt, frame):
         dvy += fvy
     v_n = dvx * nx + dvy * ny
     v_t = -dvx * ny + dvy * nx - (omega[i] * radius[i] + omega[j] * radius[j])
-    n_force = normal_force(reach - dist, -v_n, kn, etan)
-    t_force, spring, _ = tangential_force(spring_old, v_t, ks, etas, mu * (n_force + p_s), dt)
-    net_n = n_force - p_s
+    n_force = normal_force(reach - dist, -v_n, law.kn, law.etan)
+    t_force, spring, _ = tangential_force(spring_old, v_t, law.ks, law.etas, law.mu * (n_force + law.p_s), dt)
+    net_n = n_force - law.p_s
     return True, -net_n * nx - t_force * ny, -net_n * ny + t_force * nx, t_force, spring, n_force
 
 

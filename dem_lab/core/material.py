@@ -30,6 +30,8 @@ from typing import ClassVar
 import numpy as np
 
 from .. import bounds
+from .contact_law import PairLaw
+from .walls import WallLaw
 
 #: Mean particle radius R_m (m) that reproduces the paper's P_s -> sigma_s numbers (Eq. 4):
 #: the arithmetic mean of the two disc radii, (2.5 mm + 4.5 mm) / 2.
@@ -105,25 +107,27 @@ class Material:
         """Particle-platen friction coefficient tan(phi'_mu)."""
         return math.tan(math.radians(self.phi_pw_deg))
 
-    def contact_params(self):
-        """Slab contact parameters for the kernels, in SI for thickness ``t``.
+    def pair_law(self, p_s: float = 0.0) -> PairLaw:
+        """The particle-particle contact law of the kernels (``contact_law.PairLaw``) with the adhesive
+        force ``p_s`` (N): Table I's values times the thickness ``t`` (N/m, N s/m), ``mu_pp`` and
+        ``capillary_range`` (m). The one place a pair law is built."""
+        t = self.thickness
+        return PairLaw(kn=self.kn_pp * t, ks=self.ks_pp * t, etan=self.etan_pp * t, etas=self.etas_pp * t,
+                       mu=self.mu_pp, p_s=float(p_s), capillary_range=float(self.capillary_range))
 
-        Returns ``(kn_pp, ks_pp, etan_pp, etas_pp, mu_pp, kn_pw, ks_pw, etan_pw, etas_pw, mu_w)``
-        with stiffness in N/m, dashpots in N s/m (Table I values times ``t``) and ``mu_w`` the
-        friction coefficient of each wall ``[left, right, bottom, top]`` (array).
+    def wall_law(self) -> WallLaw:
+        """The particle-platen contact law of the kernels (``walls.WallLaw``): Table I's platen values times
+        the thickness ``t`` and the friction coefficient of each wall ``[left, right, bottom, top]``.
 
-        Computed once per (frozen) material and shared: every kernel call asks for it, so do not
-        modify the returned array.
+        Computed once per (frozen) material and shared: every kernel call asks for it, so do not modify
+        its ``mu`` array.
         """
-        cached = self.__dict__.get("_contact_params")
+        cached = self.__dict__.get("_wall_law")
         if cached is None:
             t = self.thickness
-            cached = (
-                self.kn_pp * t, self.ks_pp * t, self.etan_pp * t, self.etas_pp * t, self.mu_pp,
-                self.kn_pw * t, self.ks_pw * t, self.etan_pw * t, self.etas_pw * t,
-                np.array([self.mu_lateral, self.mu_lateral, self.mu_pw, self.mu_pw]),
-            )
-            object.__setattr__(self, "_contact_params", cached)  # frozen dataclass: a private cache
+            cached = WallLaw(kn=self.kn_pw * t, ks=self.ks_pw * t, etan=self.etan_pw * t, etas=self.etas_pw * t,
+                             mu=np.array([self.mu_lateral, self.mu_lateral, self.mu_pw, self.mu_pw]))
+            object.__setattr__(self, "_wall_law", cached)  # frozen dataclass: a private cache
         return cached
 
     def to_attrs(self, prefix: str = "material_") -> dict:

@@ -49,17 +49,17 @@ class NetworkSums(NamedTuple):
     n_bridges: int           #: capillary bridges across a gap, ``0 <= gap < capillary_range`` (not contacts)
 
 
-def network_sums(sim, mu: float, n_bins: int) -> NetworkSums:
-    """:func:`contact_network` over the contacts of a ``Simulation`` or ``PeriodicSimulation`` (particle
-    friction ``mu``)."""
+def network_sums(sim, n_bins: int) -> NetworkSums:
+    """:func:`contact_network` over the contacts of a ``Simulation`` or ``PeriodicSimulation`` under its
+    contact law (``Simulation.pair_law``)."""
     c = sim.contacts
     if sim.boundary == "periodic":
         walls, frame = (WALL_AXIS, WALL_SIDE, np.zeros(4)), cell_frame(sim)
     else:
         walls, frame = (sim.wall_axis, sim.wall_side, sim.wall_pos), None
     return NetworkSums(*contact_network(sim.pos, sim.radius, c.pair_i, c.pair_j, c.pair_fn, c.pair_ft,
-                                        int(c.n_pairs[0]), c.wall_fn, c.wall_ft, *walls, sim.p_s,
-                                        sim.material.capillary_range, mu, n_bins, frame))
+                                        int(c.n_pairs[0]), c.wall_fn, c.wall_ft, *walls, sim.pair_law(),
+                                        n_bins, frame))
 
 
 def cell_frame(sim) -> np.ndarray:
@@ -79,8 +79,9 @@ def add_branch(lw, fx, fy, dx, dy):
 
 @kernel
 def contact_network(pos, radius, pair_i, pair_j, pair_fn, pair_ft, n_pairs, wall_fn, wall_ft,
-                    wall_axis, wall_side, wall_pos, p_s, capillary_range, mu, n_bins, frame=None):
-    """One pass over contacts; returns the raw sums the cell turns into a record, in the order of
+                    wall_axis, wall_side, wall_pos, law, n_bins, frame=None):
+    """One pass over contacts under the pair law ``law`` (``contact_law.PairLaw``: ``P_s``, the capillary
+    range and the friction of the stability index); returns the raw sums the cell turns into a record, in the order of
     the fields of :class:`NetworkSums` (which :func:`network_sums` wraps them in). ``frame``: a
     periodic cell's pair frame (minimum-image branch vectors; its discs touch no wall)."""
     n = pos.shape[0]
@@ -95,6 +96,7 @@ def contact_network(pos, radius, pair_i, pair_j, pair_fn, pair_ft, n_pairs, wall
     rho_total = 0.0
     rho_n = 0
     n_bridges = 0
+    p_s, mu = law.p_s, law.mu
     for k in range(n_pairs):
         i = pair_i[k]
         j = pair_j[k]
@@ -105,7 +107,7 @@ def contact_network(pos, radius, pair_i, pair_j, pair_fn, pair_ft, n_pairs, wall
         d2 = dx * dx + dy * dy
         reach = radius[i] + radius[j]
         if d2 >= reach * reach:
-            bridged, fx, fy = bridge_pull(dx, dy, d2, reach, capillary_range, p_s)
+            bridged, fx, fy = bridge_pull(dx, dy, d2, reach, law.capillary_range, p_s)
             if bridged:
                 n_bridges += 1
                 add_branch(lw, fx, fy, dx, dy)
@@ -198,17 +200,19 @@ def wall_overlap_sums(pos, radius, wall_pos, wall_axis, wall_side):
 
 
 @kernel
-def elastic_cell_sums(pos, radius, pair_i, pair_j, pair_fs, n_pairs, kn, p_s, frame, capillary_range=0.0):
+def elastic_cell_sums(pos, radius, pair_i, pair_j, pair_fs, n_pairs, law, frame):
     """The Love-Weber sums ``[xx, xy, yx, yy]`` (N m, tension positive, as :func:`contact_network`) of a
-    periodic cell's contacts with their elastic forces only: normal ``k_N delta - P_s`` and the
-    tangential spring ``pair_fs``, which is what the contacts carry at rest (the dashpots add a
+    periodic cell's contacts under ``law`` (``contact_law.PairLaw``) with their elastic forces only:
+    normal ``k_N delta - P_s`` and the tangential spring ``pair_fs``, which is what the contacts carry at
+    rest (the dashpots add a
     viscous stress while the cell deforms; the cell's servo reads these, as the walls' reads the
     wall springs, ``wall_overlap_sums``). Also the number of touching pairs whose minimum image
     reaches across the cell's edges along each axis (``[x, y]``: the pairs a wall there would cut). A
-    capillary bridge across a gap below ``capillary_range`` (m) adds its pull ``P_s n`` on i, as in
+    capillary bridge across a gap below ``law.capillary_range`` (m) adds its pull ``P_s n`` on i, as in
     :func:`contact_network` (it is elastic: no dashpot)."""
     lw = np.zeros(4)
     across = np.zeros(2, dtype=np.int64)
+    kn, p_s = law.kn, law.p_s
     for k in range(n_pairs):
         i = pair_i[k]
         j = pair_j[k]
@@ -218,7 +222,7 @@ def elastic_cell_sums(pos, radius, pair_i, pair_j, pair_fs, n_pairs, kn, p_s, fr
         d2 = dx * dx + dy * dy
         reach = radius[i] + radius[j]
         if d2 >= reach * reach:
-            bridged, fx, fy = bridge_pull(dx, dy, d2, reach, capillary_range, p_s)
+            bridged, fx, fy = bridge_pull(dx, dy, d2, reach, law.capillary_range, p_s)
             if bridged:
                 add_branch(lw, fx, fy, dx, dy)
             continue

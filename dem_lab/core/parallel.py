@@ -294,12 +294,11 @@ def snapshot(discs, contacts, old, plan, n_halo):
 
 
 @kernel
-def step_range(t, discs, walls, contacts, old, plan, side, params, blk):
+def step_range(t, discs, walls, contacts, old, plan, side, pair_law, wall_law, dt, alpha, blk):
     """One step of disc range ``t``: zero its forces, add its pair forces (:func:`range_pair_forces`),
     then its wall contacts, and advance it (``boundary.advance``, results into ``blk[.][t]``);
     ``walls`` is the boundary and ``side`` its working arrays (``boundary.start_call``)."""
     force, torque = discs[7], discs[8]
-    pair_law, wall_law, dt, alpha = params[0], params[1], params[2], params[3]
     a = plan[0][t]
     b = plan[0][t + 1]
     force[a:b, :] = 0.0
@@ -309,11 +308,9 @@ def step_range(t, discs, walls, contacts, old, plan, side, params, blk):
 
 
 @kernel(parallel=True)
-def step_ranges(discs, walls, contacts, old, plan, side, params, blk):
+def step_ranges(discs, walls, contacts, old, plan, side, pair_law, wall_law, dt, alpha, blk):
     """:func:`step_range` of every disc range in parallel, range ``t`` on its own thread."""
-    # a parallel loop takes arrays, scalars and tuples of arrays, not tuples of scalars: the laws
-    # go in as scalars and are packed again inside
-    (kn, ks, etan, etas, mu, p_s, cap), (kn_w, ks_w, etan_w, etas_w, mu_w), dt, alpha, skin = params
+    # the laws come as arguments of their own: a parallel loop takes a named tuple that is an
+    # argument, not one unpacked from a tuple
     for t in prange(plan[0].shape[0] - 1):
-        step_range(t, discs, walls, contacts, old, plan, side,
-                   ((kn, ks, etan, etas, mu, p_s, cap), (kn_w, ks_w, etan_w, etas_w, mu_w), dt, alpha, skin), blk)
+        step_range(t, discs, walls, contacts, old, plan, side, pair_law, wall_law, dt, alpha, blk)

@@ -1,9 +1,9 @@
 """A running DEM simulation: state arrays, material, time step and the stepping loop.
 
-This is the Python face of the core: it validates input, hands its arrays and the frozen
-configuration (unpacked to scalars) to the step kernel :func:`~dem_lab.core.stepping.run_steps`,
-grows the contact table when the kernel reports an overflow, and turns kernel status codes into
-errors that name the step and the disc. :meth:`Simulation.state_dict` and
+This is the Python face of the core: it validates input, hands its arrays, its contact laws
+(``Material.pair_law``, ``Material.wall_law``) and its scalars to the step kernel
+:func:`~dem_lab.core.stepping.run_steps`, grows the contact table when the kernel reports an
+overflow, and turns kernel status codes into errors that name the step and the disc. :meth:`Simulation.state_dict` and
 :meth:`Simulation.from_state` are its whole state, for saving and restoring. It knows nothing of
 stress targets or stages (that is ``dem_lab.cell``).
 """
@@ -16,6 +16,7 @@ import numba
 import numpy as np
 
 from . import integrator, parallel, periodic, stepping
+from .contact_law import PairLaw
 from .material import Material
 from .state import ContactTable, cells_of, check_discs, check_inside, contacts_of, disc_mass, discs_of, walls_of
 from .walls import WALL_AXIS, WALL_SIDE, check_walls
@@ -62,13 +63,13 @@ def critical_time_step(radius, material: Material, mass_scale: float = 1.0) -> f
     r_min = float(np.min(radius))
     m, _ = disc_mass(np.array([r_min]), material.density, material.thickness, mass_scale)
     m = float(m[0])
-    kn, ks, etan, etas, _, kn_w, ks_w, etan_w, etas_w, _ = material.contact_params()
-    limits = [integrator.single_contact_dt_limit(kn, etan, m / 2.0)]
-    if ks > 0:
-        limits.append(integrator.single_contact_dt_limit(ks, etas, m / 6.0))
-    limits.append(integrator.single_contact_dt_limit(kn_w, etan_w, m))
-    if ks_w > 0:
-        limits.append(integrator.single_contact_dt_limit(ks_w, etas_w, m / 3.0))
+    pair, wall = material.pair_law(), material.wall_law()
+    limits = [integrator.single_contact_dt_limit(pair.kn, pair.etan, m / 2.0)]
+    if pair.ks > 0:
+        limits.append(integrator.single_contact_dt_limit(pair.ks, pair.etas, m / 6.0))
+    limits.append(integrator.single_contact_dt_limit(wall.kn, wall.etan, m))
+    if wall.ks > 0:
+        limits.append(integrator.single_contact_dt_limit(wall.ks, wall.etas, m / 3.0))
     return min(limits)
 
 
@@ -240,10 +241,13 @@ class Simulation:
 
     def kernel_args(self, n_steps: int) -> tuple:
         """``(discs, walls, contacts, params, n_steps, force_rebuild)`` of ``stepping.run_steps`` for
-        ``n_steps`` steps of this simulation."""
-        c = self.material.contact_params()
-        params = ((*c[:5], self._p_s, self.material.capillary_range), c[5:], self._dt, self._alpha, self.skin)
+        ``n_steps`` steps of this simulation; the laws as plain tuples (``contact_law.PairLaw``)."""
+        params = (tuple(self.pair_law()), tuple(self.material.wall_law()), self._dt, self._alpha, self.skin)
         return discs_of(self), self.boundary_of(self), contacts_of(self.contacts), params, n_steps, self.needs_build
+
+    def pair_law(self) -> PairLaw:
+        """The particle-particle contact law of this simulation: its material's with its ``p_s``."""
+        return self.material.pair_law(self._p_s)
 
     def account(self, steps: int, status: int, detail: int, rebuilds: int) -> int:
         """Book a kernel call's ``info``; return the steps done.

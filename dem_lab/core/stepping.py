@@ -26,12 +26,12 @@ contact):
 Arguments are four tuples of arrays and scalars, each field named once in ``state``:
 ``discs`` (``state.DISC_FIELDS``), ``walls`` (the boundary: ``state.WALL_FIELDS`` or
 ``state.CELL_FIELDS``), ``contacts`` (``state.CONTACT_FIELDS``, the ``ContactTable``) and
-``params = (pair_law, wall_law, dt, alpha, skin)`` with ``pair_law = (kn, ks, etan, etas, mu, p_s,
-capillary_range)``
-and ``wall_law = (kn, ks, etan, etas, mu_w)`` (slab values in SI, ``Material.contact_params``;
-``mu_w`` per wall; a periodic cell ignores it). Plain tuples, not named ones: Numba types a plain
-tuple in C at each call and a named tuple in Python, which costs far more per call
-(docs/benchmarks.md, "Current figures").
+``params = (pair_law, wall_law, dt, alpha, skin)`` with the laws ``contact_law.PairLaw`` and
+``walls.WallLaw`` (``Material.pair_law``, ``Material.wall_law``; a periodic cell ignores the wall law).
+From Python the laws come as plain tuples, ``tuple(law)``, which the kernel names again: Numba types a
+plain tuple in C at each call and a named tuple in Python, which costs far more per call
+(docs/benchmarks.md, "Current figures"). The loop itself is :func:`step_loop`, which the batched
+kernel calls with the laws named.
 
 The kernel never raises: it reports through ``info = [steps_done, status, detail, rebuilds]``
 with ``status`` one of the ``STATUS_*`` codes (``core.status``), so that Python can grow the
@@ -44,13 +44,14 @@ from __future__ import annotations
 import numpy as np
 
 from .boundary import advance, after_pass, before_pass, pair_frame, rebuild_pairs, start_call
-from .contact_law import pair_forces
+from .contact_law import PairLaw, pair_forces
 from .jit import kernel
 from .parallel import cut, new_plan, new_snapshot, snapshot, step_ranges
 from .status import STATUS_CELL_TOO_SMALL, STATUS_ESCAPED, STATUS_NONFINITE, STATUS_OK, STATUS_OVERFLOW
+from .walls import WallLaw
 
 __all__ = ["STATUS_CELL_TOO_SMALL", "STATUS_ESCAPED", "STATUS_NONFINITE", "STATUS_OK", "STATUS_OVERFLOW",
-           "run_steps"]
+           "run_steps", "step_loop"]
 
 
 @kernel
@@ -78,6 +79,15 @@ def stop(info, n_pairs_io, n_pairs, steps_done, status, detail):
 
 @kernel
 def run_steps(discs, walls, contacts, params, n_steps, force_rebuild, info, n_ranges):
+    """:func:`step_loop` called from Python: the laws of ``params`` come as plain tuples and are named
+    here (module docstring), so that the serial and the batched kernel share one compiled loop."""
+    pair_values, wall_values, dt, alpha, skin = params
+    step_loop(discs, walls, contacts, (PairLaw(*pair_values), WallLaw(*wall_values), dt, alpha, skin), n_steps,
+              force_rebuild, info, n_ranges)
+
+
+@kernel
+def step_loop(discs, walls, contacts, params, n_steps, force_rebuild, info, n_ranges):
     """Advance ``n_steps`` leap-frog steps on ``n_ranges`` disc ranges (module docstring); the
     arrays change in place.
 
@@ -94,8 +104,8 @@ def run_steps(discs, walls, contacts, params, n_steps, force_rebuild, info, n_ra
     n = pos.shape[0]
     n_pairs = n_pairs_io[0]
     # discs move less than skin / 2 between builds, so a pair farther than this at a build cannot
-    # come within the capillary range (gap < pair_law[6]) before the next one
-    list_skin = skin + pair_law[6]
+    # come within the capillary range (a gap below it) before the next one
+    list_skin = skin + pair_law.capillary_range
     side = start_call(walls, discs, contacts, list_skin, dt)
     frame = pair_frame(walls, side)
     blk = (np.zeros(n_ranges), np.zeros(n_ranges, dtype=np.int64), np.zeros(n_ranges, dtype=np.int64),
@@ -127,7 +137,7 @@ def run_steps(discs, walls, contacts, params, n_steps, force_rebuild, info, n_ra
                                                                  0, n)
         else:
             snapshot(discs, contacts, old, plan, n_halo)
-            step_ranges(discs, walls, contacts, old, plan, side, params, blk)
+            step_ranges(discs, walls, contacts, old, plan, side, pair_law, wall_law, dt, alpha, blk)
         esc, limit = after_pass(walls, side, discs, contacts, plan, blk, step, skin)
         bad = blk[1].min()
         if bad < n:

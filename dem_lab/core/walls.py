@@ -21,6 +21,8 @@ the periodic cell (``periodic``, whose pairs take the minimum image), has the sa
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from .contact_law import normal_force, tangential_force
@@ -34,6 +36,24 @@ WALL_AXIS = np.array([0, 0, 1, 1], dtype=np.int64)
 WALL_SIDE = np.array([1.0, -1.0, 1.0, -1.0])
 
 
+class WallLaw(NamedTuple):
+    """The parameters of the particle-platen contact, slab values in SI (``material``), built in one place,
+    ``Material.wall_law``; read by name in :func:`wall_contact`. It travels as ``contact_law.PairLaw``
+    does (plain from Python, named again in the kernel)."""
+
+    kn: float       #: normal stiffness k'_N t (N/m)
+    ks: float       #: tangential stiffness k'_S t (N/m)
+    etan: float     #: normal dashpot eta'_N t (N s/m)
+    etas: float     #: tangential dashpot eta'_S t (N s/m)
+    mu: np.ndarray  #: friction coefficient of each wall ``[left, right, bottom, top]``
+
+
+@kernel(inline="always")
+def wall_law_of(laws, b):
+    """Specimen ``b``'s :class:`WallLaw` from a ``WallLaw`` of per-specimen arrays (``core.batch``)."""
+    return WallLaw(kn=laws.kn[b], ks=laws.ks[b], etan=laws.etan[b], etas=laws.etas[b], mu=laws.mu[b])
+
+
 @kernel(inline="always")
 def wall_overlap(x_axis, r, wall_coord, side):
     """Overlap (m) of a disc of radius ``r`` at axis coordinate ``x_axis`` with a wall."""
@@ -45,13 +65,11 @@ def wall_contact(pos, vel, omega, r, p, w, wall_pos, wall_vel, wall_axis, wall_s
     """Contact of disc ``p`` (radius ``r``) with wall ``w``, a body of infinite mass (seed section 3.1: platen
     spring-dashpot with Coulomb slip, no ``P_s``).
 
-    ``law = (kn, ks, etan, etas, mu)`` are the particle-platen slab parameters with ``mu`` an
-    array of the four walls' friction coefficients (lateral walls may differ from the platens,
-    ``Material.phi_lateral_deg``). Returns ``(touching, fx, fy, T, spring, N)`` as
+    ``law`` is the :class:`WallLaw`, with ``mu`` the four walls' friction coefficients (lateral walls may
+    differ from the platens, ``Material.phi_lateral_deg``). Returns ``(touching, fx, fy, T, spring, N)`` as
     ``contact_law.pair_contact`` does for the disc (the unit normal points from the disc towards
     the wall); all zero when the disc does not touch.
     """
-    kn, ks, etan, etas, mu = law
     ax = wall_axis[w]
     side = wall_side[w]
     overlap = wall_overlap(pos[p, ax], r, wall_pos[w], side)
@@ -63,8 +81,8 @@ def wall_contact(pos, vel, omega, r, p, w, wall_pos, wall_vel, wall_axis, wall_s
     dvy = (wall_vel[w] if ax == 1 else 0.0) - vel[p, 1]
     v_n = dvx * nx + dvy * ny
     v_t = -dvx * ny + dvy * nx - omega[p] * r
-    n_force = normal_force(overlap, -v_n, kn, etan)
-    t_force, spring, _ = tangential_force(spring_old, v_t, ks, etas, mu[w] * n_force, dt)
+    n_force = normal_force(overlap, -v_n, law.kn, law.etan)
+    t_force, spring, _ = tangential_force(spring_old, v_t, law.ks, law.etas, law.mu[w] * n_force, dt)
     return True, -n_force * nx - t_force * ny, -n_force * ny + t_force * nx, t_force, spring, n_force
 
 
