@@ -82,7 +82,7 @@ def test_an_edit_of_an_inlined_module_recompiles_the_kernel(tmp_path):
         r = subprocess.run([sys.executable, "-c", STALE_SCRIPT, str(copy)], env=env, cwd=tmp_path,
                            capture_output=True, text=True, timeout=600)
         assert r.returncode == 0, r.stderr
-        overlaps, hits = r.stdout.split(" ")
+        overlaps, hits = r.stdout.rsplit(" ", 1)
         return ast.literal_eval(overlaps), int(hits)
 
     first, hits_first = run()
