@@ -434,3 +434,4 @@ def test_contact_laws_follow_the_material():
     law = stiffer.pair_law(5.0)
     assert law.kn == 2 * m.pair_law().kn == 2 * m.kn_pp * m.thickness
     assert (law.p_s, law.capillary_range, law.mu) == (5.0, 1e-4, m.mu_pp)
+    assert stiffer.pair_law(5.0) is law and stiffer.pair_law(0.0).p_s == 0.0  # the last law is kept, per P_s

@@ -110,10 +110,17 @@ class Material:
     def pair_law(self, p_s: float = 0.0) -> PairLaw:
         """The particle-particle contact law of the kernels (``contact_law.PairLaw``) with the adhesive
         force ``p_s`` (N): Table I's values times the thickness ``t`` (N/m, N s/m), ``mu_pp`` and
-        ``capillary_range`` (m). The one place a pair law is built."""
-        t = self.thickness
-        return PairLaw(kn=self.kn_pp * t, ks=self.ks_pp * t, etan=self.etan_pp * t, etas=self.etas_pp * t,
-                       mu=self.mu_pp, p_s=float(p_s), capillary_range=float(self.capillary_range))
+        ``capillary_range`` (m). The one place a pair law is built.
+
+        The last one is kept (every kernel call asks for it, and ``P_s`` changes only between stages).
+        """
+        cached = self.__dict__.get("_pair_law")
+        if cached is None or cached.p_s != p_s:
+            t = self.thickness
+            cached = PairLaw(kn=self.kn_pp * t, ks=self.ks_pp * t, etan=self.etan_pp * t, etas=self.etas_pp * t,
+                             mu=self.mu_pp, p_s=float(p_s), capillary_range=float(self.capillary_range))
+            object.__setattr__(self, "_pair_law", cached)  # frozen dataclass: a private cache
+        return cached
 
     def wall_law(self) -> WallLaw:
         """The particle-platen contact law of the kernels (``walls.WallLaw``): Table I's platen values times
