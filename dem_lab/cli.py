@@ -12,7 +12,7 @@ import importlib
 import os
 import sys
 
-from .bounds import InputError
+from .bounds import InputError, os_error_text
 
 # subcommand -> module that defines ``add_arguments(parser)`` and ``main(args) -> int``
 SUBCOMMANDS = {
@@ -87,12 +87,6 @@ def closed_stdout() -> int:
     os.dup2(devnull, sys.stdout.fileno())
     os.close(devnull)
     return EXIT_BROKEN_PIPE
-
-
-def os_error_text(exc: OSError) -> str:
-    """One line for a file-system error: the path(s) and the reason, without the errno number."""
-    where = " -> ".join(str(f) for f in (exc.filename, exc.filename2) if f is not None)
-    return f"{where}: {exc.strerror or exc}" if where else str(exc)
 
 
 if __name__ == "__main__":
