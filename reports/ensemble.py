@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -86,6 +86,7 @@ class EnsembleVerdict:
     margin_low: float = math.nan
     margin_high: float = math.nan
     per_replicate: tuple = field(default_factory=tuple)
+    scored_on: str = ""                     # the specimens, boundary and stage control the claim was scored on
 
     @property
     def note(self) -> str:
@@ -139,13 +140,37 @@ def evaluate_ensemble(claims: list[Claim], tests) -> dict[str, EnsembleVerdict]:
     pools = replicate_pools(tests)
     per = [evaluate(claims, pool) for pool in pools]
     out: dict[str, EnsembleVerdict] = {}
+    by_id = {c.id: c for c in claims}
     for c in claims:
         if c.evaluator != "all_of":
             out[c.id] = combine([p[c.id] for p in per])
     for c in claims:
         if c.evaluator == "all_of":
             out[c.id] = conjunction({k: out[k] for k in c.params["claims"]}, [p[c.id] for p in per])
+    for c in claims:
+        parts = [by_id[k] for k in c.params["claims"]] if c.evaluator == "all_of" else [c]
+        used = [t for part in parts for pool, p in zip(pools, per, strict=True) if p[part.id].verdict != NOT_RUN
+                for t in pool if "*" in part.figures or t.feeds(part.figures)]
+        out[c.id] = replace(out[c.id], scored_on=scored_on(used))
     return out
+
+
+def scored_on(tests) -> str:
+    """What a claim was scored on, from the attrs of the tests that fed it: the number of specimens
+    (distinct seeds), their discs, boundary and stage control, e.g. ``8 specimens (seeds 0-7) of 200
+    discs, periodic, duration 0.001 s``; lab tests are named by their file."""
+    dem = [t for t in tests if getattr(t, "origin", "DEM") == "DEM"]
+    if not dem:
+        return ", ".join(sorted({f"lab file {t.origin}" for t in tests}))
+    seeds = sorted({_seed(t) for t in dem})
+
+    def each(key, default="?"):
+        return "/".join(sorted({str((t.attrs or {}).get(key, default)) for t in dem}))
+    span = f"seed {seeds[0]}" if len(seeds) == 1 else (
+        f"seeds {seeds[0]}-{seeds[-1]}" if seeds == list(range(seeds[0], seeds[-1] + 1)) else
+        "seeds " + ", ".join(map(str, seeds)))
+    return (f"{len(seeds)} specimen{'s' if len(seeds) != 1 else ''} ({span}) of {each('specimen_n')} discs, "
+            f"{each('boundary', 'walls')}, stage control {each('stage_control')}")
 
 
 def combine(verdicts: list[Verdict]) -> EnsembleVerdict:

@@ -55,8 +55,9 @@ def _cell(v: Verdict | EnsembleVerdict) -> str:
             reps = " ".join(f"r{k}: " + ("not run" if r is None else _e(r.verdict))
                             for k, r in enumerate(v.per_replicate))
             reps = f"<br><span class='small'>{reps}</span>"
+        on = f"<br><span class='small'>Scored on: {_e(v.scored_on)}</span>" if v.scored_on else ""
         text = (f"{_badge(v)} <span class='small'>{_e(v.note)}</span><br><span class='small'>{_e(v.quantity)}</span>"
-                f"<br>{_e(v.values)}{reps}")
+                f"<br>{_e(v.values)}{reps}{on}")
     return text
 
 

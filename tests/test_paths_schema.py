@@ -154,7 +154,8 @@ def test_shipped_programmes_are_valid_at_both_scales(name):
     progs = validate_file(shipped()[name])
     quick, paper = progs["quick"], progs["paper"]
     assert paper.specimen["n"] == 5443 and paper.fidelity.dt == 2e-7
-    assert 400 <= quick.specimen["n"] <= 800
+    periodic = quick.specimen.get("boundary") == "periodic"     # a periodic cell is a soil element from 200 discs
+    assert (200 if periodic else 400) <= quick.specimen["n"] <= 800
     assert [t.test_id for t in quick.tests] == [t.test_id for t in paper.tests]
     for t in quick.tests:
         assert t.attrs["figures"] and t.attrs["path"] in ("isotropic", "constant_p", "constant_sigma3")
@@ -168,6 +169,15 @@ def test_quick_programme_covers_every_figure_and_suction_mode():
     assert figs >= {"6a", "6b", "7", "8", "9", "10", "11", "12", "13"}
     assert any(s.kind == "set_suction" for t in prog.tests for s in t.stages)
     assert any(t.sweep for t in prog.tests)
+
+
+def test_quick_programme_is_the_main_job_element():
+    """The main job scores every claim on 6 periodic cells of 200 discs (docs/physics.md,
+    "Representativeness": the periodic collapse has converged from 200 discs), 1 ms stages."""
+    quick = validate_file(shipped()["quick"])["quick"]
+    assert quick.specimen["boundary"] == "periodic" and quick.specimen["n"] == 200
+    assert {t.attrs["replicates"] for t in quick.tests} == {6}
+    assert {t.attrs["stage_duration"] for t in quick.tests} == {0.001}
 
 
 def test_stage_duration_at_programme_test_and_stage_level():

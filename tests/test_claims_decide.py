@@ -1,0 +1,132 @@
+"""Claims decide where their figure would: SYNTHETIC replicates with a known effect and known record
+noise, scored over the ensemble (reports/claims.py effect sizes, reports/ensemble.py t intervals).
+
+Each specimen's records are a smooth model curve plus independent record-to-record noise of the size a
+quick DEM shear stage shows (the stress ratio moves by about 0.3 from one record to the next,
+docs/reports.md "Curves"). No simulation is run; none of these numbers is a measurement."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from dem_lab.reports import load_claims
+from dem_lab.reports.claims import FAILS, HOLDS
+from dem_lab.reports.ensemble import INCONCLUSIVE, evaluate_ensemble
+from dem_lab.reports.records import Test as Records
+
+CLAIMS = [c for c in load_claims() if c.id in (
+    "f8_stronger_with_Ps", "k41_strength_increases_with_suction", "f6b_collapse_max_intermediate_p",
+    "f7_rate_smaller_at_high_Ps")]
+K = 8                     # specimens (replicates)
+NOISE = 0.15              # sd of the stress ratio's record noise: neighbours differ by about 0.2-0.3
+
+
+def _test(test_id, r, figures, path, bond, stages):
+    """A DEM Test of replicate ``r`` from ``stages``: a list of (kind, {column: array}) of equal lengths;
+    the last record of each stage closes it."""
+    cols = {k: [] for k in ("stage", "stage_index", "end_of_stage", "p", "q", "stress_ratio", "eps1", "eps3",
+                            "epsv", "e")}
+    bonds = []
+    for i, (kind, c) in enumerate(stages):
+        n = len(c["p"])
+        cols["stage"] += [kind] * n
+        cols["stage_index"] += [i] * n
+        cols["end_of_stage"] += [0] * (n - 1) + [1]
+        for k in ("p", "q", "stress_ratio", "eps1", "eps3", "epsv", "e"):
+            cols[k] += list(np.broadcast_to(np.asarray(c.get(k, 0.0), float), n))
+        bonds += list(np.broadcast_to(np.asarray(c.get("bond", bond), float), n))
+    attrs = {"replicate": r, "replicates": K, "replicate_of": test_id, "seed": r, "specimen_n": 200,
+             "boundary": "periodic", "stage_control": "SYNTHETIC"}
+    return Records(f"{test_id}_r{r}", "DEM", {k: np.array(v) for k, v in cols.items()}, np.array(bonds),
+                figures=frozenset(figures), path=path, initial_bond=float(bond), attrs=attrs)
+
+
+def _shear(r, path, bond, offset, rng):
+    """Shear to 10 % axial strain, 60 records: R = 1 + 1.2 (1 - exp(-eps / 0.02)) + offset + noise."""
+    eps = np.linspace(0.0017, 0.10, 60)
+    ratio = 1 + 1.2 * (1 - np.exp(-eps / 0.02)) + offset + rng.normal(0, NOISE, eps.size)
+    consolidate = {"p": [196.0], "stress_ratio": [1.0], "eps1": [0.0], "e": [0.23]}
+    shear = {"p": np.full(eps.size, 196.0), "stress_ratio": ratio, "eps1": eps, "e": np.full(eps.size, 0.23)}
+    return _test(f"shear_{path}_Ps{bond}", r, "8", path, bond, [("compress", consolidate), ("shear", shear)])
+
+
+def shear_replicates(effect: float, seed: int = 0) -> list[Records]:
+    """K specimens, each sheared at P_s = 0 and 5 N on both paths; the bonded curve lies ``effect`` above
+    the unbonded one, plus a specimen offset shared by the pair (paired) and independent record noise."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for r in range(K):
+        for path in ("constant_p", "constant_sigma3"):
+            specimen = rng.normal(0, 0.1)
+            out += [_shear(r, path, 0, specimen, rng), _shear(r, path, 5, specimen + effect, rng)]
+    return out
+
+
+@pytest.mark.parametrize("effect, expected", [(0.3, HOLDS), (-0.3, FAILS)])
+def test_bonded_shear_above_unbonded_decides_stronger_with_ps(effect, expected):
+    v = evaluate_ensemble(CLAIMS, shear_replicates(effect))
+    assert v["f8_stronger_with_Ps"].verdict == expected
+    assert v["k41_strength_increases_with_suction"].verdict == expected
+    assert v["f8_stronger_with_Ps"].n == K
+    assert "8 specimens (seeds 0-7) of 200 discs, periodic" in v["f8_stronger_with_Ps"].scored_on
+
+
+def test_no_shear_effect_is_not_called_stronger():
+    outcomes = [evaluate_ensemble(CLAIMS, shear_replicates(0.0, seed))["f8_stronger_with_Ps"].verdict
+                for seed in range(10)]
+    # a 95 % interval: about one false "holds" in 20 draws. The claim needs both paths (the smaller
+    # effect), so a null effect leans below 0: "does not hold" is as right as "inconclusive"
+    assert outcomes.count(HOLDS) <= 1
+    assert outcomes.count(INCONCLUSIVE) + outcomes.count(FAILS) >= 9
+
+
+def test_mean_difference_decides_where_a_single_quantile_would_not():
+    """The same jagged curves (effect 0.3, record noise 0.15) scored by the old statistic, the
+    difference at the 20 % quantile of the strain grid: its interval is several times wider."""
+    tests = shear_replicates(0.3)
+    grid = np.linspace(0.005, 0.10, 60)
+    q20, mean = [], []
+    for r in range(K):
+        by = {t.initial_bond: t.shear_curve() for t in tests if t.attrs["seed"] == r and t.path == "constant_p"}
+        hi, lo = (np.interp(grid, by[b]["eps1"], by[b]["stress_ratio"]) for b in (5, 0))
+        d = hi - lo
+        q20.append(np.sort(d)[12])
+        mean.append(d.mean())
+    assert np.std(mean, ddof=1) < 0.5 * np.std(q20, ddof=1)
+    assert np.mean(q20) < 0.3 < np.mean(mean) + 0.1         # the quantile is biased low by the noise
+
+
+def _wet(r, bond, p, de, rng, late: float):
+    """Isotropic wetting at ``p``: e falls by ``de`` while P_s is released to 0 in 10 increments; a share
+    ``late`` of the collapse comes in the second half of the release."""
+    e0 = 0.26
+    frac = np.linspace(0.1, 1.0, 10)
+    prog = np.where(frac <= 0.5, (1 - late) * frac / 0.5, (1 - late) + late * (frac - 0.5) / 0.5)
+    comp = {"p": [p], "e": [e0]}
+    wet = {"p": np.full(10, p), "e": e0 - de * prog, "bond": bond * (1 - frac)}
+    t = _test(f"wet_Ps{bond}_p{p}", r, ("6b", "7"), "isotropic", bond, [("compress", comp), ("wet", wet)])
+    t.wet_p = float(p)
+    return t
+
+
+def wet_replicates(hump: float, late: float, seed: int = 0, noise: float = 0.004) -> list[Records]:
+    """K specimens wetted at 1, 10, 98, 400 kPa from 5 and 20 N: de = 0.02 + hump at 10 and 98 kPa,
+    0.02 at the ends, plus independent noise (sd ``noise``) on every collapse."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for r in range(K):
+        for bond in (5, 20):
+            for p in (1, 10, 98, 400):
+                de = 0.02 + (hump if p in (10, 98) else 0.0) + rng.normal(0, noise)
+                out.append(_wet(r, bond, p, de, rng, late))
+    return out
+
+
+def test_collapse_peak_inside_the_range_decides_the_interior_maximum():
+    assert evaluate_ensemble(CLAIMS, wet_replicates(0.015, 0.6))["f6b_collapse_max_intermediate_p"].verdict == HOLDS
+    assert evaluate_ensemble(CLAIMS, wet_replicates(0.0, 0.6))["f6b_collapse_max_intermediate_p"].verdict == FAILS
+
+
+@pytest.mark.parametrize("late, expected", [(0.7, HOLDS), (0.3, FAILS)])
+def test_late_collapse_decides_the_release_rate(late, expected):
+    assert evaluate_ensemble(CLAIMS, wet_replicates(0.01, late))["f7_rate_smaller_at_high_Ps"].verdict == expected
