@@ -103,6 +103,11 @@ def held_out_maximum(tests) -> dict:
     for t in tests:
         if t.wets and t.path == "isotropic":
             de[(t.initial_bond, int(t.attrs.get("seed", 0)))][float(t.wet_p)] = float(t.collapse()["de"])
+    return held_out_from(de)
+
+
+def held_out_from(de: dict) -> dict:
+    """:func:`held_out_maximum` on the collapses ``de[(P_s, seed)] = {wetting p: de}``."""
     out = {}
     for b in sorted({k[0] for k in de}):
         seeds = sorted(s for (bb, s), by in de.items() if bb == b)

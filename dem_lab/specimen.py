@@ -229,20 +229,40 @@ class Specimen:
 
     @classmethod
     def paper(cls, n: int = PAPER_N, seed: int = 0, e0: float = PAPER_E0, cache: bool = True,
-              boundary: str = "walls") -> Specimen:
+              boundary: str = "walls", preparation: str = "random", compaction_friction_deg: float | None = None,
+              compaction_P_s: float | None = None) -> Specimen:
         """The seed's specimen (or a scaled version with ``n`` discs), from the library if cached;
-        ``boundary="periodic"`` for the periodic one (module docstring)."""
+        ``boundary="periodic"`` for the periodic one (module docstring).
+
+        ``preparation`` (``dem_lab.preparation``, docs/physics.md "Preparation"): ``"random"`` (the
+        default, the assembly of :meth:`generate`), ``"friction"`` (compacted to ``e0`` with the particle
+        friction ``compaction_friction_deg``, 36 deg by default) or ``"moist"`` (compacted to ``e0`` with
+        the adhesion ``compaction_P_s`` N, 20 N by default, at Table I friction unless given)."""
+        from . import preparation as prep
+
         n, seed, e0 = _check_recipe(n, seed, e0, boundary)
-        if not cache:
-            return cls.generate(n=n, seed=seed, e0=e0, boundary=boundary)
-        if boundary == "periodic":
+        prep.check_preparation("preparation", preparation)
+        if preparation != "random":
+            friction, p_s = prep.compaction_settings(preparation, compaction_friction_deg, compaction_P_s)
+            name = prep.library_name(n, seed, e0, boundary, preparation, friction, p_s)
+        elif compaction_friction_deg is not None or compaction_P_s is not None:
+            raise ValueError("compaction_friction_deg / compaction_P_s apply to preparation 'friction' or 'moist', "
+                             "not 'random'")
+        elif boundary == "periodic":
             name = f"paper_{PERIODIC_PROTOCOL}_periodic_n{int(n)}_e{e0:.4f}_seed{int(seed)}.nc"
         else:
             name = f"paper_{PROTOCOL}_n{int(n)}_e{e0:.4f}_seed{int(seed)}.nc"
+
+        def make():
+            if preparation == "random":
+                return cls.generate(n=n, seed=seed, e0=e0, boundary=boundary)
+            return prep.prepared(n, seed, e0, boundary, preparation, friction, p_s)
+        if not cache:
+            return make()
         path = _library_dir() / name
         if path.exists():
             return cls.load(path)
-        spec = cls.generate(n=n, seed=seed, e0=e0, boundary=boundary)
+        spec = make()
         path.parent.mkdir(parents=True, exist_ok=True)
         spec.save(path)
         return spec

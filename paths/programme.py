@@ -154,6 +154,13 @@ def _settings(scale: str, base: dict, over: dict, problems: Problems) -> dict:
     specimen = {"n": sp.get("n", SCALE_N[scale]), "seed": sp.get("seed", 0), "e0": sp.get("e0", PAPER_E0)}
     if sp.get("boundary", "walls") == "periodic":   # walled programmes keep the specimen dict they had
         specimen["boundary"] = "periodic"
+    if sp.get("preparation", "random") != "random":  # so do random-assembly programmes
+        specimen["preparation"] = sp["preparation"]
+    for key, name in (("compaction_friction_deg", "compaction_friction_deg"), ("compaction_P_s_N", "compaction_P_s")):
+        if key in sp:
+            if specimen.get("preparation", "random") == "random":
+                problems.add(f"specimen.{key}", sp[key], "applies to preparation = \"friction\" or \"moist\" only")
+            specimen[name] = sp[key]
     where = {k: f"scale.{scale}.{k}" if over.get(k) else k for k in schema.SCALE_TABLES}
     mat = {schema.MATERIAL_KEYS[k].field: v for k, v in merged["material"].items()}
     material = fidelity = model = None
@@ -264,7 +271,11 @@ def _cell_stages(stages: list[dict]) -> list[Stage]:
                 lo, hi = sorted((p_now, p))
                 via = sorted((v for v in st.get("via_kPa", []) if lo < v < hi), reverse=p < p_now)
                 for v in via + [p]:
-                    out.append(Stage(kind, {"p": v}, f"compress p = {fmt(v)} kPa"))
+                    kw = {"p": v}
+                    if "inertial_number" in st:
+                        kw["inertial_number"] = st["inertial_number"]
+                    out.append(Stage(kind, kw, f"compress p = {fmt(v)} kPa"
+                                     + (f" at I = {fmt(st['inertial_number'])}" if "inertial_number" in st else "")))
                 p_now = p
         elif kind == "load":
             s1, s3 = st["sigma1_kPa"], st["sigma3_kPa"]

@@ -192,7 +192,7 @@ def _open_cell(task: dict, ckpt: Path):
             pass
         ckpt.unlink(missing_ok=True)
     sp = task["specimen"]
-    spec = Specimen.paper(n=sp["n"], seed=sp["seed"], e0=sp["e0"], boundary=sp.get("boundary", "walls"))
+    spec = Specimen.paper(**specimen_recipe(sp, sp["seed"]))
     sm = task["suction_model"]
     cell = TriaxialCell(spec, Material(**task["material"]), Fidelity(**task["fidelity"]),
                         SuctionModel(sm["a"], sm["b"]), task["track_void_ratio"], autosave=ckpt, progress=False,
@@ -233,6 +233,13 @@ def result_attrs(ds, task: dict) -> dict:
         else:
             r = a.get("wet_stress_ratio")
             out["wet_stress_ratio"] = float(r if r is not None else ds["stress_ratio"].values[before])
+    return out
+
+
+def specimen_recipe(sp: dict, seed: int) -> dict:
+    """The ``Specimen.paper`` arguments of a programme's specimen dict ``sp`` for ``seed``."""
+    out = {"n": sp["n"], "seed": seed, "e0": sp["e0"], "boundary": sp.get("boundary", "walls")}
+    out.update({k: sp[k] for k in ("preparation", "compaction_friction_deg", "compaction_P_s") if k in sp})
     return out
 
 
@@ -474,11 +481,10 @@ def _prepare_specimens(prog: Programme, tests, check) -> None:
     """Generate each specimen once, here, so workers only read the library."""
     from dem_lab.specimen import Specimen
     n, e0 = prog.specimen["n"], prog.specimen["e0"]
-    boundary = prog.specimen.get("boundary", "walls")
     for seed in sorted({t.seed for t in tests}):
         check()
         try:
-            Specimen.paper(n=n, seed=seed, e0=e0, boundary=boundary)
+            Specimen.paper(**specimen_recipe(prog.specimen, seed))
         except RuntimeError as exc:   # the relaxation did not converge for this draw
             raise SpecimenError(f"specimen n = {n}, seed = {seed}, e0 = {e0:g}: {exc}; choose another seed "
                                 "(test seed or [specimen] seed) or more discs") from exc

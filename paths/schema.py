@@ -21,6 +21,7 @@ from dem_lab.bounds import Bound
 from dem_lab.cell.fidelity import Fidelity
 from dem_lab.cell.triaxial import PATHS
 from dem_lab.core.material import Material
+from dem_lab.preparation import PREPARATIONS
 from dem_lab.specimen import BOUNDARIES
 
 TEST_PATHS = ("isotropic",) + PATHS
@@ -163,8 +164,12 @@ DURATION_STAGES = ("compress", "load", "hold", "wet")
 PROGRAMME_KEYS = {"name": Key("str"), "description": Key("str"), "stage_duration_s": DURATION,
                   "replicates": REPLICATES}
 # boundary: "walls" (the seed's four walls, the default) or "periodic" (Specimen.paper(boundary="periodic"))
+# preparation: "random" (default), "friction" or "moist" (dem_lab.preparation), with the compaction's
+# friction and adhesion (defaults: 36 deg and 0 N for friction, Table I and 20 N for moist)
 SPECIMEN_KEYS = {"n": _num(B.DISCS), "seed": _num(B.SEED), "e0": _num(B.E0),
-                 "boundary": Key("str", choices=BOUNDARIES)}
+                 "boundary": Key("str", choices=BOUNDARIES), "preparation": Key("str", choices=PREPARATIONS),
+                 "compaction_friction_deg": _num(Material.BOUNDS["phi_pp_deg"], "deg"),
+                 "compaction_P_s_N": _num(B.P_S_N, "N")}
 # Material fields (dem_lab.core.Material, seed Table I, values per unit out-of-plane length); their
 # bounds are Material.BOUNDS
 _MATERIAL_SUFFIX = {"N/m/m": "N_per_m2", "N s/m/m": "Ns_per_m2", "deg": "deg", "kg/m^3": "kg_per_m3", "m": "m"}
@@ -207,7 +212,8 @@ STAGE_KEYS = {
     "set_adhesion": {"P_s_N": _num(B.P_S_N, "N", True)},
     "set_suction": {"suction_kPa": _num(B.SUCTION_KPA, "kPa", True)},
     "compress": {"p_kPa": Key("number|numbers", "kPa", "kPa", True, B.STRESS_KPA),
-                 "via_kPa": Key("numbers", "kPa", "kPa", False, B.STRESS_KPA)},
+                 "via_kPa": Key("numbers", "kPa", "kPa", False, B.STRESS_KPA),
+                 "inertial_number": _num(B.INERTIAL_NUMBER)},
     "load": {"sigma1_kPa": _num(B.STRESS_KPA, "kPa", True), "sigma3_kPa": _num(B.STRESS_KPA, "kPa", True)},
     "hold": {"stress_ratio": _num(B.STRESS_RATIO, "", True), "path": Key("str", required=True, choices=PATHS),
              "p_kPa": _STRESS, "sigma3_kPa": _STRESS},

@@ -207,3 +207,24 @@ def test_replicates_run_on_consecutive_seeds_with_derived_ids(tmp_path):
     assert "must be an integer in [1, 1000]" in bad(text.replace("replicates = 3", "replicates = 0"), tmp_path)
     clash = text + GOOD[GOOD.index("[[test]]"):].replace('id = "iso"', 'id = "iso_r1"\nreplicates = 1')
     assert "duplicate test id" in bad(clash, tmp_path)
+
+
+def test_specimen_preparation_and_constant_rate_compress_reach_the_cell(tmp_path):
+    """[specimen] preparation keys reach Specimen.paper's arguments; a compress stage's inertial_number
+    reaches every cell stage it gives; a compaction key without a compaction is refused."""
+    from dem_lab.paths.runner import specimen_recipe
+
+    text = GOOD.replace("seed = 3", 'seed = 3\npreparation = "friction"\ncompaction_friction_deg = 30').replace(
+        '{ stage = "compress", p_kPa = 98, via_kPa = [1, 10, 50, 200] },',
+        '{ stage = "compress", p_kPa = [1, 10], inertial_number = 0.002 },\n    { stage = "compress", p_kPa = 20 },')
+    prog = parse_programme(text, "t.toml")
+    assert specimen_recipe(prog.specimen, 7) == {"n": 80, "seed": 7, "e0": 0.262, "boundary": "walls",
+                                                 "preparation": "friction", "compaction_friction_deg": 30}
+    (t,) = prog.tests
+    assert [s.kwargs for s in t.stages[1:]] == [{"p": 1, "inertial_number": 0.002}, {"p": 10, "inertial_number": 0.002},
+                                               {"p": 20}]
+    assert "preparation" not in parse_programme(GOOD, "good.toml").specimen
+    msg = bad(GOOD.replace("seed = 3", "seed = 3\ncompaction_P_s_N = 5"), tmp_path)
+    assert "compaction_P_s_N" in msg and "friction" in msg
+    msg = bad(GOOD.replace("seed = 3", 'seed = 3\npreparation = "soggy"'), tmp_path)
+    assert "soggy" in msg and "moist" in msg

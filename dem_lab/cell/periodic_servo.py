@@ -46,3 +46,8 @@ class PeriodicServo(WallServo):
     def stop(self, sim) -> None:
         """Stop the cell's deformation (the end of a stage)."""
         sim.cell_grad[:] = 0.0
+
+    def strain_isotropic(self, sim, rate: float) -> None:
+        """Both sides of the cell compress at the strain rate ``rate`` (1/s): ``L = -rate I``."""
+        sim.cell_grad[:, :] = 0.0
+        sim.cell_grad[0, 0] = sim.cell_grad[1, 1] = -rate

@@ -42,7 +42,8 @@ RECORD_VARS = {
     "kinetic_energy": ("J", "kinetic energy of the slab"),
     "rho_mean": ("1", "mean stability index |f_s| / (f_n tan phi) (seed Eq. 6)"),
     "max_overlap": ("1", "largest particle-particle overlap / smaller radius"),
-    "end_reason": ("", "what ended the record's stage: set, equilibrium, duration, strain, step_limit, failed, "
+    "end_reason": ("", "what ended the record's stage: set, equilibrium, duration, strain, stress (a constant-rate "
+                       "compress reached its p), step_limit, failed, "
                        "hook_error "
                        "(empty while the stage runs)"),
 }

@@ -33,12 +33,26 @@ the axial walls at exactly
 
 from __future__ import annotations
 
+import collections
 import math
 
 from ..core.walls import BOTTOM, LEFT, RIGHT, TOP
 
 P_REF_FLOOR = 1e3  # Pa: the rate cap never assumes less than 1 kPa of confinement
 SMOOTHING = 0.5  # weight of the new command in the applied wall speed (the rest: the old speed)
+
+
+class RunningMean:
+    """The mean of the last ``size`` values given to :meth:`add`, ``-inf`` until ``size`` have come
+    (a threshold on it is crossed by a sustained reading, not by one collision spike)."""
+
+    def __init__(self, size: int):
+        self.values = collections.deque(maxlen=int(size))
+
+    def add(self, value: float) -> float:
+        """Add ``value``; return the mean of the full window, else ``-inf``."""
+        self.values.append(float(value))
+        return sum(self.values) / len(self.values) if len(self.values) == self.values.maxlen else -math.inf
 
 
 def wall_stresses(wall_load, wall_pos, thickness):
@@ -137,6 +151,13 @@ class WallServo:
     def stop(self, sim) -> None:
         """Stop the walls (the end of a stage)."""
         sim.wall_vel[:] = 0.0
+
+    def strain_isotropic(self, sim, rate: float) -> None:
+        """Both axes compress at the strain rate ``rate`` (1/s): no stress feedback (constant-rate
+        loading, ``TriaxialCell.compress(inertial_number=...)``)."""
+        w = sim.wall_pos
+        set_axis_speed(sim.wall_vel, 0, inward_speed(rate, w[RIGHT] - w[LEFT]))
+        set_axis_speed(sim.wall_vel, 1, inward_speed(rate, w[TOP] - w[BOTTOM]))
 
     def inward_speeds(self, sim, sides, damping, previous, sigma1: float, sigma3: float, sigma1_target: float,
                       axial_rate, lateral):

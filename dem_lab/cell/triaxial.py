@@ -21,8 +21,9 @@ Stage control (docs/physics.md, "Stage control"): a stress-controlled stage (``c
 ``duration`` (s of physical time, per stage or as the cell's ``stage_duration``), once it has
 held its target stresses for that long after first reaching them. Under density scaling the
 simulated hold is ``duration * sqrt(mass_scale)``: the rearrangement time ``d sqrt(rho / p)``
-grows with the square root of the density. Every record says what ended its stage
-(``end_reason``: ``set``, ``equilibrium``, ``duration``, ``strain``, ``step_limit``,
+grows with the square root of the density. ``compress(p, inertial_number=I)`` loads at a constant
+strain rate instead and ends when it reaches ``p``. Every record says what ended its stage
+(``end_reason``: ``set``, ``equilibrium``, ``duration``, ``strain``, ``stress``, ``step_limit``,
 ``failed``, ``hook_error``).
 
 Hooks (``hooks``; docs/results.md, "Hooks"): ``on_record(view)`` runs after each record is
@@ -76,8 +77,9 @@ PATHS = ("constant_p", "constant_sigma3")
 __all__ = ["EQUILIBRIUM", "PATHS", "STAGES", "THICKNESS_CONVENTION", "HookError", "StageError", "TriaxialCell"]
 
 
+RATE_WINDOW_STEPS = 100  # steps over which a constant-rate compress averages its stress reading
 STAGES = ("set_suction", "set_adhesion", "compress", "load", "hold", "wet", "shear")
-END_REASONS = ("set", "equilibrium", "duration", "strain", "step_limit", "failed", "hook_error")
+END_REASONS = ("set", "equilibrium", "duration", "strain", "stress", "step_limit", "failed", "hook_error")
 
 
 class StageError(RuntimeError):
@@ -263,14 +265,52 @@ class TriaxialCell:
         self._autosave()
 
     @_stepping
-    def compress(self, p: float, duration: float | str | None = None) -> None:
+    def compress(self, p: float, duration: float | str | None = None, inertial_number: float | None = None) -> None:
         """Isotropic compression (or unloading) to net stress ``p`` (kPa), held to equilibrium or
-        for ``duration`` s (default the cell's ``stage_duration``)."""
+        for ``duration`` s (default the cell's ``stage_duration``).
+
+        With ``inertial_number`` ``I`` the stage is strain-controlled instead (docs/physics.md,
+        "Constant-rate loading"): both axes compress at the constant rate
+        ``eps_dot = I sqrt(p / rho) / d_mean`` (:meth:`constant_rate`: the inertial number
+        ``I = eps_dot d sqrt(rho / p)`` of GDR MiDi 2004 and da Cruz et al. 2005, taken at the target
+        stress, ``rho`` the scaled particle density) until the servo's reading of the mean stress,
+        averaged over the last ``RATE_WINDOW_STEPS`` steps (the contact stress of a loose assembly
+        spikes at each collision), reaches ``p``. The stage ends there (``end_reason``
+        ``stress``), not at rest: its state holds the dynamic stress of the loading, and a later
+        stage holds ``p``.
+        """
         p = _check_stress("p", p)
+        if inertial_number is not None:
+            yield from self._compress_at_rate(p, duration, inertial_number)
+            return
         hold = self._hold_time(duration)
         self.target = {"sigma1": p, "sigma3": p}
         self._begin("compress")
         reason = yield from self._servo_to_target(f"compress to p = {p:g} kPa", hold)
+        self._end(reason)
+
+    def constant_rate(self, p: float, inertial_number: float) -> float:
+        """The strain rate (1/s) of inertial number ``I`` at mean stress ``p`` (kPa):
+        ``eps_dot = I sqrt(p / rho) / d_mean`` (GDR MiDi 2004; da Cruz et al. 2005), ``rho`` the
+        particle density times ``Fidelity.mass_scale``, ``d_mean`` the mean diameter."""
+        rho = self.sim.mass_scale * self.material.density
+        return inertial_number * math.sqrt(p * 1e3 / rho) / self.geometry.d_mean
+
+    def _compress_at_rate(self, p: float, duration, inertial_number: float):
+        """The constant-rate branch of :meth:`compress` (its docstring)."""
+        if duration is not None:
+            raise ValueError(f"duration = {duration!r} with inertial_number = {inertial_number!r}: a constant-rate "
+                             "stage ends when it reaches its stress; hold it in a later stage")
+        inertial_number = bounds.INERTIAL_NUMBER.check("inertial_number", inertial_number)
+        rate = self.constant_rate(p, inertial_number)
+        self.target = {"sigma1": p, "sigma3": p}
+        self._begin("compress")
+        window = servo.RunningMean(max(1, RATE_WINDOW_STEPS // self.fidelity.servo_interval))
+
+        def reached():
+            return "stress" if window.add(0.5 * sum(self._servo_reading())) >= p else None
+        reason = yield from self._run(f"compress to p = {p:g} kPa at I = {inertial_number:g}", axial_rate=None,
+                                      lateral=None, stop=reached, isotropic_rate=rate)
         self._end(reason)
 
     @_stepping
@@ -504,10 +544,11 @@ class TriaxialCell:
                 return "duration" if self.sim.time - reached[0] >= hold - 0.5 * self.sim.dt else None
         return (yield from self._run(what, axial_rate=None, lateral=("sigma3", self.target["sigma3"]), stop=done))
 
-    def _run(self, what, axial_rate, lateral, stop, progress_total=None, progress_value=None):
+    def _run(self, what, axial_rate, lateral, stop, progress_total=None, progress_value=None, isotropic_rate=None):
         """The servo loop of every stage, as a generator: it yields the number of DEM steps to run
         next and the driver (:meth:`_drive`, or a batched driver) runs them on ``self.sim``.
-        ``stop()`` returns the end reason (or None to go on); the loop returns it."""
+        ``stop()`` returns the end reason (or None to go on); the loop returns it. With
+        ``isotropic_rate`` (1/s) both axes strain at that rate instead of the servo law."""
         f, sim = self.fidelity, self.sim
         steps0 = sim.step_count
         reason = None
@@ -535,7 +576,10 @@ class TriaxialCell:
                         f"(tolerances: stress {f.stress_tol:g}, unbalanced {f.unbalanced_tol:g})")
                 if self.track_void_ratio and math.isfinite(self.suction):
                     self._apply_suction(self.suction)
-                self.servo.update(sim, s1, s3, self.target["sigma1"], axial_rate, lateral)
+                if isotropic_rate is None:
+                    self.servo.update(sim, s1, s3, self.target["sigma1"], axial_rate, lateral)
+                else:
+                    self.servo.strain_isotropic(sim, isotropic_rate)
                 try:
                     yield f.servo_interval
                 except SimulationError as exc:
