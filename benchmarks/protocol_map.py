@@ -51,12 +51,14 @@ def cell_key(args) -> dict:
             "inertial_number": args.inertial_number if args.control == "rate" else None}
 
 
-def _load(cell, p, args) -> float | None:
-    """One loading stage of the cell's control; returns e at its end (the moving state under ``rate``)."""
+def _load(cell, p, args, reached: dict) -> float | None:
+    """One loading stage of the cell's control; returns e at its end (the moving state under ``rate``)
+    and keeps the mean stress measured there (kPa) in ``reached[p]``."""
     if args.control == "rate":
         cell.compress(p, inertial_number=args.inertial_number)
     else:
         cell.compress(p)
+    reached[p] = 0.5 * sum(cell.measure.wall_stresses())
     return cell.measure.void_ratio()
 
 
@@ -74,9 +76,9 @@ def run_seed(seed: int, args) -> dict:
 
     def new_cell():
         return TriaxialCell(spec, fidelity=Fidelity.quick(), progress=False, stage_duration=hold)
-    sat, e_sat, e_sat_dyn = new_cell(), {}, {}
+    sat, e_sat, e_sat_dyn, p_sat, p_bonded = new_cell(), {}, {}, {}, {}
     for p in args.ladder:
-        e = _load(sat, p, args)
+        e = _load(sat, p, args, p_sat)
         if args.control == "rate":
             e_sat_dyn[p] = e
             held = copy.deepcopy(sat)
@@ -86,18 +88,23 @@ def run_seed(seed: int, args) -> dict:
     bonded, e_before, e_after = new_cell(), {}, {}
     bonded.set_adhesion(P_S)
     for p in args.ladder:
-        e_before[p] = _load(bonded, p, args)
+        e_before[p] = _load(bonded, p, args, p_bonded)
         wet = copy.deepcopy(bonded)
         _wet(wet, args)
         e_after[p] = wet.measure.void_ratio()
     return {**cell_key(args), "seed": seed, "e0": spec.void_ratio, "ladder": list(args.ladder),
             "e_sat": e_sat, "e_sat_dyn": e_sat_dyn, "e_before": e_before, "e_after": e_after,
+            "p_reached_sat": p_sat, "p_reached_bonded": p_bonded,
             "seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - c0}
 
 
 def _seeds(text: str) -> list[int]:
-    lo, _, hi = text.partition("-")
-    return list(range(int(lo), int(hi or lo) + 1))
+    """``"0-3,5,6"`` -> [0, 1, 2, 3, 5, 6]."""
+    out = []
+    for part in text.split(","):
+        lo, _, hi = part.partition("-")
+        out += range(int(lo), int(hi or lo) + 1)
+    return out
 
 
 def run(args) -> None:
@@ -145,8 +152,8 @@ def summarise(rows: list[dict]) -> dict:
     out = {}
     for name, rs in cells.items():
         ps = [float(p) for p in rs[0]["ladder"]]
-        get = {k: [[r[k].get(str(p), r[k].get(p, math.nan)) if r[k] else math.nan for p in ps] for r in rs]
-               for k in ("e_sat", "e_sat_dyn", "e_before", "e_after")}
+        get = {k: [[r[k].get(str(p), r[k].get(p, math.nan)) if r.get(k) else math.nan for p in ps] for r in rs]
+               for k in ("e_sat", "e_sat_dyn", "e_before", "e_after", "p_reached_sat", "p_reached_bonded")}
         e_sat, e_b, e_a = (np.array(get[k], float) for k in ("e_sat", "e_before", "e_after"))
         de = e_b - e_a
         offset = (e_a - e_sat) / de
@@ -162,6 +169,7 @@ def summarise(rows: list[dict]) -> dict:
                                    - np.array(get["e_sat_dyn"], float)[:, i_ref]).tolist(),
             "e_sat": e_sat.tolist(), "e_sat_dyn": get["e_sat_dyn"], "e_before": e_b.tolist(),
             "e_after": e_a.tolist(), "de": de.tolist(), "offset": offset.tolist(), "held_out": held,
+            "p_reached_sat": get["p_reached_sat"], "p_reached_bonded": get["p_reached_bonded"],
         }
     return out
 
@@ -181,11 +189,14 @@ def markdown(summary: dict) -> str:
     for name, c in summary.items():
         md.append(f"\n### {name} ({len(c['seeds'])} seeds {c['seeds']}, {c['seconds'] / 60:.0f} min wall, "
                   f"{c['cpu_seconds'] / 60:.0f} min CPU)\n")
-        md.append("| p (kPa) | e_sat | e bonded before | e after wetting | de | offset (e_after - e_sat) / de |")
-        md.append("|---|---|---|---|---|---|")
+        md.append("| p (kPa) | e_sat | e_sat at the ramp's end | e bonded before | e after wetting | de | offset "
+                  "(e_after - e_sat) / de | p reached, sat / bonded (kPa) |")
+        md.append("|---|---|---|---|---|---|---|---|")
         for j, p in enumerate(c["ladder"]):
-            col = [[row[j] for row in c[k]] for k in ("e_sat", "e_before", "e_after", "de", "offset")]
-            md.append(f"| {p:g} | " + " | ".join(_fmt(v) for v in col) + " |")
+            col = [[row[j] for row in c[k]] for k in ("e_sat", "e_sat_dyn", "e_before", "e_after", "de", "offset")]
+            col.append(f"{_fmt([row[j] for row in c['p_reached_sat']])} / "
+                       f"{_fmt([row[j] for row in c['p_reached_bonded']])}")
+            md.append(f"| {p:g} | " + " | ".join(v if isinstance(v, str) else _fmt(v) for v in col) + " |")
         h = c["held_out"]
         if h:
             md.append(f"\nHeld-out interior maximum: p* = {h['p_star']:g} kPa chosen on {h['n_select']} seeds; on "
