@@ -187,8 +187,8 @@ def markdown(summary: dict) -> str:
                   + " | ".join(held) + f" | {_fmt([row[0] for row in c['offset']])} | "
                   f"{_fmt([row[at_star] for row in c['offset']])} |")
     for name, c in summary.items():
-        md.append(f"\n### {name} ({len(c['seeds'])} seeds {c['seeds']}, {c['seconds'] / 60:.0f} min wall, "
-                  f"{c['cpu_seconds'] / 60:.0f} min CPU)\n")
+        cpu = f", {c['cpu_seconds'] / 60:.0f} min CPU" if math.isfinite(c["cpu_seconds"]) else ""
+        md.append(f"\n### {name} ({len(c['seeds'])} seeds {c['seeds']}, {c['seconds'] / 60:.0f} min wall{cpu})\n")
         md.append("| p (kPa) | e_sat | e_sat at the ramp's end | e bonded before | e after wetting | de | offset "
                   "(e_after - e_sat) / de | p reached, sat / bonded (kPa) |")
         md.append("|---|---|---|---|---|---|---|---|")
