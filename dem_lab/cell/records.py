@@ -43,7 +43,7 @@ RECORD_VARS = {
     "rho_mean": ("1", "mean stability index |f_s| / (f_n tan phi) (seed Eq. 6)"),
     "max_overlap": ("1", "largest particle-particle overlap / smaller radius"),
     "end_reason": ("", "what ended the record's stage: set, equilibrium, duration, duration_off_target, strain, "
-                       "step_limit, failed, hook_error "
+                       "stress (a constant-rate compress reached its p), step_limit, failed, hook_error "
                        "(empty while the stage runs)"),
 }
 STRING_VARS = ("stage", "end_reason")
