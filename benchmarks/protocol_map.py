@@ -206,7 +206,7 @@ def markdown(summary: dict) -> str:
     return "\n".join(md) + "\n"
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run")
@@ -223,7 +223,7 @@ def main() -> None:
     t.add_argument("raw", nargs="+")
     t.add_argument("--md", type=Path)
     t.add_argument("--json", type=Path)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     if args.cmd == "run":
         run(args)
         return

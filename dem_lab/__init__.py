@@ -4,8 +4,12 @@
 >>> cell = TriaxialCell(Specimen.paper(n=800, seed=0))
 
 The names below load their layer on first use, so ``import dem_lab`` loads neither Gymnasium nor
-matplotlib; ``import dem_lab.envs`` registers the Gymnasium ids (``dem_lab/WettingPath-v0``).
+matplotlib; ``import dem_lab.envs`` registers the Gymnasium ids (``dem_lab/WettingPath-v0``). Where
+Gymnasium is loaded already (``gymnasium.make("dem_lab:dem_lab/WettingPath-v0")`` imports this package
+by its prefix), ``import dem_lab`` registers them too, which costs nothing more.
 """
+
+import sys
 
 __version__ = "0.1.0"
 
@@ -28,3 +32,6 @@ def __getattr__(name):
 
 __all__ = ["Fidelity", "HookError", "Material", "RestoreError", "Simulation", "SimulationError", "Specimen",
            "StageError", "SuctionModel", "TriaxialCell", "__version__"]
+
+if "gymnasium" in sys.modules:
+    from . import envs as _envs  # noqa: E402,F401  registers the Gymnasium ids (module docstring)

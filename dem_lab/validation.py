@@ -25,8 +25,6 @@ import xarray as xr
 
 from . import bounds
 from .bounds import InputError
-from .cell.fidelity import Fidelity
-from .cell.records import ADDED_VARS, ANGLE_VARS, RECORD_VARS, SNAP_VELOCITIES, STRING_VARS
 from .core import Material, periodic
 from .core.neighbours import build_pairs
 from .core.state import PAIR_FIELDS, WALL_HISTORY_FIELDS
@@ -189,6 +187,7 @@ def _version(attrs: dict) -> None:
 
 # -- the three levels -----------------------------------------------------------------------------------
 def _results(ds) -> None:
+    from .cell.records import ADDED_VARS, ANGLE_VARS, RECORD_VARS, STRING_VARS  # the cell package imports this module
     _version(ds.attrs)
     boundary = ds.attrs.get("boundary", "walls")
     if boundary not in ("walls", "periodic"):
@@ -211,6 +210,7 @@ def _results(ds) -> None:
 
 
 def _snapshots(ds) -> None:
+    from .cell.records import SNAP_VELOCITIES  # the cell package imports this module
     if "radius" in ds.variables:
         r = _var(ds, "radius", ("particle",))
         _finite("radius", r)
@@ -300,6 +300,7 @@ def _scalars(st: dict) -> None:
 def _attributes(ds, periodic_cell: bool) -> None:
     """The attributes ``restore`` builds the material, fidelity, suction model and specimen from
     (their own constructors check the ranges: ``dem_lab.bounds``)."""
+    from .cell.fidelity import Fidelity  # the cell package imports this module
     attrs = ds.attrs
     needed = {f"material_{f.name}": False for f in fields(Material) if f.name not in Material.ADDED_FIELDS}
     needed.update({f"cell_{f.name}": f.type == "int" for f in fields(Fidelity)})

@@ -33,3 +33,21 @@ def test_import_dem_lab_envs_registers_the_env_id():
 def test_the_run_subcommand_does_not_import_the_command_line_back():
     """``dem_lab.cli`` imports its subcommands (``import_module``); a subcommand imports none of it."""
     assert _python("import sys, dem_lab.paths.cli_run; print('dem_lab.cli' in sys.modules)") == "False"
+
+
+def test_every_top_level_module_imports_first_in_a_fresh_process():
+    """No import loop, whichever module a program imports first: now that ``import dem_lab`` loads no layer,
+    a module imported first (``dem_lab.validation`` by the report, say) must not meet a package of the lab
+    half-initialised. Every module at the top of ``dem_lab`` and the entry modules of the layers above."""
+    import pathlib
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    names = sorted(f"dem_lab.{p.stem}" for p in (root / "dem_lab").glob("*.py")
+                   if p.stem not in ("__init__", "__main__"))
+    names += ["dem_lab.cell", "dem_lab.core", "dem_lab.reports.load", "dem_lab.reports.report", "dem_lab.paths.runner"]
+    code = ("import subprocess, sys\n"
+            f"names = {names!r}\n"
+            "bad = [n for n in names if subprocess.run([sys.executable, '-c', f'import {n}'],"
+            " capture_output=True).returncode]\n"
+            "print(bad)")
+    assert _python(code) == "[]"

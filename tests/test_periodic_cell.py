@@ -31,6 +31,7 @@ from conftest import git_archive
 from naive import naive_cell_love_weber, naive_minimum_image
 
 from dem_lab import Fidelity, Specimen, TriaxialCell, bounds
+from dem_lab.cell import equilibrium
 from dem_lab.cell.batch import drive_batch
 from dem_lab.core import Material, PeriodicSimulation, periodic
 from dem_lab.specimen import PAPER_E0
@@ -170,7 +171,12 @@ def test_stress_controlled_stages_reach_their_targets_with_love_weber_stresses(r
     assert r.attrs["boundary"] == "periodic"
     # an isotropic compress to equilibrium, then the time-controlled stages: the servo's reading at target
     stages = r.end_reason.values[r.end_of_stage.values == 1].astype(str).tolist()
-    assert stages[:2] == ["set", "equilibrium"] and stages[2:5] == ["duration"] * 3
+    assert stages[:2] == ["set", "equilibrium"]
+    # a time-controlled stage says whether the servo's reading is at its target when the duration ends
+    tol = cell.fidelity.stress_tol
+    for label, name in zip(stages[2:5], ("compress40", "hold", "wet"), strict=True):
+        at = equilibrium.stresses_at_target(*ends[name]["servo"], ends[name]["target"], tol)
+        assert label == ("duration" if at else "duration_off_target"), name
     # at equilibrium within stress_tol; a time-controlled stage held its target after first reaching it
     # (within stress_tol) and is still servoing at its end: within 10 %
     for name, tol in (("compress20", 0.01), ("compress40", 0.10), ("hold", 0.10), ("wet", 0.10)):

@@ -89,7 +89,10 @@ def test_cf_global_attributes_and_record_coordinates(run):
         assert "Simulating the collapse of unsaturated soil by DEM (2002)" in a["references"]
         first, cell = a["history"].split("\n")
         assert first.endswith("dem-lab run files.toml --scale quick: test iso_r1") and first[:4].isdigit()
-        assert cell == "TriaxialCell stages: 0 set_adhesion (set); 1 compress (duration); 2 compress (duration)"
+        # each stage with what ended it, as its closing record says (held: at its target or off it)
+        ends = ds["end_reason"].values[ds["end_of_stage"].values == 1].astype(str).tolist()
+        assert ends[0] == "set" and set(ends[1:]) <= {"duration", "duration_off_target"}
+        assert cell == f"TriaxialCell stages: 0 set_adhesion (set); 1 compress ({ends[1]}); 2 compress ({ends[2]})"
         assert {"time", "eps1"} <= set(ds["e"].coords) and ds["time"].dims == ("record",)
         assert ds["time"].attrs["units"] == "s" and ds["eps1"].attrs["units"] == "1"
         for v in ds.variables.values():

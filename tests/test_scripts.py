@@ -26,6 +26,7 @@ SMOKE = {
     "benchmarks/env_seed_collapse.py": "test_env_seed_collapse",
     "benchmarks/env_throughput.py": "test_env_throughput",
     "benchmarks/lammps_compare.py": "test_lammps_compare_without_lammps",
+    "benchmarks/protocol_map.py": "test_protocol_map",
     "benchmarks/protocol_study.py": "test_protocol_study",
     "benchmarks/representativeness.py": "test_representativeness",
     "benchmarks/sb3_throughput.py": "test_sb3_throughput",
@@ -224,3 +225,27 @@ def test_train_ppo(tmp_path, library):
     assert MACHINE_KEYS <= set(res["machine"]) and {"torch", "stable_baselines3"} <= set(res["machine"])
     assert set(res["results"]) == {"random", "scripted load_first", "scripted wet_first", "PPO (deterministic)"}
     assert res["cost"]["timesteps"] >= 16 and curve.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_protocol_map(tmp_path, monkeypatch):
+    """Four 40-disc periodic specimens loaded at a constant rate through 10, 30, 100 kPa: one raw line per
+    seed, a second run adds nothing (it resumes), and the table holds the map cell's measures."""
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))   # as when run as a script: its sibling protocol_study
+    mod = script("benchmarks/protocol_map.py")
+    raw = tmp_path / "raw.jsonl"
+    argv = ["run", "--control", "rate", "--n", "40", "--seeds", "0-3", "--ladder", "10", "30", "100", "--raw", str(raw)]
+    mod.main(argv)
+    rows = [json.loads(line) for line in raw.read_text().splitlines()]
+    assert [r["seed"] for r in rows] == [0, 1, 2, 3] and {r["control"] for r in rows} == {"rate"}
+    mod.main(argv)
+    assert len(raw.read_text().splitlines()) == 4
+    md, js = tmp_path / "map.md", tmp_path / "map.json"
+    mod.main(["table", str(raw), "--md", str(md), "--json", str(js)])
+    (cell,) = json.loads(js.read_text())["cells"].values()
+    assert cell["seeds"] == [0, 1, 2, 3] and cell["ladder"] == [10.0, 30.0, 100.0] and cell["p_ref"] == 100.0
+    de = cell["de"]
+    assert len(de) == 4 and all(len(d) == 3 for d in de)
+    for k, r in enumerate(rows):   # collapse = e before - e after the wetting, at each stress
+        assert de[k] == pytest.approx([r["e_before"][str(p)] - r["e_after"][str(p)] for p in (10.0, 30.0, 100.0)])
+    assert cell["held_out"]["n_select"] == 2 and cell["held_out"]["p_star"] in (10.0, 30.0, 100.0)
+    assert "rate I=0.001" in md.read_text()
