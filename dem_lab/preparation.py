@@ -61,7 +61,7 @@ def compaction_settings(preparation: str, friction_deg=None, p_s=None) -> tuple[
     friction_deg = Material.BOUNDS["phi_pp_deg"].check("compaction_friction_deg", friction_deg)
     p_s = bounds.P_S_N.check("compaction_P_s", p_s)
     if preparation == "moist" and p_s <= 0.0:
-        raise ValueError(f"compaction_P_s = {p_s!r} N: a moist compaction needs adhesion > 0")
+        raise bounds.InputError(f"compaction_P_s = {p_s!r} N: a moist compaction needs adhesion > 0")
     return float(friction_deg), float(p_s)
 
 
@@ -79,7 +79,7 @@ def compact(loose, e0: float, friction_deg: float, p_s: float = 0.0, inertial_nu
 
     e0 = bounds.E0.check("e0", e0)
     if e0 >= loose.void_ratio:
-        raise ValueError(f"e0 = {e0:g}: compaction needs a target below the loose specimen's e = "
+        raise bounds.InputError(f"e0 = {e0:g}: compaction needs a target below the loose specimen's e = "
                          f"{loose.void_ratio:.4g}")
     t0 = time.perf_counter()
     cell = TriaxialCell(loose, material=Material(phi_pp_deg=friction_deg), fidelity=Fidelity.quick(),

@@ -301,8 +301,8 @@ class TriaxialCell:
     def _compress_at_rate(self, p: float, duration, inertial_number: float):
         """The constant-rate branch of :meth:`compress` (its docstring)."""
         if duration is not None:
-            raise ValueError(f"duration = {duration!r} with inertial_number = {inertial_number!r}: a constant-rate "
-                             "stage ends when it reaches its stress; hold it in a later stage")
+            raise bounds.InputError(f"duration = {duration!r} with inertial_number = {inertial_number!r}: a "
+                                    "constant-rate stage ends when it reaches its stress; hold it in a later stage")
         inertial_number = bounds.INERTIAL_NUMBER.check("inertial_number", inertial_number)
         rate = self.constant_rate(p, inertial_number)
         self.target = {"sigma1": p, "sigma3": p}
