@@ -13,10 +13,18 @@ Tolerances:
   owners from the same snapshot; only the wall tests of discs far from the walls are skipped);
 * a fixed thread count run to run: **bit-identical**;
 * batched kernel against stepping the specimens one by one: **bit-identical** (each specimen is
-  stepped by the serial kernel on its own arrays).
+  stepped by the serial kernel on its own arrays);
+* ``threads=n`` with the kernel chooser on (``parallel.KernelChooser``, which times both kernels
+  on a copy of the state): **bit-identical** to one thread whichever kernel it picks, and the
+  probe leaves the simulation's state untouched.
+
+The kernel tests build their simulations with the chooser off, so that the parallel kernel runs
+whatever the load of the machine.
 """
 
 from __future__ import annotations
+
+import time
 
 import numba
 import numpy as np
@@ -52,7 +60,7 @@ def compressed():
     sim.run(20_000)
     assert len(sim.active_pairs()) > 600
 
-    def make(threads=None, capacity=None):
+    def make(threads=None, capacity=None, adapt=False):
         table = ContactTable.from_arrays(sim.n, sim.contacts.arrays())
         if capacity is not None:
             table = ContactTable(sim.n, capacity=capacity)
@@ -60,6 +68,7 @@ def compressed():
                          omega=sim.omega, contacts=table, threads=threads)
         out.needs_build = capacity is not None
         out.wall_vel[:] = sim.wall_vel
+        out.adapt_threads = adapt  # off: the parallel kernel itself runs (the tests of it)
         return out
 
     return make
@@ -147,6 +156,41 @@ def test_parallel_reports_failures_like_serial(compressed):
                 sim.run(200)
             errors.append((info.value.step, info.value.particle, str(info.value).split(" at ")[0]))
         assert errors[0] == errors[1]
+
+
+@needs_two
+def test_adaptive_threads_equal_one_thread_bit_for_bit_and_probe(compressed):
+    sim = _run(compressed(threads=2, adapt=True))
+    _assert_same(_run(compressed(threads=1)), sim)
+    serial_s, parallel_s, steps = sim.chooser.probes[-1]
+    assert sim.chooser.use_parallel == (parallel_s < serial_s)
+    assert serial_s > 0 and parallel_s > 0 and steps >= 2
+
+
+def _slowed(kernel, seconds):
+    def slow(*args):
+        time.sleep(seconds)
+        kernel(*args)
+    return slow
+
+
+def test_chooser_picks_the_faster_kernel_leaves_the_state_alone_and_probes_again_when_due(compressed):
+    from dem_lab.core.parallel import KernelChooser
+    from dem_lab.core.simulation import serial_kernel
+
+    sim = compressed()
+    before = compressed()
+    chooser = KernelChooser(reprobe_factor=3.0)
+    slow = _slowed(serial_kernel, 0.05)
+    assert chooser.pick(sim, serial_kernel, slow) is serial_kernel  # the "parallel" one is slower
+    assert not chooser.use_parallel and len(chooser.probes) == 1
+    serial_s, parallel_s, _ = chooser.probes[0]
+    assert parallel_s > serial_s
+    _assert_same(before, sim)  # probes run on copies
+    assert chooser.pick(sim, serial_kernel, slow) is serial_kernel and len(chooser.probes) == 1  # not due yet
+    chooser.ran(3.0 * 10 * (serial_s + parallel_s))  # more than the probe's wall time x reprobe_factor
+    assert chooser.pick(sim, slow, serial_kernel) is serial_kernel  # now the "parallel" one is faster
+    assert chooser.use_parallel and len(chooser.probes) == 2
 
 
 def test_thread_context_manager_restores():

@@ -15,6 +15,13 @@ The prepared state is cached as ``.npz`` next to the specimen library
 (``$DEM_LAB_SPECIMENS``), so it is made once. Then, with the walls fixed, one step is run to
 warm up and ``--steps`` steps are timed ``--repeat`` times; the median is reported.
 
+With ``--vs-one`` the run is side by side: a one-thread simulation and a ``--threads`` one of the
+same scene take turns, ``--repeat`` timed runs each, and the ratio of their median throughputs
+is reported (``threads_vs_one``). ``--load k`` starts ``k`` CPU-bound processes
+(``python -c 'while True: pass'``) for the timed part, as other work on a shared machine would
+be; ``--no-adapt`` runs the parallel kernel even where the kernel chooser
+(``core.parallel.KernelChooser``) would run the serial one, to measure the kernel itself.
+
 Compile time is measured separately: the first call of the compiled step kernel in a fresh
 process (``compile_seconds``: a compile, or a load from Numba's on-disk cache when it is warm)
 and, with ``--cold``, in a subprocess with an empty ``NUMBA_CACHE_DIR`` (a true compile).
@@ -22,6 +29,7 @@ and, with ``--cold``, in a subprocess with an empty ``NUMBA_CACHE_DIR`` (a true 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import resource
@@ -224,6 +232,55 @@ def run(n: int = DEFAULT_N, steps: int = 2000, threads: int | None = None, repea
     return out
 
 
+@contextlib.contextmanager
+def cpu_load(k: int):
+    """``k`` CPU-bound Python processes running for the enclosed block (stopped on exit)."""
+    procs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(k)]
+    try:
+        time.sleep(1.0 if procs else 0.0)  # let the scheduler see them busy
+        yield
+    finally:
+        for proc in procs:
+            proc.kill()
+            proc.wait()
+
+
+def run_vs_one(n: int = DEFAULT_N, steps: int = 2000, threads: int = 2, repeat: int = 5, seed: int = 0,
+               p_s: float = DEFAULT_P_S, stress: float = DEFAULT_STRESS, load: int = 0, adapt: bool = True,
+               verbose: bool = False) -> dict:
+    """One thread against ``threads`` side by side (module docstring, ``--vs-one``); the result dict."""
+    import numba
+
+    check_arguments(n=n, steps=steps, threads=threads, repeat=repeat, seed=seed, p_s=p_s, stress=stress)
+    from dem_lab import bounds as B
+
+    B.LOAD_PROCESSES.check("load", load)
+    numba.set_num_threads(int(threads))
+    one = reference_state(n, seed, p_s, stress, verbose=verbose, threads=1)
+    many = reference_state(n, seed, p_s, stress, verbose=verbose, threads=threads)
+    many.adapt_threads = adapt
+    for sim in (one, many):
+        sim.run(1)  # compiles, and the chooser's first probe
+    times = {"one": [], "many": []}
+    with cpu_load(load):
+        load_before = list(os.getloadavg())
+        for _ in range(repeat):
+            for key, sim in (("one", one), ("many", many)):
+                t0 = time.perf_counter()
+                sim.run(steps)
+                times[key].append(time.perf_counter() - t0)
+        load_after = list(os.getloadavg())
+    rate = {k: n * steps / statistics.median(v) for k, v in times.items()}
+    return {"benchmark": "kernel-vs-one", "particles": int(one.n), "steps": int(steps), "threads": int(threads),
+            "load_processes": int(load), "adapt_threads": bool(adapt), "repeats_seconds": times,
+            "one_thread_particle_steps_per_s": rate["one"], "threads_particle_steps_per_s": rate["many"],
+            "threads_vs_one": rate["many"] / rate["one"],
+            "threads_vs_one_total_time": sum(times["one"]) / sum(times["many"]),
+            "kernel_threading_layer": many.threading_layer, "chooser_probes": many.chooser.probes,
+            "chooser_runs_parallel": bool(many.chooser.use_parallel),
+            "load_average_before": load_before, "load_average_after": load_after, **machine_info()}
+
+
 def add_arguments(p) -> None:
     p.add_argument("--n", type=int, default=DEFAULT_N, help="number of discs (default: the paper's 5443)")
     p.add_argument("--steps", type=int, default=2000, help="timed steps per repeat (default 2000)")
@@ -235,10 +292,33 @@ def add_arguments(p) -> None:
     p.add_argument("--p-s", type=float, default=DEFAULT_P_S, help="adhesive force per contact (N), default 5")
     p.add_argument("--stress", type=float, default=DEFAULT_STRESS, help="preparation stress (Pa), default 50e3")
     p.add_argument("--cold", action="store_true", help="also time a compile with an empty Numba cache")
+    p.add_argument("--vs-one", action="store_true",
+                   help="time one thread and --threads (default 2) side by side, in turns; report the ratio")
+    p.add_argument("--load", type=int, default=0, help="CPU-bound processes to run beside the timed part")
+    p.add_argument("--no-adapt", action="store_true",
+                   help="always run the parallel kernel (no kernel chooser), to measure the kernel itself")
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
+def main_vs_one(args) -> int:
+    out = run_vs_one(n=args.n, steps=args.steps, threads=args.threads or 2, repeat=args.repeat, seed=args.seed,
+                     p_s=args.p_s, stress=args.stress, load=args.load, adapt=not args.no_adapt,
+                     verbose=not args.json)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"kernel, {out['particles']} discs x {out['steps']} steps, {out['load_processes']} CPU-bound "
+              f"process(es) beside: 1 thread {out['one_thread_particle_steps_per_s'] / 1e6:.2f}, "
+              f"{out['threads']} threads {out['threads_particle_steps_per_s'] / 1e6:.2f} M particle-steps/s = "
+              f"{out['threads_vs_one']:.2f}x (chooser {'on' if out['adapt_threads'] else 'off'}, runs "
+              f"{'parallel' if out['chooser_runs_parallel'] else 'serial'}); load average "
+              f"{out['load_average_before'][0]:.2f} -> {out['load_average_after'][0]:.2f}")
+    return 0
+
+
 def main(args) -> int:
+    if args.vs_one:
+        return main_vs_one(args)
     out = run(n=args.n, steps=args.steps, threads=args.threads, repeat=args.repeat, seed=args.seed,
               p_s=args.p_s, stress=args.stress, cold=args.cold, verbose=not args.json)
     if args.json:

@@ -32,7 +32,12 @@ Thread counts are set with :func:`threads`, a context manager over ``numba.set_n
 The pass synchronises its threads once per step, so it needs free cores: with other busy
 processes on the machine (and Linux's per-session CPU shares, ``sched_autogroup``) the extra
 threads get no extra CPU and every step waits for a descheduled thread; it then runs far
-slower than on one thread (docs/benchmarks.md). Use it on otherwise idle cores.
+slower than on one thread (docs/benchmarks.md). So ``Simulation(threads=n)`` does not trust
+the thread count blindly: a :class:`KernelChooser` times the serial and the parallel kernel side
+by side on a scratch copy of the state (a probe), runs the faster one, and probes again after
+``REPROBE_FACTOR`` times the probe's wall time of running, so that probing costs at most about
+``1 / REPROBE_FACTOR`` of the run. The two kernels give the same bits, so the choice changes the
+speed only, never the results.
 
 It also needs a threading layer that starts a pass quickly. Numba picks TBB whenever ``libtbb``
 is installed, and on TBB (and on Numba's own ``workqueue``) this kernel runs no faster on two
@@ -48,7 +53,9 @@ depend on the layer.
 from __future__ import annotations
 
 import contextlib
+import math
 import os
+import time
 import warnings
 
 import numba
@@ -314,3 +321,70 @@ def step_ranges(discs, walls, contacts, old, plan, side, pair_law, wall_law, dt,
     # argument, not one unpacked from a tuple
     for t in prange(plan[0].shape[0] - 1):
         step_range(t, discs, walls, contacts, old, plan, side, pair_law, wall_law, dt, alpha, blk)
+
+
+#: particle-steps of one timed probe run (a few milliseconds of one core), and its step bounds
+PROBE_WORK = 200_000
+PROBE_STEPS = (2, 256)
+#: a probe is repeated this many times per kernel; the fastest run counts (a load spike slows one)
+PROBE_REPEATS = 2
+#: run this many times the last probe's wall time before probing again
+REPROBE_FACTOR = 20.0
+
+
+def _scratch(value):
+    """A deep copy of a kernel argument (arrays, and tuples of them) for a probe run."""
+    if isinstance(value, tuple):
+        return tuple(_scratch(v) for v in value)
+    return value.copy() if isinstance(value, np.ndarray) else value
+
+
+class KernelChooser:
+    """Picks the faster of a simulation's serial and parallel step kernels by timing both
+    (module docstring, "Threads and threading layers").
+
+    :meth:`pick` returns the kernel to run, probing first when one is due; :meth:`ran` books the
+    seconds a run took. ``probes`` lists each probe as ``(serial_s, parallel_s, steps)``: the
+    fastest of ``PROBE_REPEATS`` runs of ``steps`` steps on a copy of the state.
+    """
+
+    def __init__(self, reprobe_factor: float = REPROBE_FACTOR):
+        self.reprobe_factor = float(reprobe_factor)
+        self.use_parallel = True
+        self.probes: list[tuple[float, float, int]] = []
+        self._until_probe = 0.0  # seconds of running left before the next probe
+        self._warm = False
+
+    def pick(self, sim, serial, parallel):
+        """The kernel for ``sim``'s next run: ``parallel`` or ``serial``, whichever was faster at
+        the last probe (run now when due; the simulation's own state is not touched)."""
+        if self._until_probe <= 0.0:
+            self._probe(sim, serial, parallel)
+        return parallel if self.use_parallel else serial
+
+    def ran(self, seconds: float) -> None:
+        """Book ``seconds`` of running towards the next probe."""
+        self._until_probe -= seconds
+
+    def _probe(self, sim, serial, parallel) -> None:
+        t0 = time.perf_counter()
+        steps = int(min(max(math.ceil(PROBE_WORK / max(sim.n, 1)), PROBE_STEPS[0]), PROBE_STEPS[1]))
+        args = sim.kernel_args(steps)
+        copies = {k: _scratch(args) for k in (serial, parallel)}
+        info = np.zeros(4, dtype=np.int64)
+        best = {serial: math.inf, parallel: math.inf}
+        if not self._warm:  # one step each first: a compile or cache load is not timed
+            for k in (serial, parallel):
+                k(*_scratch(sim.kernel_args(1)), info)
+            self._warm = True
+        for _ in range(PROBE_REPEATS):
+            for k in (serial, parallel):
+                start = time.perf_counter()
+                k(*copies[k], info)
+                done = int(info[0])
+                if done > 0:
+                    best[k] = min(best[k], (time.perf_counter() - start) * steps / done)
+        if math.isfinite(best[serial]) and math.isfinite(best[parallel]):
+            self.use_parallel = best[parallel] < best[serial]
+            self.probes.append((best[serial], best[parallel], steps))
+        self._until_probe = self.reprobe_factor * (time.perf_counter() - t0)

@@ -11,6 +11,7 @@ stress targets or stages (that is ``dem_lab.cell``).
 from __future__ import annotations
 
 import math
+import time
 
 import numba
 import numpy as np
@@ -141,6 +142,10 @@ class Simulation:
         self.time = 0.0
         self.rebuilds = 0
         self.threads = threads
+        #: with threads, time the parallel kernel against the serial one and run the faster
+        #: (``parallel.KernelChooser``); False always runs the parallel kernel
+        self.adapt_threads = True
+        self.chooser = parallel.KernelChooser()
 
     #: what bounds the discs (``"walls"`` or ``"periodic"``, :class:`PeriodicSimulation`)
     boundary = "walls"
@@ -223,12 +228,21 @@ class Simulation:
         return self._kernel
 
     def run(self, n_steps: int) -> int:
-        """Advance ``n_steps`` steps with the current wall velocities; return steps done."""
+        """Advance ``n_steps`` steps with the current wall velocities; return steps done.
+
+        With threads, the faster of the parallel and the serial kernel runs (``adapt_threads``,
+        ``parallel.KernelChooser``); both give the same bits."""
         kernel = self._kernel or self.kernel()
         if kernel is serial_kernel:
             return self.run_with(kernel, n_steps)
         with parallel.threads(self._threads):
-            return self.run_with(kernel, n_steps)
+            if not self.adapt_threads:
+                return self.run_with(kernel, n_steps)
+            kernel = self.chooser.pick(self, serial_kernel, kernel)
+            t0 = time.perf_counter()
+            done = self.run_with(kernel, n_steps)
+            self.chooser.ran(time.perf_counter() - t0)
+            return done
 
     def run_with(self, kernel, n_steps: int) -> int:
         """:meth:`run` with another step kernel of :func:`serial_kernel`'s signature (a reference
