@@ -167,6 +167,7 @@ DURATION_S = Bound(0.0, 60.0, "s", lo_open=True, why=(
 REPLICATES = Bound(1, 1000, integer=True, why="result files per test")
 REPEATS = Bound(1, 1000, integer=True, why="timed repeats of a benchmark (the median is reported)")
 LOAD_PROCESSES = Bound(0, 64, integer=True, why="CPU-bound processes a benchmark starts beside itself")
+NUM_ENVS = Bound(1, 256, integer=True, why="specimens of one vector env: 256 x 100 discs is a 25 600-disc batch")
 #: A test id names its result file ``<id>.nc``, its checkpoint and the temporary ``<id>.nc.<pid>.tmp`` of an
 #: atomic write; ids are ASCII (letters, digits, ``_ . + -``), so characters are bytes.
 TEST_ID_CHARS = Bound(1, 200, "characters", integer=True, why=(

@@ -12,9 +12,13 @@ import argparse
 import ast
 import json
 import math
+import os
 import statistics
+import sys
 from dataclasses import replace
+from pathlib import Path
 
+import numba
 import pytest
 from conftest import MACHINE_KEYS, ROOT
 
@@ -29,6 +33,7 @@ SMOKE = {
     ("bench", "kernel"): "tests/test_commands.py::test_bench_kernel",
     ("bench", "batch"): "tests/test_commands.py::test_bench_batch",
     ("bench", "speed-error"): "tests/test_commands.py::test_bench_speed_error",
+    ("bench", "env"): "tests/test_commands.py::test_bench_env",
     ("run",): "tests/test_paths_run.py::test_result_files_manifest_and_report",
     ("resume",): "tests/test_paths_run.py::test_keyboard_interrupt_inside_a_stage_then_resume_is_identical",
     ("report",): "tests/test_cli_errors.py::test_report_of_a_good_directory_exits_0",
@@ -99,6 +104,51 @@ def test_bench_kernel(library, capsys):
     assert out["coordination"] == pytest.approx(2 * out["contacts"] / 80) and out["contacts"] > 0
     assert out["kernel_threading_layer"] == "serial" and out["threads"] == 1
     assert list(library.glob("bench-kernel-v2_n80_seed0_*.npz"))        # the prepared scene is cached
+
+
+def _load_children() -> list[str]:
+    """Command lines of this process's children that are the benchmark's CPU-bound load."""
+    pid = os.getpid()
+    kids = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    lines = [Path(f"/proc/{k}/cmdline").read_bytes().decode(errors="replace") for k in kids
+             if Path(f"/proc/{k}/cmdline").exists()]
+    return [c for c in lines if "while True" in c]
+
+
+def test_bench_kernel_vs_one_with_load(library, capsys):
+    threads = min(2, numba.config.NUMBA_NUM_THREADS)
+    assert cli(["bench", "kernel", "--n", "80", "--steps", "40", "--repeat", "3", "--threads", str(threads),
+                "--vs-one", "--load", "1", "--json"]) == 0
+    out = json_out(capsys)
+    assert out["benchmark"] == "kernel-vs-one" and MACHINE_KEYS <= set(out)
+    assert (out["load_processes"], out["threads"], out["adapt_threads"]) == (1, threads, True)
+    one, many = out["repeats_seconds"]["one"], out["repeats_seconds"]["many"]
+    assert len(one) == len(many) == 3
+    assert out["threads_vs_one"] == pytest.approx(statistics.median(one) / statistics.median(many))
+    assert out["threads_vs_one_total_time"] == pytest.approx(sum(one) / sum(many))
+    assert len(out["load_average_before"]) == 3 and not _load_children()   # the load is stopped
+
+
+def test_bench_env(library, capsys):
+    small = ["--steps", "4", "--vector-steps", "2", "--num-envs", "2", "--n", "40", "--json"]
+    assert cli(["bench", "env", *small, "--policy", "random"]) == 0
+    out = json_out(capsys)
+    assert out["benchmark"] == "env" and MACHINE_KEYS <= set(out)
+    assert out["env_kwargs"] == {"task": "min_collapse", "n": 40} and out["num_envs"] == 2
+    single, vector = out["single"], out["vector"]
+    assert out["single_env_steps_per_s"] == single["env_steps_per_s"] > 0
+    assert out["vector_env_steps_per_s"] == vector["env_steps_per_s"] > 0
+    assert single["dem_steps_per_env_step"] > 0 and vector["dem_steps_per_env_step"] > 0
+    assert vector["type"] == "WettingPathVectorEnv"
+    # before/after: this interpreter against itself, in subprocesses taking turns
+    assert cli(["bench", "env", *small, "--against", sys.executable, "--turns", "1"]) == 0
+    out = json_out(capsys)
+    med = out["median_env_steps_per_s"]
+    assert len(out["runs"]["this"]) == len(out["runs"]["against"]) == 1
+    for kind in ("single", "vector"):
+        assert out["ratio"][kind] == pytest.approx(med["this"][kind] / med["against"][kind])
+        assert med["against"][kind] == out["runs"]["against"][0][kind]["env_steps_per_s"]
+    assert out["single_env_steps_per_s"] == med["this"]["single"]
 
 
 def test_bench_batch(library, capsys):

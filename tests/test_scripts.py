@@ -24,7 +24,6 @@ SMOKE = {
     "benchmarks/contact_definitions.py": "test_contact_definitions",
     "benchmarks/duration_fidelity.py": "test_duration_fidelity",
     "benchmarks/env_seed_collapse.py": "test_env_seed_collapse",
-    "benchmarks/env_throughput.py": "test_env_throughput",
     "benchmarks/lammps_compare.py": "test_lammps_compare_without_lammps",
     "benchmarks/protocol_map.py": "test_protocol_map",
     "benchmarks/protocol_study.py": "test_protocol_study",
@@ -121,18 +120,6 @@ def test_env_seed_collapse(tmp_path, library):
     assert [e["seed"] for e in res["episodes"]] == [0, 1]
     for e in res["episodes"]:
         assert e["env_steps"] > 0 and e["dem_steps"] > 0 and finite(e["collapse_strain"]) and e["end"]
-
-
-def test_env_throughput(tmp_path, library):
-    out = tmp_path / "env.json"
-    script("benchmarks/env_throughput.py").main(["--steps", "4", "--vector-steps", "2", "--num-envs", "2",
-                                                 "--n", "40", "--policy", "random", "--json", str(out)])
-    res = json.loads(out.read_text())
-    assert MACHINE_KEYS <= set(res) and res["env_kwargs"] == {"task": "min_collapse", "n": 40}
-    assert "scripted" not in res and len(res["load_average_after"]) == 3
-    single, vector = res["random"]["single"], res["random"]["vector"]
-    assert finite(single["env_steps_per_s"], single["dem_steps_per_env_step"], vector["env_steps_per_s"])
-    assert single["dem_steps_per_env_step"] > 0 and vector["dem_steps_per_env_step"] > 0
 
 
 def test_lammps_compare_without_lammps(tmp_path, library, monkeypatch, capsys):

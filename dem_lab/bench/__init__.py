@@ -1,6 +1,6 @@
-"""Benchmarks: kernel throughput, batched runs, speed against error (``dem-lab bench ...``).
+"""Benchmarks: kernel throughput, batched runs, speed against error, env throughput (``dem-lab bench ...``).
 
-Each sub-subcommand lives in its own module (``kernel``, ``batch``, ``speed_error``) exposing
+Each sub-subcommand lives in its own module (``kernel``, ``batch``, ``speed_error``, ``env``) exposing
 ``add_arguments(parser)`` and ``main(args) -> int``; one whose module is not installed yet is
 skipped, as ``dem_lab.cli`` does for subcommands.
 """
@@ -11,6 +11,7 @@ SUBCOMMANDS = {
     "kernel": "dem_lab.bench.kernel",
     "batch": "dem_lab.bench.batch",
     "speed-error": "dem_lab.bench.speed_error",
+    "env": "dem_lab.bench.env",
 }
 
 
