@@ -201,6 +201,10 @@ CAPILLARY_RANGE_M = Bound(0.0, 1.25e-3, "m", why=(
 SUCTION_A = Bound(0.0, math.inf, lo_open=True, why="sigma_0 = s / (a + b s): initial slope 1/a")
 SUCTION_B_PER_KPA = Bound(0.0, math.inf, "1/kPa", why="asymptote 1/b kPa; 0: no asymptote")
 
+# ----------------------------------------------------------------------------- the env's baselines
+ENV_SURCHARGE = Bound(1.0, 10.0, why=(
+    "factor of the surcharge_first baseline on the goal stresses; 10 x the default goal is beyond stress_max"))
+
 EQUILIBRIUM = "equilibrium"   # a stage duration meaning "end the stage at equilibrium"
 
 

@@ -231,6 +231,80 @@ def test_scripted_path_reaches_the_goal(task):
         assert info["suction"] == 0.0 and info["collapse_strain"] >= 0.0
 
 
+def _play(env, policy, seed=0, steps=20):
+    """One episode; returns the (commanded sigma1, sigma3, suction) of each observation, the actions
+    and the last info."""
+    obs, _ = env.reset(seed=seed)
+    seen, actions = [], []
+    for _ in range(steps):
+        seen.append(tuple(policy._get(obs, k) for k in ("sigma1_target", "sigma3_target", "suction")))
+        actions.append(policy(obs))
+        obs, _, te, tr, info = env.step(actions[-1])
+        if te or tr:
+            break
+    seen.append(tuple(policy._get(obs, k) for k in ("sigma1_target", "sigma3_target", "suction")))
+    return seen, actions, info
+
+
+def test_surcharge_first_loads_beyond_the_goal_wets_there_then_unloads_to_it():
+    env = make(max_dem_steps=150_000)  # the env's default cap: unloading the tiny specimen needs more than TINY's
+    policy = ScriptedPolicy(env, "surcharge_first", surcharge=1.5)
+    g1, g3 = policy.task.goal_sigma1, policy.task.goal_sigma3
+    seen, _, info = _play(env, policy)
+    assert info["is_success"] and info["suction"] == 0.0
+    s0 = seen[0][2]
+    top = max(range(len(seen)), key=lambda k: seen[k][0])
+    assert seen[top][0] == pytest.approx(1.5 * g1, rel=0.05) and seen[top][1] == pytest.approx(1.5 * g3, rel=0.05)
+    for (a1, a3, a_s), (b1, b3, b_s) in zip(seen, seen[1:], strict=False):
+        if b_s < a_s:  # every wetting step is at the surcharge
+            assert (a1, a3) == pytest.approx((1.5 * g1, 1.5 * g3), rel=0.05)
+            assert (b1, b3) == pytest.approx((1.5 * g1, 1.5 * g3), rel=0.05)
+    assert all(s == s0 for _, _, s in seen[:top])  # no wetting on the way up
+    assert seen[-1][0] == pytest.approx(g1, rel=0.05) and seen[-1][1] == pytest.approx(g3, rel=0.05)
+
+
+@pytest.mark.parametrize("order", ["load_first", "wet_first"])
+def test_path_policy_through_the_scripted_waypoints_is_the_scripted_path(order):
+    from dem_lab.envs.baselines import PathPolicy
+
+    env = make(max_dem_steps=150_000)
+    scripted = ScriptedPolicy(env, order)
+    cfg, task = scripted.config, scripted.task
+    w = (task.goal_sigma1, task.goal_sigma3, cfg.initial_suction) if order == "load_first" else (
+        cfg.initial_sigma1, cfg.initial_sigma3, 0.0)
+    _, ours, info_ours = _play(env, PathPolicy(env, *w))
+    _, theirs, info_theirs = _play(env, scripted)
+    assert len(ours) == len(theirs) and info_ours["is_success"] and info_theirs["is_success"]
+    for a, b in zip(ours, theirs, strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-6)
+
+
+def test_optimiser_waypoints_span_the_box_inside_the_interlocks():
+    from dem_lab.envs.optimise import waypoint
+
+    cfg = EnvConfig()
+    assert waypoint(cfg, [0, 0, 0]) == pytest.approx((cfg.stress_min, cfg.stress_min, 0.0))
+    s1, s3, s = waypoint(cfg, [1, 1, 1])
+    assert s1 == cfg.stress_max and s == cfg.initial_suction and s1 / s3 <= 0.9 * cfg.failure_ratio
+    p1, p3, _ = waypoint(cfg, [0.5, 0.0, 0.2])
+    assert p1 == p3 == pytest.approx(cfg.stress_min + 0.5 * (0.9 * cfg.stress_max - cfg.stress_min))
+
+
+def test_cma_es_reports_the_best_path_it_tried_with_that_paths_return():
+    pytest.importorskip("cma")
+    from dem_lab.envs.baselines import PathPolicy
+    from dem_lab.envs.evaluation import run_episodes
+    from dem_lab.envs.optimise import optimise
+
+    env = make(specimen_seeds=(0,))
+    found = optimise(env, (0,), generations=1, popsize=2, seed=1)
+    assert found["evaluations"] == len(found["history"]) == 2
+    assert found["train_mean_return"] == max(h["mean_return"] for h in found["history"])
+    again = run_episodes(env, lambda _: PathPolicy(env, *found["waypoint"]), (0,), 0)
+    assert again[0]["return"] == pytest.approx(found["train_mean_return"])
+    assert found["env_steps"] >= again[0]["steps"] > 0
+
+
 # -- bad input -------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("kw, match", [
     ({"task": "max_collapse"}, "task = 'max_collapse'"),

@@ -14,6 +14,7 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 from conftest import MACHINE_KEYS, ROOT
 
@@ -23,6 +24,7 @@ SMOKE = {
     "benchmarks/cell_threads.py": "test_cell_threads",
     "benchmarks/contact_definitions.py": "test_contact_definitions",
     "benchmarks/duration_fidelity.py": "test_duration_fidelity",
+    "benchmarks/env_baselines.py": "test_env_baselines",
     "benchmarks/env_seed_collapse.py": "test_env_seed_collapse",
     "benchmarks/lammps_compare.py": "test_lammps_compare_without_lammps",
     "benchmarks/protocol_map.py": "test_protocol_map",
@@ -108,6 +110,21 @@ def test_duration_fidelity(tmp_path, library):
     quick = res["rows"][0]
     assert res["summary"]["quick"]["max_abs_de"] == pytest.approx(abs(quick["de_20N_100kPa"] - paper["de_20N_100kPa"]))
     assert set(res["cpu_seconds"]) == {"quick", "paper", "noise"}
+
+
+def test_env_baselines(tmp_path, library):
+    pytest.importorskip("cma")
+    out = tmp_path / "baselines.json"
+    doc = script("benchmarks/env_baselines.py").main(["--n", "40", "--train-seeds", "0", "--eval-seeds", "8,9",
+                                                       "--generations", "1", "--popsize", "2", "--json", str(out)])
+    res = json.loads(out.read_text())
+    assert MACHINE_KEYS <= set(res) and res["eval_seeds"] == [8, 9] and res["train_seeds"] == [0]
+    assert list(res["results"]) == ["random", "scripted load_first", "scripted wet_first",
+                                    "scripted surcharge_first", "CMA-ES path"]
+    assert res["cma_es"]["evaluations"] == 2 and len(res["cma_es"]["waypoint"]) == 3
+    for name, r in doc["results"].items():
+        assert [e["specimen_seed"] for e in r["episodes"]] == [8, 9], name
+        assert r["return"]["mean"] == pytest.approx(np.mean([e["return"] for e in r["episodes"]]))
 
 
 def test_env_seed_collapse(tmp_path, library):
