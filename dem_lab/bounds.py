@@ -201,7 +201,19 @@ CAPILLARY_RANGE_M = Bound(0.0, 1.25e-3, "m", why=(
 SUCTION_A = Bound(0.0, math.inf, lo_open=True, why="sigma_0 = s / (a + b s): initial slope 1/a")
 SUCTION_B_PER_KPA = Bound(0.0, math.inf, "1/kPa", why="asymptote 1/b kPa; 0: no asymptote")
 
-# ----------------------------------------------------------------------------- the env's baselines
+# ----------------------------------------------------------------------------- the Gymnasium env (EnvConfig)
+ENV_STRESS_KPA = Bound(0.0, 1e4, "kPa", lo_open=True, why=(
+    "10 MPa: the env commands net stresses in [stress_min, stress_max]; a 100-disc specimen fails or "
+    "crushes its contacts long before (STRESS_KPA is the cell's own limit)"))
+ENV_SUCTION_KPA = Bound(0.0, 1e4, "kPa", lo_open=True, why=(
+    "10 MPa: above any suction at which the pendular bridges of the seed's model exist"))
+FAILURE_RATIO = Bound(1.0, 100.0, lo_open=True, why=(
+    "the principal stress ratio of the failure interlock; 1 would fail at once, and as STRESS_RATIO "
+    "a granular specimen fails near 3-5"))
+ENV_STRAIN_LIMIT = Bound(0.0, 0.5, lo_open=True, why="|eps1| or |eps3| that stops the test; 0.5 halves the specimen")
+GOAL_TOL = Bound(0.0, 1.0, lo_open=True, why="relative stress error of 'at the goal stress' (1 = 100 %)")
+E_TOL = Bound(0.0, 1.0, lo_open=True, why="void ratio tolerance of target_void_ratio; 1 is beyond any collapse")
+RENDER_PX = Bound(16, 4096, "px", integer=True, why="width or height of an rgb_array frame")
 ENV_SURCHARGE = Bound(1.0, 10.0, why=(
     "factor of the surcharge_first baseline on the goal stresses; 10 x the default goal is beyond stress_max"))
 
@@ -239,6 +251,11 @@ DISCS_MAX = (MEMORY_BUDGET - MEMORY_FIXED) // MEMORY_PER_DISC
 #: generated, which the first compression makes too narrow; 38 discs keep 3 reaches after the cell's sides
 #: shrink by 20 % (a compression to a dense packing and the axial strain of a shear), docs/limits.md.
 PERIODIC_DISCS_MIN = 38
+#: the env's specimens: from the smallest that generates up to the paper specimen's 5443 discs
+ENV_DISCS = Bound(DISCS_MIN, 5443, "discs", integer=True, why=(
+    "smallest: as DISCS; largest: the paper specimen, already 50 x the env's default cost per step"))
+ENV_PERIODIC_DISCS = Bound(PERIODIC_DISCS_MIN, 5443, "discs", integer=True, why=(
+    "smallest: as PERIODIC_DISCS; largest: the paper specimen, already 50 x the env's default cost per step"))
 
 
 def memory_estimate(n: int) -> int:

@@ -10,8 +10,6 @@ equilibrium tolerances, DEM step cap per env step) build the cell's
 from __future__ import annotations
 
 import difflib
-import math
-import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
@@ -49,25 +47,17 @@ def _sequence(value) -> tuple | None:
         return tuple(value)
     except TypeError:
         return None
-N_RANGE = (bounds.DISCS_MIN, 5443)  # discs: the smallest specimen that generates; the paper's size is the cap
-#: discs of a periodic specimen: the smallest periodic cell that holds the paper grading, up to the paper's size
-PERIODIC_N_RANGE = (bounds.PERIODIC_DISCS_MIN, 5443)
+
+
+#: discs of a walled / a periodic specimen (``bounds.ENV_DISCS``, ``bounds.ENV_PERIODIC_DISCS``)
+N_RANGE = (bounds.ENV_DISCS.lo, bounds.ENV_DISCS.hi)
+PERIODIC_N_RANGE = (bounds.ENV_PERIODIC_DISCS.lo, bounds.ENV_PERIODIC_DISCS.hi)
 BOUNDARIES = ("periodic", "walls")
 
 
-def _finite(name, value, lo=-math.inf, hi=math.inf, lo_open=False):
-    ok = isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
-    ok = ok and (value > lo if lo_open else value >= lo) and value <= hi
-    if not ok:
-        bound = f"({lo:g}, {hi:g}]" if lo_open else f"[{lo:g}, {hi:g}]"
-        raise ValueError(f"{name} = {value!r}: must be a finite number in {bound}")
-    return float(value)
-
-
-def _count(name, value, lo, hi):
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not lo <= value <= hi:
-        raise ValueError(f"{name} = {value!r}: must be an integer in [{lo}, {hi}]")
-    return int(value)
+def _within(name, value, lo, hi, unit="kPa", lo_open=False):
+    """``value`` checked against a range set by other keywords (``bounds.Bound``, docs/limits.md)."""
+    return bounds.Bound(lo, hi, unit, lo_open=lo_open).check(name, value)
 
 
 @dataclass(frozen=True)
@@ -107,42 +97,51 @@ class EnvConfig:
             raise ValueError(f"action_mode = {self.action_mode!r}: must be one of {ACTION_MODES}")
         if self.boundary not in BOUNDARIES:
             raise ValueError(f"boundary = {self.boundary!r}: must be one of {BOUNDARIES}")
-        _count("n", self.n, *self.n_range)
+        self.disc_bound.check("n", self.n)
         seeds = _sequence(self.specimen_seeds)
-        if not seeds or any(isinstance(s, bool) or not isinstance(s, numbers.Integral) or s < 0 for s in seeds):
-            raise ValueError(f"specimen_seeds = {self.specimen_seeds!r}: must be a non-empty sequence of integers >= 0")
-        object.__setattr__(self, "specimen_seeds", tuple(int(s) for s in seeds))
-        _finite("stress_min", self.stress_min, 0.0, 1e4, lo_open=True)
-        _finite("stress_max", self.stress_max, self.stress_min, 1e4, lo_open=True)
+        if not seeds:
+            raise bounds.BoundsError(f"specimen_seeds = {self.specimen_seeds!r}: must be a non-empty sequence of "
+                                     "integers >= 0")
+        object.__setattr__(self, "specimen_seeds", tuple(bounds.SEED.check(f"specimen_seeds[{k}]", s) for k, s in
+                                                        enumerate(seeds)))
+        bounds.ENV_STRESS_KPA.check("stress_min", self.stress_min)
+        bounds.ENV_STRESS_KPA.check("stress_max", self.stress_max)
+        _within("stress_max", self.stress_max, self.stress_min, bounds.ENV_STRESS_KPA.hi)
         for name in ("initial_sigma1", "initial_sigma3"):
-            _finite(name, getattr(self, name), self.stress_min, self.stress_max)
-        _finite("suction_max", self.suction_max, 0.0, 1e4, lo_open=True)
-        _finite("initial_suction", self.initial_suction, 0.0, self.suction_max)
-        _finite("max_dsigma", self.max_dsigma, 0.0, self.stress_max, lo_open=True)
-        _finite("max_dsuction", self.max_dsuction, 0.0, self.suction_max, lo_open=True)
-        _finite("suction_zero_tol", self.suction_zero_tol, 0.0, self.suction_max)
-        _finite("failure_ratio", self.failure_ratio, 1.0, 100.0, lo_open=True)
-        _finite("strain_limit", self.strain_limit, 0.0, 0.5, lo_open=True)
-        _count("max_dem_steps", self.max_dem_steps, 1, 10**9)
-        _count("reset_max_dem_steps", self.reset_max_dem_steps, 1, 10**9)
+            _within(name, getattr(self, name), self.stress_min, self.stress_max)
+        bounds.ENV_SUCTION_KPA.check("suction_max", self.suction_max)
+        _within("initial_suction", self.initial_suction, 0.0, self.suction_max)
+        _within("max_dsigma", self.max_dsigma, 0.0, self.stress_max, lo_open=True)
+        _within("max_dsuction", self.max_dsuction, 0.0, self.suction_max, lo_open=True)
+        _within("suction_zero_tol", self.suction_zero_tol, 0.0, self.suction_max)
+        bounds.FAILURE_RATIO.check("failure_ratio", self.failure_ratio)
+        bounds.ENV_STRAIN_LIMIT.check("strain_limit", self.strain_limit)
+        bounds.STEPS.check("max_dem_steps", self.max_dem_steps)
+        bounds.STEPS.check("reset_max_dem_steps", self.reset_max_dem_steps)
         if self.stress_tol is not None:
-            _finite("stress_tol", self.stress_tol, 0.0, 1.0, lo_open=True)
+            bounds.STRESS_TOL.check("stress_tol", self.stress_tol)
         if self.unbalanced_tol is not None:
-            _finite("unbalanced_tol", self.unbalanced_tol, 0.0, 10.0, lo_open=True)
+            bounds.UNBALANCED_TOL.check("unbalanced_tol", self.unbalanced_tol)
         if self.fidelity is not None and not isinstance(self.fidelity, Fidelity):
             raise ValueError(f"fidelity = {self.fidelity!r}: must be a dem_lab.Fidelity or None")
-        _finite("goal_tol", self.goal_tol, 0.0, 1.0, lo_open=True)
-        _finite("e_tol", self.e_tol, 0.0, 1.0, lo_open=True)
-        px = self.render_px
-        if len(px) != 2 or any(isinstance(v, bool) or not isinstance(v, numbers.Integral) or not 16 <= v <= 4096
-                               for v in px):
-            raise ValueError(f"render_px = {self.render_px!r}: must be (width, height) in pixels, each in [16, 4096]")
-        object.__setattr__(self, "render_px", tuple(int(v) for v in self.render_px))
+        bounds.GOAL_TOL.check("goal_tol", self.goal_tol)
+        bounds.E_TOL.check("e_tol", self.e_tol)
+        px = _sequence(self.render_px)
+        if px is None or len(px) != 2:
+            raise bounds.BoundsError(f"render_px = {self.render_px!r}: must be (width, height) in pixels, each "
+                                     f"{bounds.RENDER_PX.range_text()}")
+        object.__setattr__(self, "render_px", tuple(bounds.RENDER_PX.check(f"render_px[{k}]", v) for k, v in
+                                                   enumerate(px)))
 
     @property
     def n_range(self) -> tuple[int, int]:
         """The disc counts a specimen of this boundary may have."""
         return PERIODIC_N_RANGE if self.boundary == "periodic" else N_RANGE
+
+    @property
+    def disc_bound(self) -> bounds.Bound:
+        """The bound of ``n`` for this boundary (``bounds.ENV_PERIODIC_DISCS`` or ``ENV_DISCS``)."""
+        return bounds.ENV_PERIODIC_DISCS if self.boundary == "periodic" else bounds.ENV_DISCS
 
     @classmethod
     def from_keywords(cls, kwargs: dict) -> EnvConfig:
@@ -175,21 +174,18 @@ class EnvConfig:
         if "p" in opts:
             opts["sigma1"] = opts["sigma3"] = opts.pop("p")
         state = {
-            "sigma1": _finite("reset option sigma1 (kPa)", opts.get("sigma1", self.initial_sigma1),
-                              self.stress_min, self.stress_max),
-            "sigma3": _finite("reset option sigma3 (kPa)", opts.get("sigma3", self.initial_sigma3),
-                              self.stress_min, self.stress_max),
-            "suction": _finite("reset option suction (kPa)", opts.get("suction", self.initial_suction),
-                               0.0, self.suction_max),
-            "n": _count("reset option n", opts.get("n", self.n), *self.n_range),
+            "sigma1": _within("reset option sigma1", opts.get("sigma1", self.initial_sigma1), self.stress_min,
+                              self.stress_max),
+            "sigma3": _within("reset option sigma3", opts.get("sigma3", self.initial_sigma3), self.stress_min,
+                              self.stress_max),
+            "suction": _within("reset option suction", opts.get("suction", self.initial_suction), 0.0,
+                               self.suction_max),
+            "n": self.disc_bound.check("reset option n", opts.get("n", self.n)),
         }
         ratio = max(state["sigma1"] / state["sigma3"], state["sigma3"] / state["sigma1"])
         if ratio >= self.failure_ratio:
             raise ValueError(f"reset options sigma1 = {state['sigma1']:g}, sigma3 = {state['sigma3']:g} kPa: stress "
                              f"ratio {ratio:.3g} is at or beyond failure_ratio = {self.failure_ratio:g}")
         if "specimen_seed" in opts:
-            seed = opts["specimen_seed"]
-            if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
-                raise ValueError(f"reset option specimen_seed = {seed!r}: must be an integer >= 0")
-            state["specimen_seed"] = int(seed)
+            state["specimen_seed"] = bounds.SEED.check("reset option specimen_seed", opts["specimen_seed"])
         return state

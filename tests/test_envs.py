@@ -348,9 +348,9 @@ def test_a_specimen_the_library_cannot_generate_is_named_at_the_first_reset(monk
     env = make(n=80, specimen_seeds=(1, 0))
     with pytest.raises(ValueError, match="specimen seed 0 with n = 80"):
         env.reset(seed=0)
-    with pytest.raises(ValueError, match=r"n = 60: must be an integer in \[80, 5443\]"):
+    with pytest.raises(ValueError, match=r"n = 60 discs: must be an integer in \[80, 5443\] discs"):
         make(n=60, boundary="walls")
-    with pytest.raises(ValueError, match=r"n = 37: must be an integer in \[38, 5443\]"):
+    with pytest.raises(ValueError, match=r"n = 37 discs: must be an integer in \[38, 5443\] discs"):
         make(n=37)  # a periodic cell holds fewer discs (bounds.PERIODIC_DISCS_MIN)
     with pytest.raises(ValueError, match=r"boundary = 'round': must be one of \('periodic', 'walls'\)"):
         make(boundary="round")
