@@ -103,6 +103,7 @@ def test_bench_kernel(library, capsys):
     assert out["particle_steps_per_s"] == pytest.approx(80 * 40 / out["seconds"])
     assert out["coordination"] == pytest.approx(2 * out["contacts"] / 80) and out["contacts"] > 0
     assert out["kernel_threading_layer"] == "serial" and out["threads"] == 1
+    assert not out["chooser_runs_parallel"] and out["chooser_probes"] == []
     assert list(library.glob("bench-kernel-v2_n80_seed0_*.npz"))        # the prepared scene is cached
 
 

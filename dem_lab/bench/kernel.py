@@ -225,7 +225,10 @@ def run(n: int = DEFAULT_N, steps: int = 2000, threads: int | None = None, repea
         "verlet_pairs": int(sim.contacts.n_pairs[0]), "rebuilds_while_timed": int(sim.rebuilds - rebuilds0),
         "state_bytes_per_particle": state_bytes(sim) / sim.n,
         "peak_rss_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-        "kernel_threading_layer": sim.threading_layer, **machine_info(),
+        "kernel_threading_layer": sim.threading_layer,
+        # with threads, the kernel chooser (core.parallel.KernelChooser) may have run the serial kernel
+        "chooser_runs_parallel": bool(parallel and sim.chooser.use_parallel), "chooser_probes": sim.chooser.probes,
+        **machine_info(),
     }
     if cold:
         out["compile_seconds_cold"] = cold_compile_seconds()
