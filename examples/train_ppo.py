@@ -46,14 +46,7 @@ import time
 import gymnasium as gym
 import numpy as np
 from dem_lab.envs.baselines import ScriptedPolicy  # importing dem_lab registers the env
-from dem_lab.envs.evaluation import (
-    disjoint_seed_sets,
-    finite_or_none,
-    markdown_table,
-    parse_seeds,  # noqa: F401  (the script's name for it, tests use it)
-    run_episodes,
-    summarise,
-)
+from dem_lab.envs.evaluation import disjoint_seed_sets, finite_or_none, markdown_table, run_episodes, summarise
 
 ENV_ID = "dem_lab/WettingPath-v0"
 

@@ -1,4 +1,5 @@
-"""The command line and statistics of examples/train_ppo.py (no training: SB3 is not needed here)."""
+"""The command line of examples/train_ppo.py and the held-out statistics it uses (``dem_lab.envs.evaluation``);
+no training: SB3 is not needed here."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import math
 from pathlib import Path
 
 import pytest
+from dem_lab.envs import evaluation
 
 _PATH = Path(__file__).resolve().parents[1] / "examples" / "train_ppo.py"
 _spec = importlib.util.spec_from_file_location("train_ppo_example", _PATH)
@@ -15,21 +17,21 @@ _spec.loader.exec_module(ex)
 
 
 def test_seed_sets_are_ranges_and_lists():
-    assert ex.parse_seeds("0-7") == tuple(range(8))
-    assert ex.parse_seeds("8, 9,12-15") == (8, 9, 12, 13, 14, 15)
-    assert ex.parse_seeds("3,1,3") == (1, 3)
+    assert evaluation.parse_seeds("0-7") == tuple(range(8))
+    assert evaluation.parse_seeds("8, 9,12-15") == (8, 9, 12, 13, 14, 15)
+    assert evaluation.parse_seeds("3,1,3") == (1, 3)
 
 
 @pytest.mark.parametrize("bad", ["", "a", "5-3", "-1", "1-", "0-7,x"])
 def test_bad_seed_sets_are_refused(bad):
     with pytest.raises(ValueError, match="seed set"):
-        ex.parse_seeds(bad)
+        evaluation.parse_seeds(bad)
 
 
 def test_overlapping_train_and_eval_seeds_are_refused_naming_the_shared_ones():
-    assert ex.disjoint_seed_sets("0-7", "8-15") == (tuple(range(8)), tuple(range(8, 16)))
+    assert evaluation.disjoint_seed_sets("0-7", "8-15") == (tuple(range(8)), tuple(range(8, 16)))
     with pytest.raises(ValueError, match=r"share specimen seeds \[6, 7\]"):
-        ex.disjoint_seed_sets("0-7", "6-9")
+        evaluation.disjoint_seed_sets("0-7", "6-9")
 
 
 def test_env_keywords_are_python_literals_or_strings():
@@ -52,20 +54,20 @@ def test_env_keywords_reach_the_env_config_which_refuses_unknown_ones():
 
 def test_interval_is_the_student_t_interval_of_the_mean():
     # 3 values, sample sd 1: half width t(0.975, 2) / sqrt(3), t(0.975, 2) = 4.302653 (tabulated to 3 decimals)
-    s = ex.interval([1.0, 2.0, 3.0])
+    s = evaluation.interval([1.0, 2.0, 3.0])
     assert s["mean"] == pytest.approx(2.0)
     assert s["high"] - s["mean"] == pytest.approx(4.302653 / math.sqrt(3), rel=2e-4)
     assert s["mean"] - s["low"] == pytest.approx(4.302653 / math.sqrt(3), rel=2e-4)
-    one = ex.interval([0.5])
+    one = evaluation.interval([0.5])
     assert one["mean"] == 0.5 and math.isnan(one["low"]) and math.isnan(one["high"])
 
 
 def test_episode_ends_are_classified_in_order_error_failure_success_truncation():
-    assert ex.episode_end({"error": "StageError: ...", "failure": "cell error"}, False) == "cell error"
-    assert ex.episode_end({"failure": "stress ratio (commanded)", "is_success": False}, False) == \
+    assert evaluation.episode_end({"error": "StageError: ...", "failure": "cell error"}, False) == "cell error"
+    assert evaluation.episode_end({"failure": "stress ratio (commanded)", "is_success": False}, False) == \
         "stress ratio (commanded)"
-    assert ex.episode_end({"is_success": True}, False) == "success"
-    assert ex.episode_end({"is_success": False}, True) == "truncated"
+    assert evaluation.episode_end({"is_success": True}, False) == "success"
+    assert evaluation.episode_end({"is_success": False}, True) == "truncated"
 
 
 def test_summary_counts_ends_and_json_has_no_nan():
