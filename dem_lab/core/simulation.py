@@ -92,7 +92,10 @@ class Simulation:
     threads : ``None`` (default) steps on the calling thread (:func:`serial_kernel`); an integer
         uses that many Numba threads (:func:`parallel_kernel`, bit-identical to the serial kernel
         on any thread count) when Numba's threading layer is one the kernel scales on, and the
-        calling thread otherwise (``parallel.parallel_layer``, which warns once).
+        calling thread otherwise (``parallel.parallel_layer``, which warns once). With threads,
+        each run takes the faster of the two kernels as last timed (``adapt_threads``,
+        ``chooser``: ``parallel.KernelChooser``), so that other work on the cores cannot make
+        threads slower than one.
     """
 
     def __init__(self, pos, radius, wall_pos, material: Material | None = None, dt: float = 2e-7,
