@@ -2,7 +2,8 @@
 
 ``dem-lab bench ...`` (dem_lab.bench), ``dem-lab run / resume`` (dem_lab.paths),
 ``dem-lab report`` (dem_lab.reports), ``dem-lab specimen`` (dem_lab.specimen library),
-``dem-lab export`` (dem_lab.export: VTK for ParaView); ``dem-lab --version``.
+``dem-lab export`` (dem_lab.export: VTK for ParaView), ``dem-lab replay / calibrate`` (dem_lab.calibration);
+``dem-lab --version``.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ SUBCOMMANDS = {
     "resume": "dem_lab.paths.cli_resume",
     "report": "dem_lab.reports.cli",
     "export": "dem_lab.export",
+    "replay": "dem_lab.calibration.cli_replay",
 }
 
 
