@@ -24,6 +24,7 @@ SUBCOMMANDS = {
     "report": "dem_lab.reports.cli",
     "export": "dem_lab.export",
     "replay": "dem_lab.calibration.cli_replay",
+    "calibrate": "dem_lab.calibration.cli_calibrate",
 }
 
 

@@ -33,7 +33,7 @@ ISO,wet,98,0,0,1.22,1.8,1.8,5.4
 SH,compress,50,0,100,1.3,0,0,0
 SH,shear,50,15,100,1.3,0.5,-0.1,0.3
 SH,shear,50,20,100,1.3,1.0,-0.2,0.6
-SH,wet,50,20,0,1.28,1.6,-0.3,1.0
+SH,wet,50,18,0,1.28,1.6,-0.3,1.0
 SH,shear,50,22,0,1.27,2.0,-0.5,1.0
 """
 
@@ -96,8 +96,8 @@ def test_shear_rows_shear_by_the_lab_increment_and_wet_at_the_lab_ratio(tmp_path
             assert st["axial_strain"] == pytest.approx(lab["eps1"][j] - lab["eps1"][j - 1])
             assert step.compare == ("depsv", "ratio")
         if step.lab_stage == "wet":
-            held = sh.stages[step.start]   # the lab's ratio of the previous (shear) row, held
-            s1, s3 = principal(lab["p"][j - 1], lab["q"][j - 1])
+            held = sh.stages[step.start]   # the wet row's own ratio, held before the suction falls
+            s1, s3 = principal(lab["p"][j], lab["q"][j])
             assert held == {"stage": "hold", "stress_ratio": pytest.approx(s1 / s3, rel=1e-5),
                             "path": "constant_p", "p_kPa": 50.0}
             assert st == {"stage": "wet", "increments": 1}

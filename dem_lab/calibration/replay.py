@@ -11,8 +11,8 @@ so the DEM state that corresponds to a lab row is the closing record of that sta
 - ``set_suction`` row: ``set_suction`` to its suction, then a stage holding the current stress state;
 - ``wet`` row: the suction falls to the row's value at constant net stress: to zero with
   ``wet`` (one increment), to a positive value with ``set_suction`` then a holding stage. On a shear path
-  the first wetting row is preceded by a ``hold`` at the lab's principal stress ratio, the state the lab
-  wetted from (the DEM's ratio after a strain-controlled shear differs from the lab's);
+  the first wetting row is preceded by a ``hold`` at that row's principal stress ratio, the state the
+  lab wetted at (the DEM's ratio after a strain-controlled shear differs from the lab's);
 - ``shear`` row: strain-controlled ``shear`` on the inferred path by the row's axial-strain increment.
 
 Stress mapping (triaxial lab -> biaxial cell): the principal stresses are kept, ``sigma3 = p - q/3``,
@@ -202,9 +202,9 @@ def _plan_test(path: Path, t: Test, rows: list[int]) -> ReplayTest:
                 b.fail(f"a {kind!r} row needs a stress state first (a compress row before it)")
             if kind == "wet" and not s < b.suction:
                 b.fail(f"a 'wet' row must lower the suction ({b.suction:g} -> {s:g} kPa); the cell cannot dry")
+            if rt.steps[-1].lab_stage == "shear":   # the row's stress state, held on the path, is wetted from
+                start = b.go_to(s1, s3, _hold(s1, s3, rt.path, shear_start))
             s1p, s3p = b.stress
-            if rt.steps[-1].lab_stage == "shear":   # wet from the lab's stress state, held on the path
-                start = b.go_to(s1p, s3p, _hold(s1p, s3p, rt.path, shear_start))
             if not (abs(s1 - s1p) <= STRESS_RTOL * s1p and abs(s3 - s3p) <= STRESS_RTOL * s3p):
                 b.fail(f"a {kind!r} row changes the net stress (sigma1, sigma3 = {s1p:.4g}, {s3p:.4g} -> "
                        f"{s1:.4g}, {s3:.4g} kPa); the cell wets at constant net stress: put a compress row first")
@@ -313,14 +313,15 @@ def replay(csv_path, out, workers: int | None = 1, dask=None, progress: bool | N
 
 
 def stage_ends(ds) -> dict[str, np.ndarray]:
-    """Per cell stage, the closing record of a result dataset: ``eps1``, ``epsv``, ``stress_ratio``,
-    ``p``, ``stage`` (arrays indexed by stage index)."""
+    """Per cell stage, the closing record of a result dataset: strains, ``e``, stresses, ``stage``
+    (arrays indexed by stage index)."""
     idx = ds["stage_index"].values.astype(int)
     last = np.r_[idx[1:] != idx[:-1], True]
     order = idx[last]
     if not np.array_equal(order, np.arange(order.size)):
         raise ValueError(f"stage indices of the records are not 0..{order.size - 1} in order: {order.tolist()}")
-    return {k: ds[k].values[last] for k in ("eps1", "epsv", "stress_ratio", "p", "stage")}
+    keys = ("eps1", "eps3", "epsv", "e", "sigma1", "sigma3", "stress_ratio", "p", "stage")
+    return {k: ds[k].values[last] for k in keys}
 
 
 def dem_observations(rt: ReplayTest, ends: dict) -> dict[str, np.ndarray]:

@@ -141,3 +141,46 @@ def plot_overlay(tests: list[ReplayTest], rows: list[dict], path: Path, bands: d
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+CAL_REPORT = "calibration.md"
+CAL_FIGURE = "calibration.png"
+
+
+def write_calibration_report(result: dict, csv_path: Path, out: Path, seconds: float) -> Path:
+    """``out/calibration.md``: posterior (mean, 95 % interval, correlation), RMSE per quantity, DEM runs
+    and wall time, and ``out/calibration.png``: the best-fit curves with their band against the lab."""
+    from .replay import plan
+
+    tests = plan(csv_path)
+    rows = [{"test_id": o["test_id"], "row": o["row"], "quantity": o["quantity"], "lab": o["lab"],
+             "dem_mean": o["fit"], "dem_min": o["band"][0], "dem_max": o["band"][1]} for o in result["observations"]]
+    plot_overlay(tests, rows, out / CAL_FIGURE)
+    names = list(result["params"])
+    s = result["settings"]
+    lines = [f"# Calibration to {csv_path.name}" + (" (SYNTHETIC - not laboratory measurements)"
+                                                   if tests[0].lab.synthetic else ""), "",
+             f"{result['dem_runs']} DEM runs ({result['points']} parameter points x {len(tests)} tests x "
+             f"{s['replay']['replicates']} replicates, {s['iterations']} iterations; {result['failed_points']} "
+             f"points with a failed run left out); wall time of this session {seconds:.0f} s.", "",
+             "| parameter | unit | prior | posterior mean | sd | 95 % interval |", "|---|---|---|---|---|---|"]
+    for k, v in result["params"].items():
+        lines.append(f"| {k} | {v['unit']} | {v['prior'][0]:.4g} - {v['prior'][1]:.4g} | {v['mean']:.4g} | "
+                     f"{v['sd']:.3g} | {v['ci95'][0]:.4g} - {v['ci95'][1]:.4g} |")
+    if len(names) > 1:
+        lines += ["", "Posterior correlation:", "", "| | " + " | ".join(names) + " |",
+                  "|---" * (len(names) + 1) + "|"]
+        lines += [f"| {a} | " + " | ".join(f"{c:.2f}" for c in row) + " |"
+                  for a, row in zip(names, result["correlation"], strict=True)]
+    lines += ["", "RMSE per quantity against the lab (surface at the posterior mean; DEM replicate mean at the "
+              "best evaluated point " + ", ".join(f"{k} = {v:.4g}" for k, v in
+                                                  zip(names, result["best_point"]["theta"], strict=True)) + "):", ""]
+    lines += [f"- `{k}`: {v['posterior_mean_surrogate']:.4g} / {v['best_dem_point']:.4g}"
+              for k, v in result["rmse"].items()]
+    lines += ["", f"![best fit]({CAL_FIGURE})", "",
+              "The figure shows the lab curves, the response surface at the posterior mean and its band: per row the "
+              "2.5-97.5 % range of the surface over the posterior widened by 1.96 noise sd (replicate scatter and "
+              "surface error), summed along the curve for the volumetric strain (so the band there is wide).", ""]
+    path = out / CAL_REPORT
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path

@@ -1,0 +1,133 @@
+"""``dem-lab calibrate``: the surrogate, the likelihood and the posterior against naive references, the
+input checks, and a calibration killed with SIGKILL that resumes to the posterior of an uninterrupted one."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from dem_lab.calibration import calibrate as cal
+from dem_lab.cli import main
+
+TINY = """# SYNTHETIC - a one-row wetting at 1 kPa, for the resume test; not laboratory data
+test_id,stage,p [kPa],q [kPa],s [kPa],e [1],eps1 [%],eps3 [%],epsv [%]
+I,compress,1,0,147,0.25,0,0,0
+I,wet,1,0,0,0.24,0.5,0.5,1.0
+"""
+
+
+def test_surface_recovers_a_quadratic_and_pools_the_replicate_variance():
+    rng = np.random.default_rng(1)
+    u = rng.uniform(0, 1, (12, 2))
+    truth = 0.3 + 0.5 * u[:, 0] - 0.2 * u[:, 1] + 0.7 * u[:, 0] * u[:, 1] - 0.4 * u[:, 1] ** 2
+    offsets = np.array([-0.01, 0.01])            # every point's two replicates: mean exact, variance 2e-4
+    ys = (truth[:, None] + offsets[None, :])[:, :, None]
+    sur = cal.fit_surrogate(u, ys, floor=np.array([0.0]))
+    assert sur.quadratic
+    v = rng.uniform(0, 1, (5, 2))
+    want = 0.3 + 0.5 * v[:, 0] - 0.2 * v[:, 1] + 0.7 * v[:, 0] * v[:, 1] - 0.4 * v[:, 1] ** 2
+    np.testing.assert_allclose(sur.predict(v)[:, 0], want, atol=1e-10)
+    naive_var = np.mean([np.var(ys[i, :, 0], ddof=1) for i in range(len(u))])
+    assert sur.s2_rep[0] == pytest.approx(naive_var)
+    assert sur.s2_fit[0] == pytest.approx(0.0, abs=1e-20)
+    assert sur.var[0] == pytest.approx(naive_var)
+
+
+def test_likelihood_is_the_gaussian_sum_written_out():
+    sur = cal.Surrogate(coef=np.array([[1.0, 2.0], [0.5, -1.0], [0.0, 3.0]]), quadratic=False,
+                        var=np.array([0.04, 0.25]), s2_rep=np.zeros(2), s2_fit=np.zeros(2))
+    u = np.array([[0.2, 0.7]])
+    mu = [1.0 + 0.5 * 0.2 + 0.0 * 0.7, 2.0 - 1.0 * 0.2 + 3.0 * 0.7]
+    y = np.array([1.3, 2.0])
+    naive = -0.5 * ((mu[0] - y[0]) ** 2 / 0.04 + (mu[1] - y[1]) ** 2 / 0.25)
+    assert cal.log_likelihood(sur, u, y)[0] == pytest.approx(naive)
+
+
+def test_posterior_matches_a_grid_integration():
+    """Two linear quantities: the emcee posterior's mean, sd, interval and correlation agree with a
+    brute-force grid over the prior box (the naive reference)."""
+    sur = cal.Surrogate(coef=np.array([[0.0, 0.0], [1.0, 0.5], [0.0, 1.0]]), quadratic=False,
+                        var=np.array([0.1 ** 2, 0.08 ** 2]), s2_rep=np.zeros(2), s2_fit=np.zeros(2))
+    y = np.array([0.45, 0.6])
+    priors = [cal.Prior("b", 0.0, 0.02), cal.Prior("friction", 10.0, 30.0)]
+    got = cal.summary(priors, cal.sample_posterior(sur, y, 2, seed=3))
+    g = np.linspace(0, 1, 401)
+    uu = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
+    w = np.exp(cal.log_likelihood(sur, uu, y))
+    w /= w.sum()
+    x = np.array([0.0, 10.0]) + uu * np.array([0.02, 20.0])
+    mean = w @ x
+    sd = np.sqrt(w @ (x - mean) ** 2)
+    cov = ((x - mean) * w[:, None]).T @ (x - mean)
+    corr = cov[0, 1] / np.sqrt(cov[0, 0] * cov[1, 1])
+    for i, name in enumerate(("b", "friction")):
+        p = got["params"][name]
+        assert p["mean"] == pytest.approx(mean[i], abs=0.05 * sd[i] * 3)
+        assert p["sd"] == pytest.approx(sd[i], rel=0.1)
+        order = np.argsort(x[:, i])
+        cdf = np.cumsum(w[order])
+        lo, hi = x[order, i][np.searchsorted(cdf, 0.025)], x[order, i][np.searchsorted(cdf, 0.975)]
+        assert p["ci95"][0] == pytest.approx(lo, abs=0.25 * sd[i])
+        assert p["ci95"][1] == pytest.approx(hi, abs=0.25 * sd[i])
+    assert got["correlation"][0][1] == pytest.approx(corr, abs=0.08)
+    assert corr < -0.3   # the case is correlated, so the check means something
+
+
+@pytest.mark.parametrize("params,priors,why", [
+    ("b,zeta", None, "unknown parameter 'zeta'"),
+    ("b,b", None, "distinct names"),
+    ("b", ["b=0.03:0.01"], "need finite LO < HI"),
+    ("b", ["friction=5:30"], "is not one of --params"),
+    ("b", ["b=0.01"], "write NAME=LO:HI"),
+])
+def test_bad_parameters_and_priors_are_refused(params, priors, why):
+    with pytest.raises(cal.CalibrationError, match=why):
+        cal.parse_priors(params, priors)
+
+
+def test_cli_refuses_a_budget_too_small_with_exit_2(tmp_path, capsys):
+    f = tmp_path / "lab.csv"
+    f.write_text(TINY, encoding="utf-8")
+    assert main(["calibrate", str(f), "--params", "b", "--out", str(tmp_path / "c"), "--runs", "4",
+                 "--iterations", "2"]) == 2
+    assert "gives 1 points per iteration; need at least 2" in capsys.readouterr().err
+
+
+def _calibrate_args(csv, out) -> list[str]:
+    return ["calibrate", str(csv), "--params", "b", "--out", str(out), "--runs", "8", "--iterations", "2",
+            "--n", "80", "--workers", "1"]
+
+
+def test_killed_calibration_resumes_to_the_same_posterior(tmp_path):
+    """SIGKILL during the second iteration (its points drawn from the first posterior, a DEM run under
+    way), then the same command again: posterior.json equals that of an uninterrupted calibration."""
+    f = tmp_path / "lab.csv"
+    f.write_text(TINY, encoding="utf-8")
+    ref, out = tmp_path / "ref", tmp_path / "killed"
+    assert main(_calibrate_args(f, ref)) == 0
+    proc = subprocess.Popen([sys.executable, "-m", "dem_lab", *_calibrate_args(f, out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while not (out / "iter1" / "p0" / "checkpoints").exists() and proc.poll() is None:
+            assert time.monotonic() < deadline, "the calibration never reached its second iteration"
+            time.sleep(0.05)
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert not (out / "posterior.json").exists()
+    assert (out / "iter0" / "posterior.json").exists()
+    assert main(_calibrate_args(f, out)) == 0
+    a, b = (json.loads((d / "posterior.json").read_text()) for d in (ref, out))
+    for r in (a, b):
+        r.pop("wall_time_s_this_session")
+    assert a == b
+    assert a["dem_runs"] == 8 and a["points"] == 4
+    assert (out / "calibration.md").exists() and (out / "calibration.png").exists()
