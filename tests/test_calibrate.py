@@ -101,7 +101,7 @@ def test_cli_refuses_a_budget_too_small_with_exit_2(tmp_path, capsys):
 
 
 def _calibrate_args(csv, out) -> list[str]:
-    return ["calibrate", str(csv), "--params", "b", "--out", str(out), "--runs", "8", "--iterations", "2",
+    return [str(csv), "--params", "b", "--out", str(out), "--runs", "8", "--iterations", "2",
             "--n", "80", "--workers", "1"]
 
 
@@ -111,8 +111,8 @@ def test_killed_calibration_resumes_to_the_same_posterior(tmp_path):
     f = tmp_path / "lab.csv"
     f.write_text(TINY, encoding="utf-8")
     ref, out = tmp_path / "ref", tmp_path / "killed"
-    assert main(_calibrate_args(f, ref)) == 0
-    proc = subprocess.Popen([sys.executable, "-m", "dem_lab", *_calibrate_args(f, out)],
+    assert main(["calibrate", *_calibrate_args(f, ref)]) == 0
+    proc = subprocess.Popen([sys.executable, "-m", "dem_lab", "calibrate", *_calibrate_args(f, out)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120
@@ -124,7 +124,7 @@ def test_killed_calibration_resumes_to_the_same_posterior(tmp_path):
         proc.wait()
     assert not (out / "posterior.json").exists()
     assert (out / "iter0" / "posterior.json").exists()
-    assert main(_calibrate_args(f, out)) == 0
+    assert main(["calibrate", *_calibrate_args(f, out)]) == 0
     a, b = (json.loads((d / "posterior.json").read_text()) for d in (ref, out))
     for r in (a, b):
         r.pop("wall_time_s_this_session")

@@ -33,6 +33,8 @@ SMOKE = {
     ("resume",): "tests/test_paths_run.py::test_keyboard_interrupt_inside_a_stage_then_resume_is_identical",
     ("report",): "tests/test_cli_errors.py::test_report_of_a_good_directory_exits_0",
     ("export",): "tests/test_run_files.py::test_export_vtk_read_back_with_meshio",
+    ("replay",): "tests/test_replay.py::test_replayed_records_follow_the_csv",
+    ("calibrate",): "tests/test_calibrate.py::test_killed_calibration_resumes_to_the_same_posterior",
 }
 
 

@@ -58,6 +58,10 @@ class CalibrationError(InputError):
     """Bad calibration input (parameter, prior, budget) or a directory holding another calibration."""
 
 
+class TooFewPoints(RuntimeError):
+    """Too few parameter points had every DEM run done to fit the response surface."""
+
+
 @dataclass(frozen=True)
 class Prior:
     name: str
@@ -314,6 +318,9 @@ def calibrate(csv_path, out, params: str = "b,friction", priors: list[str] | Non
                 continue
             us.append(u)
             ys.append(y)
+        if len(us) < d + 2:
+            raise TooFewPoints(f"{out}: only {len(us)} parameter points have every DEM run done (need {d + 2}); "
+                               f"the failed runs' errors are in {idir}/p*/")
         sur = fit_surrogate(np.array(us), np.array(ys), floor)
         post_u = sample_posterior(sur, y_lab, d, seed + 1000 * (it + 1))
         state = {"iteration": it, "points": len(us), **summary(pri, post_u)}
@@ -334,8 +341,12 @@ def _theta(pri: list[Prior], u) -> list[float]:
 def _next_points(it: int, k: int, d: int, seed: int, post_u) -> np.ndarray:
     """Iteration 0: a scrambled Sobol design over the prior box; later: draws from the posterior samples."""
     if it == 0 or post_u is None:
+        import warnings
+
         from scipy.stats import qmc
-        return qmc.Sobol(d, scramble=True, seed=seed).random(k)
+        with warnings.catch_warnings():   # the first k points of the sequence, k not a power of 2: still a design
+            warnings.filterwarnings("ignore", "The balance properties", UserWarning)
+            return qmc.Sobol(d, scramble=True, seed=seed).random(k)
     rng = np.random.default_rng(seed + it)
     return post_u[rng.choice(len(post_u), size=k, replace=False)]
 

@@ -38,7 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     import os
 
-    from .calibrate import calibrate
+    from .calibrate import TooFewPoints, calibrate
     from .report import write_calibration_report
 
     if args.workers is not None and args.workers < 1:
@@ -46,8 +46,12 @@ def main(args: argparse.Namespace) -> int:
         return 2
     workers = args.workers or os.cpu_count() or 1
     t0 = time.perf_counter()
-    result = calibrate(args.csv, args.out, args.params, args.prior, args.runs, args.iterations, args.replicates,
-                       workers, args.dask, n=args.n, boundary=args.boundary,
-                       specimen_seed=args.seed)
+    try:
+        result = calibrate(args.csv, args.out, args.params, args.prior, args.runs, args.iterations,
+                           args.replicates, workers, args.dask, n=args.n, boundary=args.boundary,
+                           specimen_seed=args.seed)
+    except TooFewPoints as exc:
+        print(f"dem-lab calibrate: {exc}", file=sys.stderr)
+        return 1
     print(write_calibration_report(result, Path(args.csv), Path(args.out), time.perf_counter() - t0))
     return 0
