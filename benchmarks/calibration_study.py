@@ -2,10 +2,10 @@
 
 A SYNTHETIC lab file is made by dem-lab itself (``dem_lab.calibration.synthetic``) from the path
 template ``benchmarks/calibration_template.csv`` - one isotropic test wetted in two steps at 100 kPa and
-one constant-p shear test wetted at a stress ratio of 1.5 - at known parameters on specimen seed 1000,
-which the calibration (specimen seeds 0 and 1) does not use. ``b`` of the suction hyperbola and the
-particle friction are then calibrated from wide priors, and the result says whether each true value
-lies in its 95 % interval. Usage (run it under ``nice`` on a shared machine)::
+one constant-p shear test wetted at a stress ratio of 1.5 - at known parameters on a specimen seed
+(``--synthetic-seed``, default 1000) that the calibration (specimen seeds 0 and 1) does not use. ``b``
+of the suction hyperbola and the particle friction are then calibrated from wide priors, and the result
+says whether each true value lies in its 95 % interval. Usage (run it under ``nice`` on a shared machine)::
 
     python benchmarks/calibration_study.py --out runs/calibration_study --runs 72 --workers 2
 
@@ -38,14 +38,16 @@ def main(argv=None) -> int:
     ap.add_argument("--iterations", type=int, default=3)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--n", type=int, default=200)
+    ap.add_argument("--synthetic-seed", type=int, default=1000,
+                    help="specimen seed of the synthetic lab tests (the calibration uses seeds 0 and 1)")
     ap.add_argument("--json", type=Path, default=HERE / "results" / "calibration_study.json")
     args = ap.parse_args(argv)
     machine = machine_info()
     t0 = time.perf_counter()
     lab = args.out / "synthetic_lab.csv"
     if not lab.exists():
-        synthesize(HERE / "calibration_template.csv", lab, args.out / "synthetic", TRUTH, seed=1000, n=args.n,
-                   workers=args.workers)
+        synthesize(HERE / "calibration_template.csv", lab, args.out / "synthetic", TRUTH, seed=args.synthetic_seed,
+                   n=args.n, workers=args.workers)
     t1 = time.perf_counter()
     res = calibrate(lab, args.out / "calibration", "b,friction", PRIORS, runs=args.runs, iterations=args.iterations,
                     replicates=2, workers=args.workers, n=args.n)
@@ -55,7 +57,8 @@ def main(argv=None) -> int:
     width = {k: (res["params"][k]["ci95"][1] - res["params"][k]["ci95"][0]) / (hi - lo)
              for k, (lo, hi) in zip(TRUTH, [tuple(map(float, p.split("=")[1].split(":"))) for p in PRIORS],
                                     strict=True)}
-    summary = {"truth": TRUTH, "priors": PRIORS, "truth_inside_95": inside, "interval_over_prior_width": width,
+    summary = {"truth": TRUTH, "priors": PRIORS, "synthetic_seed": args.synthetic_seed, "truth_inside_95": inside,
+               "interval_over_prior_width": width,
                "posterior": res["params"], "correlation": res["correlation"], "rmse": res["rmse"],
                "dem_runs": res["dem_runs"], "points": res["points"], "failed_points": res["failed_points"],
                "synthetic_seconds": t1 - t0, "calibration_seconds": t2 - t1, "workers": args.workers,

@@ -174,3 +174,34 @@ def test_a_csv_the_reader_refuses_exits_2_naming_file_row_and_column(tmp_path, c
     f = write(tmp_path, f"{HEADER}\nA,soak,50,0,50,1,0,0,0\n")
     assert main(["replay", str(f), "--out", str(tmp_path / "out")]) == 2
     assert f"{f}: row 2, column 'stage': unknown stage 'soak'" in capsys.readouterr().err
+
+
+def test_synthetic_file_is_marked_and_replays_the_template_path(tmp_path):
+    """``synthesize``: the file made by dem-lab carries SYNTHETIC and the truth, its rows hold what the DEM
+    measured at each anchor (stress ratio of shear rows, void ratio, strains from the first row), and
+    replaying it gives the template's stages (shear increments as realised by the DEM)."""
+    from dem_lab.calibration.replay import QUANTITIES, lab_observations
+    from dem_lab.calibration.synthetic import synthesize
+
+    template = write(tmp_path, LAB, "template.csv")
+    syn = synthesize(template, tmp_path / "syn.csv", tmp_path / "work", {"b": 0.01, "friction": 20.0},
+                     seed=7, n=80)
+    assert syn.read_text().startswith("# SYNTHETIC") and "b = 0.01, friction = 20" in syn.read_text()
+    want, got = plan(template), plan(syn)
+    for t, g in zip(want, got, strict=True):
+        assert g.lab.synthetic
+        assert [s["stage"] for s in g.stages] == [s["stage"] for s in t.stages]
+        for a, b in zip(t.stages, g.stages, strict=True):
+            if a["stage"] == "shear":
+                assert b["axial_strain"] == pytest.approx(a["axial_strain"], rel=0.05)
+            else:   # the template's stresses, suctions and held ratios
+                assert b.keys() == a.keys()
+                for k in a:
+                    assert b[k] == (a[k] if isinstance(a[k], str) else pytest.approx(a[k], rel=1e-5))
+        ends = stage_ends(read_dataset(tmp_path / "work" / f"{t.test_id}.nc"))
+        obs = lab_observations(g)
+        for j, step in enumerate(g.steps):
+            assert g.lab.rec["e"][j] == pytest.approx(ends["e"][step.anchor], rel=1e-5)
+            if "ratio" in step.compare:
+                assert obs["ratio"][j] == pytest.approx(ends["stress_ratio"][step.anchor], rel=1e-4)
+        assert set(QUANTITIES) >= {k for s in g.steps for k in s.compare}

@@ -26,6 +26,7 @@ calibration restarted on the same directory reaches the same posterior.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import hashlib
 import json
 import multiprocessing as mp
@@ -200,9 +201,14 @@ def run_tasks(tasks: list[dict], workers: int, dask=None, log=print) -> list[dic
     if not todo:
         return []
     done = []
-    if dask is not None:
-        from distributed import Client
-        with Client(dask) as client:
+    if dask is not None:   # a scheduler address, or "local": a LocalCluster of `workers` processes
+        from distributed import Client, LocalCluster
+
+        warm_up(boundary=todo[0]["specimen"].get("boundary", "walls"))
+        with contextlib.ExitStack() as stack:
+            target = dask if dask != "local" else stack.enter_context(
+                LocalCluster(n_workers=workers, threads_per_worker=1))
+            client = stack.enter_context(Client(target))
             done = client.gather(client.map(run_test, todo, pure=False))
     elif workers <= 1:
         done = [run_test(t) for t in todo]
@@ -311,6 +317,9 @@ def calibrate(csv_path, out, params: str = "b,friction", priors: list[str] | Non
         _prepare_specimens(tasks)
         run_tasks(tasks, workers, dask, log)
         n_runs += len(tasks)
+        for j in range(len(u_it)):   # a finished run removed its checkpoint; drop the folder left empty
+            with contextlib.suppress(OSError):
+                (idir / f"p{j}" / "checkpoints").rmdir()
         for j, u in enumerate(u_it):
             y = point_observations(tests, idir / f"p{j}")
             if y is None or not np.all(np.isfinite(y)):
@@ -318,8 +327,8 @@ def calibrate(csv_path, out, params: str = "b,friction", priors: list[str] | Non
                 continue
             us.append(u)
             ys.append(y)
-        if len(us) < d + 2:
-            raise TooFewPoints(f"{out}: only {len(us)} parameter points have every DEM run done (need {d + 2}); "
+        if len(us) < d + 1:   # a linear surface at least
+            raise TooFewPoints(f"{out}: only {len(us)} parameter points have every DEM run done (need {d + 1}); "
                                f"the failed runs' errors are in {idir}/p*/")
         sur = fit_surrogate(np.array(us), np.array(ys), floor)
         post_u = sample_posterior(sur, y_lab, d, seed + 1000 * (it + 1))

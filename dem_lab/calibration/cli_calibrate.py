@@ -15,6 +15,8 @@ import sys
 import time
 from pathlib import Path
 
+from dem_lab.paths.cli_run import check_workers
+
 from .cli_replay import add_settings
 
 
@@ -32,7 +34,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=None, metavar="N",
                         help="DEM runs in parallel on a local process pool (default: one per CPU; 1: serial)")
     parser.add_argument("--dask", metavar="ADDRESS", default=None,
-                        help="run the DEM runs on a Dask distributed scheduler at ADDRESS (dem-lab[cluster])")
+                        help="run the DEM runs on a Dask distributed scheduler at ADDRESS ('local': a LocalCluster "
+                             "of --workers processes; dem-lab[cluster]; DIR on a shared file system)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -41,8 +44,9 @@ def main(args: argparse.Namespace) -> int:
     from .calibrate import TooFewPoints, calibrate
     from .report import write_calibration_report
 
-    if args.workers is not None and args.workers < 1:
-        print(f"dem-lab calibrate: --workers {args.workers}: must be >= 1", file=sys.stderr)
+    problem = check_workers(args)
+    if problem:
+        print(f"dem-lab calibrate: {problem}", file=sys.stderr)
         return 2
     workers = args.workers or os.cpu_count() or 1
     t0 = time.perf_counter()
