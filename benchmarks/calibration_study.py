@@ -38,6 +38,8 @@ def main(argv=None) -> int:
     ap.add_argument("--iterations", type=int, default=3)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--n", type=int, default=200)
+    ap.add_argument("--template", type=Path, default=HERE / "calibration_template.csv",
+                    help="path template of the synthetic tests (a lab CSV; docs/lab_csv.md)")
     ap.add_argument("--synthetic-seed", type=int, default=1000,
                     help="specimen seed of the synthetic lab tests (the calibration uses seeds 0 and 1)")
     ap.add_argument("--json", type=Path, default=HERE / "results" / "calibration_study.json")
@@ -46,7 +48,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     lab = args.out / "synthetic_lab.csv"
     if not lab.exists():
-        synthesize(HERE / "calibration_template.csv", lab, args.out / "synthetic", TRUTH, seed=args.synthetic_seed,
+        synthesize(args.template, lab, args.out / "synthetic", TRUTH, seed=args.synthetic_seed,
                    n=args.n, workers=args.workers)
     t1 = time.perf_counter()
     res = calibrate(lab, args.out / "calibration", "b,friction", PRIORS, runs=args.runs, iterations=args.iterations,

@@ -19,6 +19,8 @@ from conftest import MACHINE_KEYS, ROOT
 
 #: script -> its smoke test in this file
 SMOKE = {
+    "benchmarks/calibration_diagnostic.py": "test_calibration_study_and_diagnostic",
+    "benchmarks/calibration_study.py": "test_calibration_study_and_diagnostic",
     "benchmarks/cell_compress_wet.py": "test_cell_compress_wet",
     "benchmarks/cell_threads.py": "test_cell_threads",
     "benchmarks/contact_definitions.py": "test_contact_definitions",
@@ -249,3 +251,32 @@ def test_protocol_map(tmp_path, monkeypatch):
         assert de[k] == pytest.approx([r["e_before"][str(p)] - r["e_after"][str(p)] for p in (10.0, 30.0, 100.0)])
     assert cell["held_out"]["n_select"] == 2 and cell["held_out"]["p_star"] in (10.0, 30.0, 100.0)
     assert "rate I=0.001" in md.read_text()
+
+
+def test_calibration_study_and_diagnostic(tmp_path, monkeypatch, library, capsys):
+    """The identifiability study on a one-test template at 80 discs and 6 DEM runs (3 points x 2
+    replicates, one iteration): the SYNTHETIC file with the truth, the summary, the report; then the
+    diagnostic on its directory (chi2 is the sum of the squared residuals, one per compared value)."""
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))   # as when run as a script: its sibling study
+    study = script("benchmarks/calibration_study.py")
+    template = tmp_path / "template.csv"
+    template.write_text("# SYNTHETIC path template\n"
+                        "test_id,stage,p [kPa],q [kPa],s [kPa],e [1],eps1 [%],eps3 [%],epsv [%]\n"
+                        "I,compress,1,0,147,0.25,0,0,0\nI,wet,1,0,0,0.25,0,0,0\n", encoding="utf-8")
+    out, js = tmp_path / "study", tmp_path / "study.json"
+    assert study.main(["--out", str(out), "--runs", "6", "--iterations", "1", "--n", "80", "--workers", "1",
+                       "--template", str(template), "--json", str(js)]) == 0
+    lab = (out / "synthetic_lab.csv").read_text()
+    assert lab.startswith("# SYNTHETIC") and "b = 0.01, friction = 20" in lab and "specimen seed 1000" in lab
+    res = json.loads(js.read_text())
+    assert res["dem_runs"] == 6 and res["points"] == 3 and set(res["truth_inside_95"]) == {"b", "friction"}
+    for k, p in res["posterior"].items():
+        assert p["prior"][0] <= p["ci95"][0] <= p["mean"] <= p["ci95"][1] <= p["prior"][1], k
+        assert res["truth_inside_95"][k] == (p["ci95"][0] <= study.TRUTH[k] <= p["ci95"][1])
+    assert (out / "calibration" / "calibration.md").exists()
+    capsys.readouterr()
+    diag = script("benchmarks/calibration_diagnostic.py")
+    assert diag.main([str(out)]) == 0
+    (d,) = json.loads(capsys.readouterr().out)
+    assert d["values"] == len(d["residuals"]) == 1   # the one wetting row's volumetric strain change
+    assert d["chi2_at_truth"] == pytest.approx(sum(r["r"] ** 2 for r in d["residuals"]), rel=1e-3)
