@@ -12,12 +12,14 @@ base ``[specimen]``, ``[material]``, ``[fidelity]`` and ``[suction_model]`` tabl
 from __future__ import annotations
 
 import json
+import re
 import tomllib
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from dem_lab import bounds
 from dem_lab.cell import Fidelity, SuctionModel
+from dem_lab.cell import stages as cell_stages
 from dem_lab.core import Material
 from dem_lab.specimen import PAPER_E0, PAPER_N
 
@@ -262,51 +264,38 @@ def _test(test: dict, where: str, point: dict, default_seed: int, head: dict,
 
 
 def _cell_stages(stages: list[dict]) -> list[Stage]:
-    """Programme stages -> cell stages (a compress list or ``via_kPa`` gives one stage per stress);
-    a stage's own ``stage_duration_s`` becomes the ``duration`` of each cell stage it gives."""
+    """Programme stages -> cell stages, by the keys declared in ``dem_lab.cell.stages`` (each key
+    feeds its cell keyword; a compress list or ``via_kPa`` gives one stage per stress); a stage's
+    own ``stage_duration_s`` becomes the ``duration`` of each cell stage it gives."""
     out, p_now = [], 0.0
     for st in stages:
-        kind = st["stage"]
+        kind = cell_stages.STAGES[st["stage"]]
         first = len(out)
-        if kind == "set_adhesion":
-            out.append(Stage(kind, {"p_s": st["P_s_N"]}, f"set_adhesion P_s = {fmt(st['P_s_N'])} N"))
-        elif kind == "set_suction":
-            out.append(Stage(kind, {"suction": st["suction_kPa"]}, f"set_suction s = {fmt(st['suction_kPa'])} kPa"))
-        elif kind == "compress":
+        if kind.name == "compress":
             targets = st["p_kPa"] if isinstance(st["p_kPa"], list) else [st["p_kPa"]]
             for p in targets:
                 lo, hi = sorted((p_now, p))
                 via = sorted((v for v in st.get("via_kPa", []) if lo < v < hi), reverse=p < p_now)
-                for v in via + [p]:
-                    kw = {"p": v}
-                    if "inertial_number" in st:
-                        kw["inertial_number"] = st["inertial_number"]
-                    out.append(Stage(kind, kw, f"compress p = {fmt(v)} kPa"
-                                     + (f" at I = {fmt(st['inertial_number'])}" if "inertial_number" in st else "")))
+                out += [_cell_stage(kind, {**st, "p_kPa": v}) for v in via + [p]]
                 p_now = p
-        elif kind == "load":
-            s1, s3 = st["sigma1_kPa"], st["sigma3_kPa"]
-            out.append(Stage(kind, {"sigma1": s1, "sigma3": s3}, f"load sigma1 = {fmt(s1)}, sigma3 = {fmt(s3)} kPa"))
-            p_now = 0.5 * (s1 + s3)
-        elif kind == "hold":
-            kw = {"stress_ratio": st["stress_ratio"], "path": st["path"]}
-            kw.update({c: st[k] for k, c in (("p_kPa", "p"), ("sigma3_kPa", "sigma3")) if k in st})
-            out.append(Stage(kind, kw, f"hold ratio {fmt(st['stress_ratio'])} ({st['path']})"))
-        elif kind == "wet":
-            kw = {"increments": st["increments"]} if "increments" in st else {}
-            rate = st.get("rate_N_per_s", st.get("rate_kPa_per_s"))
-            if rate is not None:
-                kw["rate"] = rate
-            out.append(Stage(kind, kw, "wet" + (f" in {st['increments']} increments" if "increments" in st else "")))
-        elif kind == "shear":
-            kw = {"path": st["path"], "axial_strain": st["axial_strain"]}
-            kw.update({c: st[k] for k, c in (("p_kPa", "p"), ("sigma3_kPa", "sigma3"),
-                                             ("strain_rate_per_s", "strain_rate")) if k in st})
-            out.append(Stage(kind, kw, f"shear {st['path']} +{fmt(st['axial_strain'])}"))
+        else:
+            out.append(_cell_stage(kind, st))
+            if kind.name == "load":
+                p_now = 0.5 * (st["sigma1_kPa"] + st["sigma3_kPa"])
         if "stage_duration_s" in st:
             for stage in out[first:]:
                 stage.kwargs["duration"] = st["stage_duration_s"]
     return out
+
+
+def _cell_stage(kind, st: dict) -> Stage:
+    """One cell stage of kind ``kind`` from the programme stage ``st`` (one stress for compress):
+    its keyword arguments (the stage duration apart) and its label."""
+    kw = {p.arg: st[p.key] for p in kind.params if p.key in st and p.arg and p.type != "duration"}
+    values = {k: fmt(v) for k, v in st.items()}
+    label = "".join(seg.format(**values) for seg in kind.label
+                    if all(name in values for name in re.findall(r"{(\w+)}", seg)))
+    return Stage(kind.name, kw, label)
 
 
 def validate_file(path) -> dict[str, Programme]:

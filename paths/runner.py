@@ -54,13 +54,14 @@ from pathlib import Path
 import numpy as np
 
 from dem_lab.bounds import InputError
+from dem_lab.cell import stages
 
 from .lock import locked
 from .manifest import Manifest, now
 from .programme import Programme
 
 CHECKPOINTS = "checkpoints"
-BOND_STAGES = ("set_suction", "set_adhesion")   # stages of TriaxialCell that set the bond
+BOND_STAGES = stages.BOND_STAGES   # stages of TriaxialCell that set the bond
 
 
 class WorkersLost(RuntimeError):

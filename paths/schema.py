@@ -7,7 +7,8 @@ into one :class:`ProgrammeError`.
 
 The stage keys map to the :class:`~dem_lab.cell.TriaxialCell` stages of seed section 3.2:
 ``set_adhesion`` (``P_s``, N, Eq. 5), ``set_suction`` (kPa, Eq. 4 inverted), ``compress``,
-``load``, ``hold``, ``wet`` and ``shear``.
+``load``, ``hold``, ``wet`` and ``shear``; each kind's keys, units and bounds are declared once, in
+``dem_lab.cell.stages``, and :data:`STAGE_KEYS` is built from that declaration.
 """
 
 from __future__ import annotations
@@ -18,13 +19,13 @@ from dataclasses import dataclass
 
 from dem_lab import bounds
 from dem_lab.bounds import Bound
+from dem_lab.cell import stages as cell_stages
 from dem_lab.cell.fidelity import Fidelity
-from dem_lab.cell.triaxial import PATHS
 from dem_lab.core.material import Material
 from dem_lab.preparation import PREPARATIONS
 from dem_lab.specimen import BOUNDARIES
 
-TEST_PATHS = ("isotropic",) + PATHS
+TEST_PATHS = ("isotropic",) + tuple(cell_stages.SHEAR_PATHS)   # a test's path: isotropic, or its shear's
 SCALES = ("quick", "paper")
 PRESETS = ("quick", "paper")
 EQUILIBRIUM = bounds.EQUILIBRIUM   # stage_duration_s value: end stages at equilibrium
@@ -160,7 +161,7 @@ def _num(bound: Bound, suffix="", required=False, field=""):
 # target for stage_duration_s (physical time); replicates = k runs a test on k specimens (seeds seed .. seed+k-1)
 DURATION = Key("duration", "s", "s")
 REPLICATES = _num(B.REPLICATES)
-DURATION_STAGES = ("compress", "load", "hold", "wet")
+DURATION_STAGES = tuple(k.name for k in cell_stages.STAGES.values() if cell_stages.DURATION in k.params)
 PROGRAMME_KEYS = {"name": Key("str"), "description": Key("str"), "stage_duration_s": DURATION,
                   "replicates": REPLICATES}
 # boundary: "walls" (the seed's four walls, the default) or "periodic" (Specimen.paper(boundary="periodic"))
@@ -207,24 +208,19 @@ TEST_KEYS = {
 }
 TEST_SPECIAL = ("sweep", "stages")
 
-_STRESS = Key("number", "kPa", "kPa", False, B.STRESS_KPA)
-STAGE_KEYS = {
-    "set_adhesion": {"P_s_N": _num(B.P_S_N, "N", True)},
-    "set_suction": {"suction_kPa": _num(B.SUCTION_KPA, "kPa", True)},
-    "compress": {"p_kPa": Key("number|numbers", "kPa", "kPa", True, B.STRESS_KPA),
-                 "via_kPa": Key("numbers", "kPa", "kPa", False, B.STRESS_KPA),
-                 "inertial_number": _num(B.INERTIAL_NUMBER)},
-    "load": {"sigma1_kPa": _num(B.STRESS_KPA, "kPa", True), "sigma3_kPa": _num(B.STRESS_KPA, "kPa", True)},
-    "hold": {"stress_ratio": _num(B.STRESS_RATIO, "", True), "path": Key("str", required=True, choices=PATHS),
-             "p_kPa": _STRESS, "sigma3_kPa": _STRESS},
-    "wet": {"increments": _num(B.WET_INCREMENTS), "rate_N_per_s": _num(B.RELEASE_RATE_N_PER_S, "N_per_s"),
-            "rate_kPa_per_s": _num(B.RELEASE_RATE_KPA_PER_S, "kPa_per_s")},
-    "shear": {"path": Key("str", required=True, choices=PATHS), "axial_strain": _num(B.AXIAL_STRAIN, "", True),
-              "p_kPa": _STRESS, "sigma3_kPa": _STRESS, "strain_rate_per_s": _num(B.STRAIN_RATE_PER_S, "per_s")},
-}
 
-for _kind in DURATION_STAGES:
-    STAGE_KEYS[_kind]["stage_duration_s"] = DURATION
+def stage_key(param: cell_stages.Param) -> Key:
+    """The programme key of a stage parameter declared in ``dem_lab.cell.stages``."""
+    if param.type == "duration":
+        return DURATION
+    if param.type == "str":
+        return Key("str", required=param.required, choices=param.choices)
+    if param.type:
+        return Key(param.type, param.bound.unit, param.suffix, param.required, param.bound)
+    return _num(param.bound, param.suffix, param.required)
+
+
+STAGE_KEYS = {k.name: {p.key: stage_key(p) for p in k.params} for k in cell_stages.STAGES.values()}
 
 
 def check_stage(stage, where: str, problems: Problems) -> dict | None:
@@ -254,7 +250,7 @@ def check_sequence(stages: list[dict], test: dict, where: str, problems: Problem
     initial, paths, first_wet = None, [], None
     for i, st in enumerate(stages):
         at, kind = f"{where}.stages[{i}]", st["stage"]
-        if kind in ("set_adhesion", "set_suction"):
+        if cell_stages.STAGES[kind].sets_bond:
             value = st.get("P_s_N", st.get("suction_kPa"))
             if mode is None:
                 initial = value if kind == "set_adhesion" else None
@@ -272,9 +268,9 @@ def check_sequence(stages: list[dict], test: dict, where: str, problems: Problem
             continue
         if kind in ("hold", "shear"):
             paths.append(st["path"])
-            other = "sigma3_kPa" if st["path"] == "constant_p" else "p_kPa"
-            if other in st:
-                problems.add(f"{at}.{other}", st[other], f"does not apply on path {st['path']}")
+            for other in ("p_kPa", "sigma3_kPa"):   # the stress the path holds, and no other
+                if other in st and cell_stages.PATH_STRESS[st["path"]] != other.removesuffix("_kPa"):
+                    problems.add(f"{at}.{other}", st[other], f"does not apply on path {st['path']}")
         if kind == "hold":
             r, known = st["stress_ratio"], target != "unknown"
             if st["path"] == "constant_p":

@@ -15,10 +15,11 @@ from pathlib import Path
 import numpy as np
 
 from dem_lab import bounds
+from dem_lab.cell import stages
 
 from .records import Test
 
-STAGES = ("compress", "hold", "wet", "shear", "set_suction")
+STAGES = tuple(k.name for k in stages.STAGES.values() if k.lab)   # the stage kinds lab CSV may name
 TEXT = ("test_id", "stage")
 # column -> {unit as written: factor to the report's unit (kPa or 1)}
 STRESS = {"kPa": 1.0, "Pa": 1e-3, "MPa": 1e3}

@@ -11,6 +11,7 @@ import numpy as np
 import xarray as xr
 
 from ..provenance import cf_attrs
+from .stages import end_reason_text
 
 # name -> (units, long_name); the order is the order of variables in the Dataset
 RECORD_VARS = {
@@ -42,9 +43,7 @@ RECORD_VARS = {
     "kinetic_energy": ("J", "kinetic energy of the slab"),
     "rho_mean": ("1", "mean stability index |f_s| / (f_n tan phi) (seed Eq. 6)"),
     "max_overlap": ("1", "largest particle-particle overlap / smaller radius"),
-    "end_reason": ("", "what ended the record's stage: set, equilibrium, duration, duration_off_target, strain, "
-                       "stress (a constant-rate compress reached its p), step_limit, failed, hook_error "
-                       "(empty while the stage runs)"),
+    "end_reason": ("", f"what ended the record's stage: {end_reason_text()} (empty while the stage runs)"),
 }
 STRING_VARS = ("stage", "end_reason")
 #: the value of a record variable in a file written before it existed (``from_dataset``; default "")

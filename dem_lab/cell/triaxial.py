@@ -65,7 +65,7 @@ from ..bounds import EQUILIBRIUM, check_duration
 from ..core import Material, PeriodicSimulation, Simulation, SimulationError
 from ..core.material import DEFAULT_THICKNESS
 from ..specimen import Specimen, check_boundary
-from . import equilibrium, persistence, servo
+from . import equilibrium, persistence, servo, stages
 from .fidelity import Fidelity
 from .hooks import Hooks, cell_view, hook_name
 from .measurements import CellMeasurements, Geometry, PeriodicMeasurements
@@ -74,14 +74,13 @@ from .recording import THICKNESS_CONVENTION, Recorder, result_attrs
 from .records import RecordBuffer
 from .suction import SuctionModel, bonding_stress
 
-PATHS = ("constant_p", "constant_sigma3")
+PATHS = stages.HOLD_PATHS
 __all__ = ["EQUILIBRIUM", "PATHS", "STAGES", "THICKNESS_CONVENTION", "HookError", "StageError", "TriaxialCell"]
 
 
 RATE_WINDOW_STEPS = 100  # steps over which a constant-rate compress averages its stress reading
-STAGES = ("set_suction", "set_adhesion", "compress", "load", "hold", "wet", "shear")
-END_REASONS = ("set", "equilibrium", "duration", "duration_off_target", "strain", "stress", "step_limit", "failed",
-               "hook_error")
+STAGES = tuple(stages.STAGES)   # the stage kinds (cell/stages.py)
+END_REASONS = tuple(stages.END_REASONS)
 
 
 class StageError(RuntimeError):
@@ -136,10 +135,6 @@ def _check_network_dt(sim: Simulation) -> None:
             f"dt = {sim.dt:.4g} s is unstable for a dense specimen: need dt <= {limit:.4g} s "
             f"({network_dt_fraction(sim.local_damping):.3g} x the single-contact critical step "
             f"{sim.dt_critical:.4g} s at local_damping = {sim.local_damping:g})")
-
-
-def _check_stress(name: str, value: float) -> float:
-    return bounds.STRESS_KPA.check(name, value)
 
 
 def _refuse_other_path_stress(path, p, sigma3) -> None:
@@ -252,7 +247,7 @@ class TriaxialCell:
         ``P_s = pi^2 R_m^2 (1 + e) sigma_0(s) / 2`` (Eq. 4 inverted) with the hyperbolic
         ``sigma_0(s) = s / (a + b s)`` at the specimen's current void ratio.
         """
-        self._apply_suction(bounds.SUCTION_KPA.check("suction", suction))
+        self._apply_suction(stages.check("set_suction", "suction", suction))
         self._begin("set_suction")
         self._record(end=True, reason="set")
         self._autosave()
@@ -260,7 +255,7 @@ class TriaxialCell:
 
     def set_adhesion(self, p_s: float) -> None:
         """Set the adhesive force ``P_s`` (N) directly (the paper's mode; suction becomes NaN)."""
-        self.sim.p_s = bounds.P_S_N.check("P_s", p_s)
+        self.sim.p_s = stages.check("set_adhesion", "p_s", p_s, "P_s")
         self.suction = math.nan
         self._begin("set_adhesion")
         self._record(end=True, reason="set")
@@ -281,7 +276,7 @@ class TriaxialCell:
         ``stress``), not at rest: its state holds the dynamic stress of the loading, and a later
         stage holds ``p``.
         """
-        p = _check_stress("p", p)
+        p = stages.check("compress", "p", p)
         if inertial_number is not None:
             yield from self._compress_at_rate(p, duration, inertial_number)
             return
@@ -303,7 +298,7 @@ class TriaxialCell:
         if duration is not None:
             raise bounds.InputError(f"duration = {duration!r} with inertial_number = {inertial_number!r}: a "
                                     "constant-rate stage ends when it reaches its stress; hold it in a later stage")
-        inertial_number = bounds.INERTIAL_NUMBER.check("inertial_number", inertial_number)
+        inertial_number = stages.check("compress", "inertial_number", inertial_number)
         rate = self.constant_rate(p, inertial_number)
         self.target = {"sigma1": p, "sigma3": p}
         self._begin("compress")
@@ -323,7 +318,7 @@ class TriaxialCell:
         The general stress-controlled stage (``compress`` and ``hold`` are special cases); the
         Gymnasium env applies its stress increments through it.
         """
-        s1, s3 = _check_stress("sigma1", sigma1), _check_stress("sigma3", sigma3)
+        s1, s3 = stages.check("load", "sigma1", sigma1), stages.check("load", "sigma3", sigma3)
         hold = self._hold_time(duration)
         self.target = {"sigma1": s1, "sigma3": s3}
         self._begin("load")
@@ -340,7 +335,7 @@ class TriaxialCell:
         ``sigma3 = 2p/(1+R)``; ``constant_sigma3`` keeps ``sigma3`` (default the current target)
         with ``sigma1 = R sigma3``.
         """
-        stress_ratio = bounds.STRESS_RATIO.check("stress_ratio", stress_ratio)
+        stress_ratio = stages.check("hold", "stress_ratio", stress_ratio)
         _refuse_other_path_stress(path, p, sigma3)
         self._need_stress_state("hold")
         s1, s3 = self._path_targets(path, stress_ratio, p, sigma3)
@@ -369,9 +364,9 @@ class TriaxialCell:
             raise bounds.InputError(f"wet(increments = {increments!r}, rate = {rate!r}): give either increments "
                                     "or a rate, not both")
         if increments is not None:
-            increments = bounds.WET_INCREMENTS.check("increments", increments)
+            increments = stages.check("wet", "increments", increments)
         if rate is not None:
-            rate = (bounds.RELEASE_RATE_KPA_PER_S if suction_mode else bounds.RELEASE_RATE_N_PER_S).check("rate", rate)
+            rate = stages.STAGES["wet"].param("rate_kPa_per_s" if suction_mode else "rate_N_per_s").check(rate)
         self._need_stress_state("wet")
         hold = self._hold_time(duration)
         start = self.suction if suction_mode else self.sim.p_s
@@ -402,15 +397,16 @@ class TriaxialCell:
         ``sigma3 = 2p - sigma1``; ``constant_sigma3`` holds ``sigma3`` (default the current
         target, e.g. 98 kPa). ``strain_rate`` (1/s) defaults to the inertial-number cap.
         """
-        axial_strain = bounds.AXIAL_STRAIN.check("axial_strain", axial_strain)
+        axial_strain = stages.check("shear", "axial_strain", axial_strain)
         if strain_rate is not None:
-            strain_rate = bounds.STRAIN_RATE_PER_S.check("strain_rate", strain_rate)
+            strain_rate = stages.check("shear", "strain_rate", strain_rate)
         self._need_stress_state("shear")
-        if path not in PATHS:
-            raise ValueError(f"path = {path!r}: must be one of {PATHS}")
+        if path not in stages.SHEAR_PATHS:
+            raise ValueError(f"path = {path!r}: must be one of {tuple(stages.SHEAR_PATHS)}")
         _refuse_other_path_stress(path, p, sigma3)
-        p_hold = _check_stress("p", p) if p is not None else 0.5 * (self.target["sigma1"] + self.target["sigma3"])
-        s3_hold = _check_stress("sigma3", sigma3) if sigma3 is not None else self.target["sigma3"]
+        p_now = 0.5 * (self.target["sigma1"] + self.target["sigma3"])
+        p_hold = stages.check("shear", "p", p) if p is not None else p_now
+        s3_hold = stages.check("shear", "sigma3", sigma3) if sigma3 is not None else self.target["sigma3"]
         rate = strain_rate or servo.max_strain_rate(self.fidelity.inertial_number, p_hold * 1e3,
                                                     self.sim.mass_scale * self.material.density,
                                                     self.geometry.d_mean)
@@ -432,9 +428,7 @@ class TriaxialCell:
         before resuming; a driver that runs many cells' steps in one batched call uses this.
         A :class:`~dem_lab.core.SimulationError` from those steps goes back in with ``throw``.
         """
-        method = getattr(type(self), name, None)
-        if name not in STAGES or method is None:
-            raise ValueError(f"stage = {name!r}: must be one of {STAGES}")
+        method = getattr(type(self), stages.kind(name).name)
         if hasattr(method, "steps"):
             return method.steps(self, **kwargs)
         return _no_steps(method, self, kwargs)
@@ -482,10 +476,10 @@ class TriaxialCell:
 
     def _path_targets(self, path, ratio, p, sigma3):
         if path == "constant_p":
-            p = _check_stress("p", p) if p is not None else 0.5 * (self.target["sigma1"] + self.target["sigma3"])
+            p = stages.check("hold", "p", p) if p is not None else 0.5 * (self.target["sigma1"] + self.target["sigma3"])
             return 2.0 * p * ratio / (1.0 + ratio), 2.0 * p / (1.0 + ratio)
         if path == "constant_sigma3":
-            s3 = _check_stress("sigma3", sigma3) if sigma3 is not None else self.target["sigma3"]
+            s3 = stages.check("hold", "sigma3", sigma3) if sigma3 is not None else self.target["sigma3"]
             return ratio * s3, s3
         raise ValueError(f"path = {path!r}: must be one of {PATHS}")
 
