@@ -17,7 +17,9 @@ feed-forward under strain-rate shear and smoothing), read through an equivalence
 
 from __future__ import annotations
 
-from .servo import WallServo, inward_speed, strain_rate
+import math
+
+from .servo import WallServo, inward_speed, slaved_width, strain_rate
 
 
 class PeriodicServo(WallServo):
@@ -31,6 +33,8 @@ class PeriodicServo(WallServo):
     def update(self, sim, sigma1: float, sigma3: float, sigma1_target: float, axial_rate, lateral) -> None:
         """Set the diagonal of ``sim.cell_grad`` from the reading ``(sigma1, sigma3)`` (kPa); the
         arguments as ``WallServo.update``."""
+        if lateral[0] == "epsv":
+            return self.slave_lateral(sim, axial_rate, lateral[1])
         width, height = sim.cell_h[0, 0], sim.cell_h[1, 1]
         grad = sim.cell_grad
         c_pp = self.material.pair_law().etan
@@ -42,6 +46,17 @@ class PeriodicServo(WallServo):
         grad[:, :] = 0.0
         grad[0, 0] = -strain_rate(v3, width)
         grad[1, 1] = -strain_rate(v1, height)
+
+    def slave_lateral(self, sim, axial_rate: float, hold) -> None:
+        """``L_yy = -axial_rate``; ``L_xx`` such that at the end of the servo interval (the cell's
+        sides grow by ``exp(L_ii t)``, ``core.periodic.expm2``) the width is ``servo.slaved_width``
+        of the height then: ``eps_v`` stays at ``hold[0]``."""
+        span = self.fidelity.servo_interval * sim.dt
+        width, height = sim.cell_h[0, 0], sim.cell_h[1, 1]
+        grad = sim.cell_grad
+        grad[:, :] = 0.0
+        grad[1, 1] = -axial_rate
+        grad[0, 0] = math.log(slaved_width(hold, height * math.exp(-axial_rate * span)) / width) / span
 
     def stop(self, sim) -> None:
         """Stop the cell's deformation (the end of a stage)."""

@@ -88,6 +88,15 @@ def servo_speed(sigma_target, sigma, wall_length, axis_length, thickness, modulu
     return min(max(gain * u + v_integral, -v_max), v_max), v_integral
 
 
+def slaved_width(hold, height_next: float) -> float:
+    """The width (m) at which ``eps_v = eps1 + eps3`` keeps its value ``eps_v0`` when the height
+    becomes ``height_next`` (m); ``hold = (eps_v0, width0, height0)``, the strains
+    ``eps1 = (height0 - height) / height0``, ``eps3 = (width0 - width) / width0`` of
+    ``CellMeasurements.strains``: ``width = width0 (1 - eps_v0 + eps1)`` (constant-volume shear)."""
+    epsv0, width0, height0 = hold
+    return width0 * (1.0 - epsv0 + (height0 - height_next) / height0)
+
+
 def strain_rate(inward_speed, length):
     """The compressive strain rate (1/s) of a side of ``length`` (m) whose two ends move inward at
     ``inward_speed`` (m/s): ``2 v / l``."""
@@ -136,8 +145,11 @@ class WallServo:
 
         ``sigma1_target`` (kPa) is the axial target when ``axial_rate`` is None (stress control),
         else the axial walls strain at ``axial_rate`` (1/s). ``lateral`` is ``("sigma3", value)``
-        (hold ``sigma3``, kPa) or ``("p", value)`` (hold ``p``: ``sigma3* = 2 p - sigma1``).
+        (hold ``sigma3``, kPa), ``("p", value)`` (hold ``p``: ``sigma3* = 2 p - sigma1``) or
+        ``("epsv", hold)`` (the lateral strain slaved to the axial one, :meth:`slave_lateral`).
         """
+        if lateral[0] == "epsv":
+            return self.slave_lateral(sim, axial_rate, lateral[1])
         w = sim.wall_pos
         c_w = self.material.etan_pw * self.material.thickness
         nc = sim.wall_contacts
@@ -147,6 +159,16 @@ class WallServo:
             (sim.wall_vel[LEFT], sim.wall_vel[BOTTOM]), sigma1, sigma3, sigma1_target, axial_rate, lateral)
         set_axis_speed(sim.wall_vel, 0, v3)
         set_axis_speed(sim.wall_vel, 1, v1)
+
+    def slave_lateral(self, sim, axial_rate: float, hold) -> None:
+        """The axial walls strain at ``axial_rate`` (1/s); the lateral walls move so that at the end
+        of the servo interval (walls move at constant speed, ``x += v dt``) the width is
+        :func:`slaved_width` of the height then: ``eps_v`` stays at ``hold[0]``, with no drift."""
+        w, span = sim.wall_pos, self.fidelity.servo_interval * sim.dt
+        width, height = w[RIGHT] - w[LEFT], w[TOP] - w[BOTTOM]
+        v1 = inward_speed(axial_rate, height)
+        set_axis_speed(sim.wall_vel, 1, v1)
+        set_axis_speed(sim.wall_vel, 0, 0.5 * (width - slaved_width(hold, height - 2.0 * v1 * span)) / span)
 
     def stop(self, sim) -> None:
         """Stop the walls (the end of a stage)."""

@@ -51,9 +51,9 @@ CONTROLS = {
 #: ``p`` (``sigma3 = 2 p - sigma1``), ``sigma3``, or ``epsv`` (the lateral strain slaved so that
 #: ``eps_v = eps1 + eps3`` stays at its value at the stage's start: constant-volume shear).
 HOLD_PATHS = ("constant_p", "constant_sigma3")
-SHEAR_PATHS = {"constant_p": "p", "constant_sigma3": "sigma3"}
+SHEAR_PATHS = {"constant_p": "p", "constant_sigma3": "sigma3", "constant_volume": "epsv"}
 #: The stress each path holds, as the cell's keyword (``p`` or ``sigma3``); None: no stress is held.
-PATH_STRESS = {"constant_p": "p", "constant_sigma3": "sigma3"}
+PATH_STRESS = {"constant_p": "p", "constant_sigma3": "sigma3", "constant_volume": None}
 
 
 @dataclass(frozen=True)

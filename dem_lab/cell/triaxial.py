@@ -138,11 +138,15 @@ def _check_network_dt(sim: Simulation) -> None:
 
 
 def _refuse_other_path_stress(path, p, sigma3) -> None:
-    """``p`` applies on ``constant_p`` only and ``sigma3`` on ``constant_sigma3`` only: refused, not ignored."""
-    other = ("sigma3", sigma3) if path == "constant_p" else ("p", p) if path == "constant_sigma3" else (None, None)
-    if other[1] is not None:
-        raise ValueError(f"{other[0]} = {other[1]!r} kPa: does not apply on path {path!r} "
-                         f"(give {'p' if path == 'constant_p' else 'sigma3'} instead)")
+    """``p`` applies on ``constant_p`` only and ``sigma3`` on ``constant_sigma3`` only (neither on
+    ``constant_volume``, which holds no stress): refused, not ignored."""
+    if path not in stages.PATH_STRESS:   # an unknown path is refused by the stage itself
+        return
+    held = stages.PATH_STRESS[path]
+    for name, value in (("sigma3", sigma3), ("p", p)):
+        if value is not None and held != name:
+            raise ValueError(f"{name} = {value!r} kPa: does not apply on path {path!r} "
+                             + (f"(give {held} instead)" if held else "(it holds no stress)"))
 
 
 class TriaxialCell:
@@ -395,7 +399,10 @@ class TriaxialCell:
 
         ``constant_p`` holds ``p`` (default the current target, e.g. 196 kPa) by servoing
         ``sigma3 = 2p - sigma1``; ``constant_sigma3`` holds ``sigma3`` (default the current
-        target, e.g. 98 kPa). ``strain_rate`` (1/s) defaults to the inertial-number cap.
+        target, e.g. 98 kPa); ``constant_volume`` (undrained in the DEM sense) slaves the lateral
+        strain to the axial one so that ``eps_v = eps1 + eps3`` stays at its value at the stage's
+        start (``servo.slaved_width``) while the stresses go where the specimen takes them.
+        ``strain_rate`` (1/s) defaults to the inertial-number cap at the current ``p``.
         """
         axial_strain = stages.check("shear", "axial_strain", axial_strain)
         if strain_rate is not None:
@@ -412,7 +419,9 @@ class TriaxialCell:
                                                     self.geometry.d_mean)
         self._begin("shear")
         eps_end = self.measure.strains()[0] + axial_strain
-        lateral = ("p", p_hold) if path == "constant_p" else ("sigma3", s3_hold)
+        lateral = {"p": ("p", p_hold), "sigma3": ("sigma3", s3_hold),
+                   "epsv": ("epsv", (sum(self.measure.strains()), self.geometry.width0, self.geometry.height0))
+                   }[stages.SHEAR_PATHS[path]]
         yield from self._run(f"shear on {path} to axial strain +{axial_strain:g}", axial_rate=rate,
                              lateral=lateral, stop=lambda: "strain" if self.measure.strains()[0] >= eps_end else None,
                              progress_total=axial_strain,
