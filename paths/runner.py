@@ -115,24 +115,12 @@ def stop_on_signals():
 
 
 def run_stage(cell, kind: str, kwargs: dict, check=None):
-    """Run one stage of ``cell`` through its step requests (``TriaxialCell.stage_steps``), calling
-    ``check()`` before each DEM step call: a stop request ends the stage there, between two calls."""
-    from dem_lab.core import SimulationError
+    """Run one stage of ``cell`` through its step requests (``TriaxialCell.stage_steps``) with the
+    cell's stage driver (``dem_lab.cell.batch.drive``), calling ``check()`` before each DEM step
+    call: a stop request ends the stage there, between two calls."""
+    from dem_lab.cell.batch import drive
 
-    steps = cell.stage_steps(kind, **kwargs)
-    try:
-        n = next(steps)
-        while True:
-            if check is not None:
-                check()
-            try:
-                cell.sim.run(n)
-            except SimulationError as exc:
-                n = steps.throw(exc)
-            else:
-                n = steps.send(None)
-    except StopIteration as done:
-        return done.value
+    return drive(cell, cell.stage_steps(kind, **kwargs), check)
 
 
 # ============================================================================ one test (worker side)

@@ -1,9 +1,10 @@
-"""Run stages on many cells in lockstep (the vector env and sweeps use this).
+"""The one stage driver: runs stages on one cell, or on many in lockstep (the vector env and sweeps).
 
-Each cell's stage is a generator of step requests (``TriaxialCell.stage_steps``). This driver
-advances all of them together: it gathers every pending request, runs the DEM steps of all cells
-(``advance_all``), and resumes each generator. A cell whose stage fails gets its exception in
-the result list; the others carry on.
+Each cell's stage is a generator of step requests (``TriaxialCell.stage_steps``). The driver
+(:func:`drive_batch`) advances all of them together: it gathers every pending request, runs the DEM
+steps of all cells (``advance_all``), and resumes each generator. A cell whose stage fails gets its
+exception in the result list; the others carry on. :func:`drive` is the same driver on one cell,
+raising what its stage raises: ``TriaxialCell``'s stage methods and the programme runner use it.
 """
 
 from __future__ import annotations
@@ -36,11 +37,21 @@ def advance_all(sims, steps) -> list:
     return errors
 
 
-def drive_batch(cells, stage_generators) -> list:
+def drive(cell, steps, check=None):
+    """Drive the stage generator ``steps`` on ``cell`` to its end; return the stage's value, or raise
+    what the stage raised. ``check()`` as in :func:`drive_batch`."""
+    result = drive_batch([cell], [steps], check)[0]
+    if isinstance(result, Exception):
+        raise result
+    return result
+
+
+def drive_batch(cells, stage_generators, check=None) -> list:
     """Drive ``stage_generators[k]`` on ``cells[k]`` together until every stage has ended.
 
     Returns, per cell, the stage's return value or the exception (``StageError``,
-    ``ValueError``) that ended it.
+    ``ValueError``) that ended it. ``check()``, if given, is called before each DEM step call and
+    may raise to stop (a stop request of the runner: the exception propagates, between two calls).
     """
     results = [None] * len(cells)
     pending = {}
@@ -52,6 +63,8 @@ def drive_batch(cells, stage_generators) -> list:
         except Exception as exc:  # noqa: BLE001 - handed back to the caller per cell
             results[k] = exc
     while pending:
+        if check is not None:
+            check()
         keys = list(pending)
         errors = advance_all([cells[k].sim for k in keys], [pending[k] for k in keys])
         for k, err in zip(keys, errors, strict=True):

@@ -65,7 +65,7 @@ from ..bounds import EQUILIBRIUM, check_duration
 from ..core import Material, PeriodicSimulation, Simulation, SimulationError
 from ..core.material import DEFAULT_THICKNESS
 from ..specimen import Specimen, check_boundary
-from . import equilibrium, persistence, servo, stages
+from . import batch, equilibrium, persistence, servo, stages
 from .fidelity import Fidelity
 from .hooks import Hooks, cell_view, hook_name
 from .measurements import CellMeasurements, Geometry, PeriodicMeasurements
@@ -443,18 +443,9 @@ class TriaxialCell:
         return _no_steps(method, self, kwargs)
 
     def _drive(self, steps):
-        """Run a stage generator on this cell's own simulation; return the stage's value."""
-        try:
-            n = next(steps)
-            while True:
-                try:
-                    self.sim.run(n)
-                except SimulationError as exc:
-                    n = steps.throw(exc)
-                    continue
-                n = steps.send(None)
-        except StopIteration as stop:
-            return stop.value
+        """Run a stage generator on this cell's own simulation; return the stage's value
+        (``batch.drive``, the one stage driver)."""
+        return batch.drive(self, steps)
 
     # ================================================================== results and files
     @property
