@@ -58,6 +58,41 @@ def test_duration_stages_are_the_stages_whose_method_takes_a_duration():
     assert set(schema.DURATION_STAGES) == {k for k in stages.STAGES if "duration" in method_keywords(k)}
 
 
+def test_the_declared_servo_programme_says_which_stages_step():
+    """A kind declared without DEM steps (``controls == ("none",)``) is a plain method; every other
+    is a generator of step requests (``_stepping``)."""
+    for name, kind in stages.STAGES.items():
+        assert hasattr(getattr(TriaxialCell, name), "steps") == (kind.controls != ("none",)), name
+        assert set(kind.controls) <= set(stages.CONTROLS)
+
+
+def test_a_stage_that_ends_with_an_undeclared_reason_is_refused(cell_factory):
+    cell = cell_factory()
+    cell._begin("set_adhesion")
+    with pytest.raises(RuntimeError, match="not one of the end reasons"):
+        cell._record(end=True, reason="strain")
+    cell._record(end=True, reason="set")
+    assert list(cell.results.end_reason.values) == ["set"]
+
+
+def test_the_one_driver_checks_before_each_step_call_and_stops_there(cell_factory):
+    """``batch.drive`` with a ``check``: called once before each DEM step call; what it raises ends the
+    drive between two calls, with the steps so far run."""
+    from dem_lab.cell.batch import drive
+
+    cell = cell_factory()
+    calls = []
+
+    def check():
+        calls.append(cell.sim.step_count)
+        if len(calls) == 3:
+            raise KeyboardInterrupt("stop")
+    with pytest.raises(KeyboardInterrupt):
+        drive(cell, cell.stage_steps("compress", p=20.0), check)
+    step = cell.fidelity.servo_interval
+    assert calls == [0, step, 2 * step] and cell.sim.step_count == 2 * step
+
+
 def test_lab_csv_and_runner_and_records_read_the_registry():
     assert set(labdata.STAGES) <= set(stages.STAGES)
     assert {"compress", "wet", "shear"} <= set(labdata.STAGES)

@@ -208,6 +208,9 @@ class StageLoop:
         return equilibrium.at_equilibrium(self.measure, *self._servo_reading(), self.target, self.fidelity)
 
     def _record(self, end: bool = False, reason: str = "") -> None:
+        if end and reason not in stages.STAGES[self._stage].ends:   # the registry lists every end reason
+            raise RuntimeError(f"stage {self._stage} ended with {reason!r}, not one of the end reasons "
+                               f"cell/stages.py declares for it: {stages.STAGES[self._stage].ends}")
         self.recorder.record(self._stage, self.stage_index, self.suction, end, reason)
         if self.hooks.on_record is not None:
             self._call_hook("on_record", self.hooks.on_record)
