@@ -58,7 +58,7 @@ def _load(cell, p, args, reached: dict) -> float | None:
         cell.compress(p, inertial_number=args.inertial_number)
     else:
         cell.compress(p)
-    reached[p] = 0.5 * sum(cell.measure.wall_stresses())
+    reached[p] = 0.5 * sum(cell.measure.stresses())
     return cell.measure.void_ratio()
 
 

@@ -11,7 +11,7 @@ Each ``.vtu`` holds, in metres with z = 0:
   ``contacts`` (contacts carrying force) and ``f_n_sum`` (N, the sum of the normal forces on the
   disc); 0 at the corners. The net force on a disc is not stored in result files.
 * **cells**: a ``vertex`` per disc, a ``line`` per contact between the two centres (in a periodic
-  cell only those inside it: the centres are wrapped, :func:`inside_cell`; no such block in a
+  cell only those inside it: the centres are wrapped, ``Boundary.drawn_pairs``; no such block in a
   snapshot without contacts) and the 4 wall (or cell) lines; cell data ``f_n`` (N, the contact
   normal force ``N + P_s``, seed Eq. 7; 0 on the other cells) and ``cell_kind`` (0 disc,
   1 contact, 2 wall), so that ParaView's Threshold filter separates them.
@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from .boundary import of_file
 from .validation import RestoreError, check_snapshots, read_dataset
 
 VTK_EXTRA = "pip install 'dem-lab[vtk]'  (meshio)"
@@ -43,13 +44,6 @@ def _meshio():
     except ModuleNotFoundError as exc:
         raise ModuleNotFoundError(f"VTK export needs meshio: {VTK_EXTRA}") from exc
     return meshio
-
-
-def inside_cell(x, y, i, j, width, height) -> np.ndarray:
-    """Which pairs ``(i, j)`` of wrapped centres ``x, y`` (m, :func:`wrapped` into a ``width x height``
-    rectangle) are drawn as a straight line inside the cell: those not reaching across an edge (a
-    pair's branch is shorter than half the cell, so a longer difference is across an edge)."""
-    return (np.abs(x[j] - x[i]) < 0.5 * width) & (np.abs(y[j] - y[i]) < 0.5 * height)
 
 
 def snapshot_mesh(ds: xr.Dataset, k: int):
@@ -72,9 +66,8 @@ def snapshot_mesh(ds: xr.Dataset, k: int):
                                        np.zeros(n + 4)]
         point_data["omega"] = np.r_[ds["snap_omega"].values[k].astype(float), pad]
     walls = n + np.array([[0, 1], [1, 2], [2, 3], [3, 0]])
-    if ds.attrs.get("boundary") == "periodic":
-        drawn = inside_cell(x, y, ci, cj, right - left, top - bottom)
-        ci, cj, fn = ci[drawn], cj[drawn], fn[drawn]
+    drawn = of_file(ds.attrs).drawn_pairs(x, y, ci, cj, (left, right, bottom, top))
+    ci, cj, fn = ci[drawn], cj[drawn], fn[drawn]
     blocks = [("vertex", np.arange(n, dtype=np.int64)[:, None], np.zeros(n), 0),
               ("line", np.c_[ci, cj], fn, 1), ("line", walls, pad, 2)]
     blocks = [b for b in blocks if b[1].shape[0]]   # a snapshot without contacts has no contact block

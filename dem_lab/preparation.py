@@ -27,7 +27,7 @@ import time
 
 from . import bounds
 from .cell.servo import RunningMean
-from .core import Material, periodic
+from .core import Material
 
 PREPARATIONS = ("random", "friction", "moist")
 PROTOCOL = "compacted-v1"
@@ -107,10 +107,7 @@ def compact(loose, e0: float, friction_deg: float, p_s: float = 0.0, inertial_nu
         sim.run(CHUNK)
         rest += CHUNK
     s1, s3 = measure.servo_stresses()
-    if loose.boundary == "periodic":
-        spec = Specimen(periodic.wrapped(sim.pos, sim.cell_h), sim.radius.copy(), None, cell=sim.cell_h.copy())
-    else:
-        spec = Specimen(sim.pos.copy(), sim.radius.copy(), sim.wall_pos.copy())
+    spec = loose.bounded_by.specimen_of(Specimen, sim)
     spec.info = {
         **loose.info, "protocol": PROTOCOL, "generated_protocol": loose.info.get("protocol", ""),
         "e_loose": float(loose.void_ratio), "e0_target": float(e0), "compaction_friction_deg": float(friction_deg),

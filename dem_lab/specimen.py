@@ -52,15 +52,14 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from . import boundary as boundaries
 from . import bounds
-from .core import periodic
 from .core.neighbours import spatial_order
-from .core.packing import relax_overlaps
 
-PROTOCOL = "random-jacobi-v2"
-PERIODIC_PROTOCOL = "periodic-random-jacobi-v1"
-BOUNDARIES = ("walls", "periodic")
-PERIODIC_ASPECT = 1.0  # L_y / L_x of a periodic specimen's cell
+PROTOCOL = boundaries.WALLS.protocol
+PERIODIC_PROTOCOL = boundaries.PERIODIC.protocol
+BOUNDARIES = boundaries.NAMES
+PERIODIC_ASPECT = boundaries.PERIODIC.aspect  # L_y / L_x of a periodic specimen's cell
 D_SMALL = 5e-3   # m, seed section 3.2
 D_LARGE = 9e-3   # m
 AREA_FRACTION_SMALL = 0.6  # 3:2 by area
@@ -70,15 +69,12 @@ PAPER_E0 = 0.262
 
 def check_boundary(name: str, boundary) -> str:
     """``boundary`` if it is one of :data:`BOUNDARIES`, else :class:`~dem_lab.bounds.InputError` naming ``name``."""
-    if boundary not in BOUNDARIES:
-        raise bounds.InputError(f"{name} = {boundary!r}: must be one of {', '.join(map(repr, BOUNDARIES))}")
-    return boundary
+    return boundaries.named(name, boundary).name
 
 
 def _check_recipe(n, seed, e0, boundary="walls") -> tuple[int, int, float]:
     """``(n, seed, e0)`` typed and in their bounds (docs/limits.md), or :class:`~dem_lab.bounds.BoundsError`."""
-    check_boundary("boundary", boundary)
-    n = bounds.check_periodic_discs("n", n) if boundary == "periodic" else bounds.check_discs("n", n)
+    n = boundaries.named("boundary", boundary).check_discs("n", n)
     return n, bounds.SEED.check("seed", seed), bounds.E0.check("e0", e0)
 
 
@@ -103,24 +99,32 @@ class Specimen:
     cell: np.ndarray | None = None
 
     def __post_init__(self):
-        if (self.wall_pos is None) == (self.cell is None):
+        given = [kind for kind in boundaries.BY_NAME.values() if getattr(self, kind.shape_attr) is not None]
+        if len(given) != 1:
             raise ValueError("a Specimen needs either wall_pos (walls) or cell (a periodic cell's shape, m), not "
-                             f"{'both' if self.cell is not None else 'neither'}")
-        if self.cell is not None:
-            self.cell = periodic.check_cell(self.cell)
+                             f"{'both' if given else 'neither'}")
+        self._bounded_by = kind = given[0]
+        setattr(self, kind.shape_attr, kind.checked_shape(getattr(self, kind.shape_attr)))
+
+    @property
+    def bounded_by(self) -> boundaries.Boundary:
+        """What bounds the discs (``dem_lab.boundary``): the walls or the periodic cell."""
+        return self._bounded_by
 
     @property
     def boundary(self) -> str:
-        """``"walls"`` or ``"periodic"``: what bounds the discs."""
-        return "walls" if self.cell is None else "periodic"
+        """``"walls"`` or ``"periodic"``: the name of :attr:`bounded_by`."""
+        return self.bounded_by.name
+
+    @property
+    def shape(self) -> np.ndarray:
+        """The boundary's shape (m): ``wall_pos`` between walls, ``cell`` in a periodic cell."""
+        return self.bounded_by.shape_of(self)
 
     @property
     def area(self) -> float:
         """Area (m^2 of the plane) of the box or of the periodic cell."""
-        if self.cell is not None:
-            return float(np.linalg.det(self.cell))
-        w = self.wall_pos
-        return (w[1] - w[0]) * (w[3] - w[2])
+        return self.bounded_by.area(self.shape)
 
     @property
     def n(self) -> int:
@@ -134,10 +138,7 @@ class Specimen:
     @property
     def void_ratio(self) -> float:
         """2D void ratio ``(A_box - A_solid) / A_solid`` (``A_box`` the periodic cell's area ``det h``)."""
-        if self.cell is not None:
-            return self.area / self.solid_area - 1.0
-        w = self.wall_pos
-        return (w[1] - w[0]) * (w[3] - w[2]) / self.solid_area - 1.0
+        return self.area / self.solid_area - 1.0
 
     @property
     def mean_radius(self) -> float:
@@ -151,16 +152,10 @@ class Specimen:
     def coordination(self, gap_tol: float = 1e-6) -> float:
         """Contacts per disc counting pairs closer than ``gap_tol`` x smallest radius (no walls; in a
         periodic cell by minimum image)."""
-        from .core.neighbours import build_pairs
-
         skin = gap_tol * float(self.radius.min())
         cap = 8 * self.n
         pi, pj = np.empty(cap, np.int64), np.empty(cap, np.int64)
-        if self.cell is not None:
-            k = periodic.build_pairs(self.pos, self.radius, skin, self.cell, pi, pj)
-            return 2.0 * k / self.n
-        w = self.wall_pos
-        k = build_pairs(self.pos, self.radius, skin, w[0], w[2], w[1], w[3], pi, pj)
+        k = self.bounded_by.build_pairs(self.pos, self.radius, skin, self.shape, pi, pj)
         return 2.0 * k / self.n
 
     # -- construction -------------------------------------------------------------------------
@@ -173,8 +168,9 @@ class Specimen:
         (``boundary="walls"``, aspect 2 by default) or in a periodic cell (``"periodic"``, aspect
         ``PERIODIC_ASPECT`` by default); ``aspect`` is height / width."""
         n, seed, e0 = _check_recipe(n, seed, e0, boundary)
+        kind = boundaries.named("boundary", boundary)
         if aspect is None:
-            aspect = PERIODIC_ASPECT if boundary == "periodic" else 2.0
+            aspect = kind.aspect
         if not (0.0 < area_fraction_small < 1.0):
             raise ValueError(f"area_fraction_small = {area_fraction_small!r}: must be in (0, 1)")
         if not (d_small > 0 and d_large > 0 and aspect > 0):
@@ -191,40 +187,30 @@ class Specimen:
         area = (1.0 + e0) * solid
         width = math.sqrt(area / aspect)
         height = aspect * width
-        wall_pos = np.array([0.0, width, 0.0, height])
-        cell = np.diag([width, height]) if boundary == "periodic" else None
+        shape = kind.new_shape(width, height)
         draws = 0
         while True:
             draws += 1
-            if cell is None:
-                pos = np.column_stack([rng.uniform(radius, width - radius), rng.uniform(radius, height - radius)])
-                iters, worst = relax_overlaps(pos, radius, wall_pos, tol, max_iter, float(radius.min()))
-            else:
-                pos = np.column_stack([rng.uniform(0.0, width, n), rng.uniform(0.0, height, n)])
-                iters, worst = relax_overlaps(pos, radius, wall_pos, tol, max_iter, float(radius.min()), cell)
+            pos = kind.draw_centres(rng, radius, width, height)
+            iters, worst = kind.relax(pos, radius, shape, tol, max_iter)
             if worst < tol:
                 break
             if draws == attempts:
                     raise RuntimeError(f"specimen generation did not converge in {attempts} draws: max overlap / "
                                    f"r_min = {worst:.3g} after {iters} iterations of the last (n = {n}, seed = "
                                    f"{seed}, e0 = {e0})")
-        if cell is not None:
-            pos = periodic.wrapped(pos, cell)
+        pos = kind.settled(pos, shape)
         order = spatial_order(pos, radius)
-        if cell is None:
-            spec = cls(pos[order], radius[order], wall_pos)
-        else:
-            spec = cls(pos[order], radius[order], None, cell=cell)
+        spec = kind.specimen(cls, pos[order], radius[order], shape)
         spec.info = {
-            "protocol": PROTOCOL if cell is None else PERIODIC_PROTOCOL, "seed": int(seed), "n": int(n),
+            "protocol": kind.protocol, "seed": int(seed), "n": int(n),
             "e0_target": float(e0),
             "aspect": float(aspect), "d_small_m": float(d_small), "d_large_m": float(d_large),
             "area_fraction_small": float(area_fraction_small), "relax_tol": float(tol),
             "relax_iterations": int(iters), "draws": draws, "generation_seconds": time.perf_counter() - t0,
             "void_ratio": float(spec.void_ratio), "coordination": float(spec.coordination()),
         }
-        if cell is not None:
-            spec.info["boundary"] = "periodic"
+        spec.info.update(kind.specimen_data(shape)[1])
         return spec
 
     @classmethod
@@ -248,10 +234,8 @@ class Specimen:
         elif compaction_friction_deg is not None or compaction_P_s is not None:
             raise ValueError("compaction_friction_deg / compaction_P_s apply to preparation 'friction' or 'moist', "
                              "not 'random'")
-        elif boundary == "periodic":
-            name = f"paper_{PERIODIC_PROTOCOL}_periodic_n{int(n)}_e{e0:.4f}_seed{int(seed)}.nc"
         else:
-            name = f"paper_{PROTOCOL}_n{int(n)}_e{e0:.4f}_seed{int(seed)}.nc"
+            name = boundaries.named("boundary", boundary).library_name(n, e0, seed)
 
         def make():
             if preparation == "random":
@@ -277,13 +261,9 @@ class Specimen:
             "radius": ("particle", self.radius, {"units": "m", "long_name": "disc radius"}),
         }
         attrs = {f"specimen_{k}": v for k, v in self.info.items()}
-        if self.cell is None:
-            data["wall_pos"] = ("wall", self.wall_pos,
-                                {"units": "m", "long_name": "wall positions [x_left, x_right, y_bottom, y_top]"})
-        else:
-            data["cell"] = (("xy", "edge"), self.cell, {"units": "m", "long_name": "periodic cell shape h: its "
-                                                        "edge vectors are the columns"})
-            attrs["boundary"] = "periodic"
+        shape_vars, shape_attrs = self.bounded_by.specimen_data(self.shape)
+        data.update(shape_vars)
+        attrs.update(shape_attrs)
         return xr.Dataset(data, attrs=attrs)
 
     @classmethod
@@ -294,9 +274,8 @@ class Specimen:
         for k, v in info.items():
             if isinstance(v, np.generic):
                 info[k] = v.item()
-        if ds.attrs.get("boundary", "walls") == "periodic":
-            return cls(pos, ds["radius"].values.copy(), None, info, cell=ds["cell"].values.copy())
-        return cls(pos, ds["radius"].values.copy(), ds["wall_pos"].values.copy(), info)
+        kind = boundaries.of_file(ds.attrs)
+        return kind.specimen(cls, pos, ds["radius"].values.copy(), kind.shape_in(ds), info)
 
     def save(self, path) -> None:
         """Write to netCDF atomically (temporary file, then rename)."""

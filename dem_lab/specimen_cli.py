@@ -20,9 +20,7 @@ def add_arguments(p) -> None:
 
 def box_of(spec: Specimen) -> list[float]:
     """``[x_left, x_right, y_bottom, y_top]`` (m): the walls, or the periodic cell's rectangle from the origin."""
-    if spec.boundary == "periodic":
-        return [0.0, float(spec.cell[0, 0]), 0.0, float(spec.cell[1, 1])]
-    return [float(v) for v in spec.wall_pos]
+    return [float(v) for v in spec.bounded_by.box(spec.shape)]
 
 
 def main(args) -> int:
@@ -42,7 +40,7 @@ def main(args) -> int:
         print(json.dumps(out))
     else:
         w = out["box_m"]
-        kind = "periodic cell" if spec.boundary == "periodic" else "box"
+        kind = spec.bounded_by.label
         print(f"specimen n = {spec.n} discs, seed = {args.seed}: e = {out['void_ratio']:.4f}, "
               f"coordination = {out['coordination']:.2f}, {kind} = {w[1]-w[0]:.4f} m x {w[3]-w[2]:.4f} m, "
               f"generated in {out['generation_seconds']:.2f} s (this call {out['seconds_this_call']:.2f} s)")

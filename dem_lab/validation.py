@@ -25,9 +25,7 @@ import xarray as xr
 
 from . import bounds
 from .bounds import InputError
-from .core import Material, periodic
-from .core.neighbours import build_pairs
-from .core.state import PAIR_FIELDS, WALL_HISTORY_FIELDS
+from .core import Material
 from .core.walls import check_walls
 
 #: the global attribute holding the version of the file layout (docs/limits.md, "Format version")
@@ -43,15 +41,7 @@ FINITE_RECORD_VARS = ("time", "step", "stage_index", "end_of_stage", "sigma1", "
 E_MAX = 100.0
 #: a periodic disc may have crossed the cell's edges this many times (its centre is never wrapped)
 REDUCED_MAX = 1000.0
-# dimensions of each state array in a saved cell (every array of Simulation.state_dict but the radius,
-# which the results hold); a periodic cell's (PeriodicSimulation.state_dict) has the cell's in place of the walls'
-_DISC_DIMS = {"pos": ("particle", "xy"), "vel": ("particle", "xy"), "omega": ("particle",),
-              "pos_ref": ("particle", "xy"), "force": ("particle", "xy"), "torque": ("particle",),
-              **{name: ("particle", "wall") for name in WALL_HISTORY_FIELDS},
-              **{name: ("pair",) for name in PAIR_FIELDS}}
-_WALL_DIMS = {**_DISC_DIMS, **{name: ("wall",) for name in ("wall_pos", "wall_vel", "wall_load", "wall_shear",
-                                                            "wall_load_mean", "wall_contacts")}}
-_CELL_DIMS = {**_DISC_DIMS, **{name: ("xy", "edge") for name in ("cell_h", "cell_grad", "cell_h_ref")}}
+# the dims of each state array in a saved cell are the boundary's (dem_lab.boundary: Boundary.state_dims)
 _INT_STATE = ("pair_i", "pair_j", "wall_contacts")
 _DIM_SIZES = {"xy": 2, "edge": 2, "wall": 4}
 
@@ -67,13 +57,8 @@ class RestoreError(InputError):
         self.reason = reason
 
 
-class _Bad(Exception):
+class Bad(Exception):
     """The first inconsistency found; :func:`_refuse` adds the file's name."""
-
-
-def state_dims(periodic_cell: bool) -> dict:
-    """Dimensions of each ``state_<name>`` array of a saved cell (walls or periodic cell)."""
-    return _CELL_DIMS if periodic_cell else _WALL_DIMS
 
 
 def read_dataset(path, what: str | None = None) -> xr.Dataset:
@@ -113,7 +98,7 @@ def check_saved(ds: xr.Dataset, path) -> dict:
 def _refuse(path, check, ds):
     try:
         return check(ds)
-    except _Bad as exc:
+    except Bad as exc:
         raise RestoreError(path, str(exc)) from None
 
 
@@ -122,53 +107,53 @@ def _var(ds, name: str, dims: tuple, kind: str = "f"):
     """The values of variable ``name`` after checking its dims and dtype kind (``f`` float, ``i``
     integer, ``n`` any number, ``s`` text)."""
     if name not in ds.variables:
-        raise _Bad(f"no variable {name}")
+        raise Bad(f"no variable {name}")
     v = ds.variables[name]
     if v.dims != dims:
-        raise _Bad(f"{name} has dims {v.dims}, need {dims}")
+        raise Bad(f"{name} has dims {v.dims}, need {dims}")
     k = v.dtype.kind
     if v.size == 0:   # netCDF gives an empty text variable (no records or snapshots yet) any dtype
         return v.values
     ok = {"f": k == "f", "i": k in "iu", "n": k in "iuf", "s": k in "OUS"}[kind]
     if not ok:
         want = {"f": "floating point", "i": "integer", "n": "numeric", "s": "text"}[kind]
-        raise _Bad(f"{name} has dtype {v.dtype}, need {want}")
+        raise Bad(f"{name} has dtype {v.dtype}, need {want}")
     return v.values
 
 
-def _finite(name: str, a) -> None:
+def finite(name: str, a) -> None:
     bad = np.flatnonzero(~np.isfinite(np.asarray(a, dtype=float)).reshape(-1))
     if bad.size:
-        raise _Bad(f"{name} is not finite (flat index {bad[0]}: {np.asarray(a).reshape(-1)[bad[0]].item()!r})")
+        raise Bad(f"{name} is not finite (flat index {bad[0]}: {np.asarray(a).reshape(-1)[bad[0]].item()!r})")
 
 
-def _within(name: str, a, lo: float, hi: float, unit: str = "") -> None:
+def within(name: str, a, lo: float, hi: float, unit: str = "") -> None:
     a = np.asarray(a).reshape(-1)
     bad = np.flatnonzero(~((a >= lo) & (a <= hi)))
     if bad.size:
         where = f" (flat index {bad[0]})" if a.size > 1 else ""
-        raise _Bad(f"{name} = {a[bad[0]].item()!r}{unit}{where}: must be in [{lo:g}, {hi:g}]{unit}")
+        raise Bad(f"{name} = {a[bad[0]].item()!r}{unit}{where}: must be in [{lo:g}, {hi:g}]{unit}")
 
 
 def _number(name: str, v, lo: float = -math.inf, hi: float = math.inf, integer: bool = False, nan: bool = False):
     """A JSON or attribute value that must be a (finite, unless ``nan``) number in ``[lo, hi]``."""
     v = v.item() if isinstance(v, np.generic) else v
     if isinstance(v, bool) or not isinstance(v, numbers.Real) or (integer and not isinstance(v, numbers.Integral)):
-        raise _Bad(f"{name} = {v!r}: must be {'an integer' if integer else 'a number'}")
+        raise Bad(f"{name} = {v!r}: must be {'an integer' if integer else 'a number'}")
     if nan and math.isnan(v):
         return v
     if not (lo <= v <= hi):
-        raise _Bad(f"{name} = {v!r}: must be a finite number in [{lo:g}, {hi:g}]")
+        raise Bad(f"{name} = {v!r}: must be a finite number in [{lo:g}, {hi:g}]")
     return v
 
 
-def _json(attrs: dict, name: str):
+def json_attr(attrs: dict, name: str):
     if name not in attrs:
-        raise _Bad(f"no attribute {name}")
+        raise Bad(f"no attribute {name}")
     try:
         return json.loads(str(attrs[name]))
     except (json.JSONDecodeError, RecursionError) as exc:
-        raise _Bad(f"attribute {name} is not valid JSON ({exc})") from None
+        raise Bad(f"attribute {name} is not valid JSON ({exc})") from None
 
 
 def _version(attrs: dict) -> None:
@@ -179,96 +164,106 @@ def _version(attrs: dict) -> None:
     v = attrs[FORMAT_ATTR]
     v = v.item() if isinstance(v, np.generic) else v
     if isinstance(v, bool) or not isinstance(v, numbers.Integral):
-        raise _Bad(f"{FORMAT_ATTR} = {v!r}: must be an integer file format version")
+        raise Bad(f"{FORMAT_ATTR} = {v!r}: must be an integer file format version")
     if v != FILE_FORMAT:
         newer = " (written by a newer dem-lab: upgrade to read it)" if v > FILE_FORMAT else ""
-        raise _Bad(f"{FORMAT_ATTR} = {v}: this dem-lab reads file format {FILE_FORMAT}{newer}")
+        raise Bad(f"{FORMAT_ATTR} = {v}: this dem-lab reads file format {FILE_FORMAT}{newer}")
 
 
 # -- the three levels -----------------------------------------------------------------------------------
 def _results(ds) -> None:
     from .cell.records import ADDED_VARS, ANGLE_VARS, RECORD_VARS, STRING_VARS  # the cell package imports this module
     _version(ds.attrs)
-    boundary = ds.attrs.get("boundary", "walls")
-    if boundary not in ("walls", "periodic"):
-        raise _Bad(f"attribute boundary = {boundary!r}: must be 'walls' or 'periodic'")
+    _boundary(ds.attrs)
     for name in RECORD_VARS:
         if name in ADDED_VARS and name not in ds.variables:
             continue
         a = _var(ds, name, ("record",), "s" if name in STRING_VARS else "n")
         if name in FINITE_RECORD_VARS:
-            _finite(name, a)
+            finite(name, a)
     for name in ANGLE_VARS:
         _var(ds, name, ("record", "angle"), "n")
-    _within("the angle bins (dimension angle)", ds.sizes.get("angle", 0), bounds.ANGLE_BINS.lo, bounds.ANGLE_BINS.hi)
+    within("the angle bins (dimension angle)", ds.sizes.get("angle", 0), bounds.ANGLE_BINS.lo, bounds.ANGLE_BINS.hi)
     stage_index = ds.variables["stage_index"].values
     if stage_index.size and (stage_index.min() < 0 or np.any(np.diff(stage_index) < 0)):
-        raise _Bad(f"stage_index = {stage_index.tolist()[:20]}: must count up from 0")
-    _within("end_of_stage", ds.variables["end_of_stage"].values, 0, 1)
-    _within("step", ds.variables["step"].values, 0, 2.0**63)
-    _within("P_s", ds.variables["P_s"].values, bounds.P_S_N.lo, bounds.P_S_N.hi, " N")
+        raise Bad(f"stage_index = {stage_index.tolist()[:20]}: must count up from 0")
+    within("end_of_stage", ds.variables["end_of_stage"].values, 0, 1)
+    within("step", ds.variables["step"].values, 0, 2.0**63)
+    within("P_s", ds.variables["P_s"].values, bounds.P_S_N.lo, bounds.P_S_N.hi, " N")
 
 
 def _snapshots(ds) -> None:
     from .cell.records import SNAP_VELOCITIES  # the cell package imports this module
     if "radius" in ds.variables:
         r = _var(ds, "radius", ("particle",))
-        _finite("radius", r)
+        finite("radius", r)
         if r.size == 0:
-            raise _Bad("radius: no discs (dimension particle has size 0)")
+            raise Bad("radius: no discs (dimension particle has size 0)")
         if r.min() <= 0.0:
-            raise _Bad(f"radius = {r.min().item()!r} m (disc {int(r.argmin())}): every radius must be > 0 m")
+            raise Bad(f"radius = {r.min().item()!r} m (disc {int(r.argmin())}): every radius must be > 0 m")
     if ds.sizes.get("snapshot", 0) == 0:
         return
     n = ds.sizes.get("particle", 0)
     if "radius" not in ds.variables:
-        raise _Bad("no variable radius")
+        raise Bad("no variable radius")
     records = _var(ds, "snapshot_record", ("snapshot",), "i")
-    _within("snapshot_record", records, 0, ds.sizes.get("record", 0) - 1)
+    within("snapshot_record", records, 0, ds.sizes.get("record", 0) - 1)
     _var(ds, "snapshot_label", ("snapshot",), "s")
     for name in ("snap_x", "snap_y"):
-        _finite(name, _var(ds, name, ("snapshot", "particle")))
+        finite(name, _var(ds, name, ("snapshot", "particle")))
     velocities = [f"snap_{v}" for v in SNAP_VELOCITIES]
     if any(v in ds.variables for v in velocities):   # older files have none of them
         for name in velocities:
             _var(ds, name, ("snapshot", "particle"))
     walls = _var(ds, "snap_wall_pos", ("snapshot", "wall"))
     if ds.sizes["wall"] != 4:
-        raise _Bad(f"dimension wall has size {ds.sizes['wall']}, need 4")
+        raise Bad(f"dimension wall has size {ds.sizes['wall']}, need 4")
     for k, w in enumerate(walls):
-        _walls(f"snap_wall_pos[{k}]", w)
+        checked_walls(f"snap_wall_pos[{k}]", w)
     ci = _var(ds, "snap_contact_i", ("snapshot", "contact"), "i")
     cj = _var(ds, "snap_contact_j", ("snapshot", "contact"), "i")
     fn = _var(ds, "snap_contact_fn", ("snapshot", "contact"))
     for name, c in (("snap_contact_i", ci), ("snap_contact_j", cj)):
-        _within(name, c, -1, n - 1)
+        within(name, c, -1, n - 1)
     if np.any((ci < 0) != (cj < 0)):
-        raise _Bad("snap_contact_i and snap_contact_j disagree on which entries are padding (-1)")
-    _finite("snap_contact_fn of a contact", fn[ci >= 0])
+        raise Bad("snap_contact_i and snap_contact_j disagree on which entries are padding (-1)")
+    finite("snap_contact_fn of a contact", fn[ci >= 0])
 
 
-def _walls(name: str, w) -> None:
+def checked_walls(name: str, w) -> None:
+    """``core.walls.check_walls`` of a box ``w`` (the walls, or the rectangle of a snapshot's picture),
+    refused as :class:`Bad` naming ``name``."""
     try:
         check_walls(w)
     except ValueError as exc:
-        raise _Bad(f"{name}: {exc}") from None
+        raise Bad(f"{name}: {exc}") from None
 
 
 def _saved(ds) -> dict:
     attrs = ds.attrs
     if "state_json" not in attrs:
-        raise _Bad("not a saved cell (no state_json attribute); results-only files cannot be restored")
-    st = _json(attrs, "state_json")
+        raise Bad("not a saved cell (no state_json attribute); results-only files cannot be restored")
+    st = json_attr(attrs, "state_json")
     if not isinstance(st, dict):
-        raise _Bad(f"attribute state_json = {str(attrs['state_json'])[:80]!r}: must be a JSON object")
-    periodic_cell = attrs.get("boundary", "walls") == "periodic"
-    missing = [f"state_{v}" for v in state_dims(periodic_cell) if f"state_{v}" not in ds.variables]
+        raise Bad(f"attribute state_json = {str(attrs['state_json'])[:80]!r}: must be a JSON object")
+    kind = _boundary(attrs)
+    missing = [f"state_{v}" for v in kind.state_dims if f"state_{v}" not in ds.variables]
     if missing:
-        raise _Bad(f"not a complete saved cell: no variable {', '.join(missing)}")
+        raise Bad(f"not a complete saved cell: no variable {', '.join(missing)}")
     _scalars(st)
-    _attributes(ds, periodic_cell)
-    _state(ds, st, periodic_cell)
+    _attributes(ds)
+    kind.check_initial_attrs(attrs)
+    _state(ds, st, kind)
     return st
+
+
+def _boundary(attrs):
+    """The file's boundary (``dem_lab.boundary.of_file``), or :class:`Bad`."""
+    from .boundary import of_file  # the boundary modules import this module's checks
+    try:
+        return of_file(attrs)
+    except ValueError as exc:
+        raise Bad(str(exc)) from None
 
 
 def _scalars(st: dict) -> None:
@@ -276,7 +271,7 @@ def _scalars(st: dict) -> None:
     for key in ("step_count", "time", "rebuilds", "dt", "p_s", "needs_build", "skin", "suction", "target",
                 "stage_index"):
         if key not in st:
-            raise _Bad(f"state_json has no {key!r}")
+            raise Bad(f"state_json has no {key!r}")
     _number("state_json step_count", st["step_count"], 0, 2**63 - 1, integer=True)
     _number("state_json rebuilds", st["rebuilds"], 0, 2**63 - 1, integer=True)
     _number("state_json stage_index", st["stage_index"], -1, 2**31, integer=True)
@@ -286,20 +281,21 @@ def _scalars(st: dict) -> None:
     _number("state_json p_s (N)", st["p_s"], bounds.P_S_N.lo, bounds.P_S_N.hi)
     _number("state_json skin (m)", st["skin"], 0.0, math.inf)
     if st["dt"] <= 0.0 or st["skin"] <= 0.0:
-        raise _Bad(f"state_json dt = {st['dt']!r} s, skin = {st['skin']!r} m: both must be > 0")
+        raise Bad(f"state_json dt = {st['dt']!r} s, skin = {st['skin']!r} m: both must be > 0")
     if not isinstance(st["needs_build"], bool):
-        raise _Bad(f"state_json needs_build = {st['needs_build']!r}: must be true or false")
+        raise Bad(f"state_json needs_build = {st['needs_build']!r}: must be true or false")
     _number("state_json suction (kPa)", st["suction"], bounds.SUCTION_KPA.lo, bounds.SUCTION_KPA.hi, nan=True)
     target = st["target"]
     if not isinstance(target, dict) or set(target) != {"sigma1", "sigma3"}:
-        raise _Bad(f"state_json target = {target!r}: must be an object of sigma1 and sigma3 (kPa)")
+        raise Bad(f"state_json target = {target!r}: must be an object of sigma1 and sigma3 (kPa)")
     for k in ("sigma1", "sigma3"):
         _number(f"state_json target {k} (kPa)", target[k], 0.0, bounds.STRESS_KPA.hi)
 
 
-def _attributes(ds, periodic_cell: bool) -> None:
+def _attributes(ds) -> None:
     """The attributes ``restore`` builds the material, fidelity, suction model and specimen from
-    (their own constructors check the ranges: ``dem_lab.bounds``)."""
+    (their own constructors check the ranges: ``dem_lab.bounds``), less the boundary's
+    (``Boundary.check_initial_attrs``)."""
     from .cell.fidelity import Fidelity  # the cell package imports this module
     attrs = ds.attrs
     needed = {f"material_{f.name}": False for f in fields(Material) if f.name not in Material.ADDED_FIELDS}
@@ -307,106 +303,63 @@ def _attributes(ds, periodic_cell: bool) -> None:
     needed.update(suction_a=False, suction_b=False, suction_track_void_ratio=True)
     for name, integer in needed.items():
         if name not in attrs:
-            raise _Bad(f"no attribute {name}")
+            raise Bad(f"no attribute {name}")
         _number(f"attribute {name}", attrs[name], integer=integer, nan=name == "cell_dt")
     if "material_capillary_range" in attrs:   # older files have none: 0, the seed's rupture rule
         _number("attribute material_capillary_range (m)", attrs["material_capillary_range"],
                 bounds.CAPILLARY_RANGE_M.lo, bounds.CAPILLARY_RANGE_M.hi)
     if attrs["suction_track_void_ratio"] not in (0, 1):
-        raise _Bad(f"attribute suction_track_void_ratio = {attrs['suction_track_void_ratio']!r}: must be 0 or 1")
+        raise Bad(f"attribute suction_track_void_ratio = {attrs['suction_track_void_ratio']!r}: must be 0 or 1")
     if "stage_duration" in attrs:   # NaN: stages end at equilibrium
         d = _number("attribute stage_duration (s)", attrs["stage_duration"], nan=True)
         if not (math.isnan(d) or bounds.DURATION_S.accepts(d)):
-            raise _Bad(f"attribute stage_duration = {d!r} s: must be NaN or in {bounds.DURATION_S.interval()}")
-    if not isinstance(_json(attrs, "specimen_json"), dict):
-        raise _Bad("attribute specimen_json: must be a JSON object")
+            raise Bad(f"attribute stage_duration = {d!r} s: must be NaN or in {bounds.DURATION_S.interval()}")
+    if not isinstance(json_attr(attrs, "specimen_json"), dict):
+        raise Bad("attribute specimen_json: must be a JSON object")
     if ds.sizes["angle"] != int(attrs["cell_n_angle_bins"]):
-        raise _Bad(f"dimension angle has size {ds.sizes['angle']}, the cell's cell_n_angle_bins = "
+        raise Bad(f"dimension angle has size {ds.sizes['angle']}, the cell's cell_n_angle_bins = "
                    f"{attrs['cell_n_angle_bins']}")
-    if periodic_cell:
-        shape = np.array(_json(attrs, "cell_initial_shape"), dtype=object)
-        if shape.shape != (2, 2) or not all(isinstance(v, numbers.Real) for v in shape.ravel()):
-            raise _Bad(f"attribute cell_initial_shape = {attrs['cell_initial_shape']!r}: need a 2 x 2 matrix (m)")
-        _cell("attribute cell_initial_shape", shape.astype(float))
-    else:
-        w = _json(attrs, "cell_initial_wall_pos")
-        if not (isinstance(w, list) and all(isinstance(v, numbers.Real) for v in w)):
-            raise _Bad(f"attribute cell_initial_wall_pos = {attrs['cell_initial_wall_pos']!r}: need 4 numbers (m)")
-        _walls("attribute cell_initial_wall_pos", w)
 
 
-def _cell(name: str, h) -> None:
-    try:
-        periodic.check_cell(h)
-    except ValueError as exc:
-        raise _Bad(f"{name}: {exc}") from None
-
-
-def _state(ds, st: dict, periodic_cell: bool) -> None:
+def _state(ds, st: dict, kind) -> None:
     """The ``state_*`` arrays: float64 (int64 indices) as written, dims that agree, and values the step
     kernel can run on without reading outside an array."""
     s = {}
-    for name, dims in state_dims(periodic_cell).items():
+    for name, dims in kind.state_dims.items():
         v = ds.variables[f"state_{name}"]
         want = np.int64 if name in _INT_STATE else np.float64
         if v.dims != dims or v.dtype != want:
-            raise _Bad(f"state_{name} has dims {v.dims} and dtype {v.dtype}, need {dims} and {np.dtype(want)}")
+            raise Bad(f"state_{name} has dims {v.dims} and dtype {v.dtype}, need {dims} and {np.dtype(want)}")
         s[name] = v.values
     for dim, size in _DIM_SIZES.items():
         if dim in ds.sizes and ds.sizes[dim] != size:
-            raise _Bad(f"dimension {dim} has size {ds.sizes[dim]}, need {size}")
+            raise Bad(f"dimension {dim} has size {ds.sizes[dim]}, need {size}")
     r = ds.variables["radius"].values
     n, r_min = r.size, float(r.min())
     for name, a in s.items():
         if name not in _INT_STATE:
-            _finite(f"state_{name}", a)
+            finite(f"state_{name}", a)
     # nothing moves more than the smallest radius in one step: a DEM state resolves every collision
     dt = float(st["dt"])
     step = r_min / dt
-    _within("|state_vel| (m/s)", np.hypot(*s["vel"].T), 0.0, step, " m/s")
-    _within("|state_omega| r (m/s)", np.abs(s["omega"]) * r, 0.0, step, " m/s")
-    _within("state_skin (state_json skin, m)", st["skin"], 0.0, 2.0 * float(r.max()), " m")
-    solid = float(np.sum(np.pi * r**2))
-    if periodic_cell:
-        for name in ("cell_h", "cell_h_ref"):
-            _cell(f"state_{name}", s[name])
-        h = s["cell_h"]
-        _within("the cell's void ratio", abs(np.linalg.det(h)) / solid - 1.0, 0.0, E_MAX)
-        _within("|state_cell_grad| x cell width (m/s)", np.abs(s["cell_grad"]).max() * np.abs(h).sum(), 0.0, step,
-                " m/s")
-        reduced = s["pos"] @ np.linalg.inv(h).T
-        _within("state_pos in cell coordinates", reduced, -REDUCED_MAX, REDUCED_MAX)
-    else:
-        w = s["wall_pos"]
-        _walls("state_wall_pos", w)
-        width, height = w[1] - w[0], w[3] - w[2]
-        _within("the walls' void ratio", width * height / solid - 1.0, 0.0, E_MAX)
-        _within("state_wall_pos box width and height (m)", [width, height], 2.0 * r_min, math.inf, " m")
-        for axis, (lo, hi) in enumerate(((w[0], w[1]), (w[2], w[3]))):
-            outside = np.flatnonzero((s["pos"][:, axis] < lo) | (s["pos"][:, axis] > hi))
-            if outside.size:
-                i = int(outside[0])
-                raise _Bad(f"state_pos: disc {i} at {s['pos'][i].tolist()} m lies outside the walls {w.tolist()} m")
-        _within("|state_wall_vel| (m/s)", np.abs(s["wall_vel"]), 0.0, step, " m/s")
-        _within("state_wall_contacts", s["wall_contacts"], 0, n)
+    within("|state_vel| (m/s)", np.hypot(*s["vel"].T), 0.0, step, " m/s")
+    within("|state_omega| r (m/s)", np.abs(s["omega"]) * r, 0.0, step, " m/s")
+    within("state_skin (state_json skin, m)", st["skin"], 0.0, 2.0 * float(r.max()), " m")
+    kind.check_state(s, r, float(np.sum(np.pi * r**2)), step)
     _pairs(s["pair_i"], s["pair_j"], n)
     if not st["needs_build"]:
-        _pairs_complete(s, r, float(ds.attrs.get("material_capillary_range", 0.0)), periodic_cell)
+        _pairs_complete(s, r, float(ds.attrs.get("material_capillary_range", 0.0)), kind)
 
 
-def _pairs_complete(s: dict, r, capillary_range: float, periodic_cell: bool) -> None:
+def _pairs_complete(s: dict, r, capillary_range: float, kind) -> None:
     """Every pair touching now (or bridged, within ``capillary_range``) is in the stored Verlet list, as
     the kernels leave it after every call (``core.neighbours``): a list without them would let discs
     pass through each other until the next rebuild. One neighbour search, on checked arrays."""
-    pos, n = s["pos"], r.size
+    n = r.size
     cap = 8 * n + 16
     while True:
         out_i, out_j = np.empty(cap, np.int64), np.empty(cap, np.int64)
-        if periodic_cell:
-            count = periodic.build_pairs(pos, r, capillary_range, s["cell_h"], out_i, out_j)
-        else:
-            count = build_pairs(pos, r, capillary_range, pos[:, 0].min(), pos[:, 1].min(), pos[:, 0].max(),
-                                pos[:, 1].max(), out_i, out_j)
+        count = kind.saved_pairs(s, r, capillary_range, out_i, out_j)
         if count <= cap:
             break
         cap = count
@@ -414,21 +367,21 @@ def _pairs_complete(s: dict, r, capillary_range: float, periodic_cell: bool) -> 
     missing = np.flatnonzero(~np.isin(touching, s["pair_i"] * n + s["pair_j"]))
     if missing.size:
         k = int(missing[0])
-        raise _Bad(f"discs {out_i[k]} and {out_j[k]} touch but are not in the pair table (state_pair_i, "
+        raise Bad(f"discs {out_i[k]} and {out_j[k]} touch but are not in the pair table (state_pair_i, "
                    "state_pair_j): the table does not belong to these positions")
 
 
 def _pairs(i, j, n: int) -> None:
     """The Verlet list as the kernels keep it (``core.neighbours``): pairs ``0 <= i < j < n`` sorted by
     ``(i, j)``, each once."""
-    _within("state_pair_i", i, 0, n - 1)
-    _within("state_pair_j", j, 0, n - 1)
+    within("state_pair_i", i, 0, n - 1)
+    within("state_pair_j", j, 0, n - 1)
     bad = np.flatnonzero(i >= j)
     if bad.size:
-        raise _Bad(f"state pair {bad[0]} = ({i[bad[0]]}, {j[bad[0]]}): need i < j")
+        raise Bad(f"state pair {bad[0]} = ({i[bad[0]]}, {j[bad[0]]}): need i < j")
     key = i * n + j
     bad = np.flatnonzero(np.diff(key) <= 0)
     if bad.size:
         k = int(bad[0]) + 1
-        raise _Bad(f"state pair {k} = ({i[k]}, {j[k]}) after ({i[k - 1]}, {j[k - 1]}): pairs must be sorted "
+        raise Bad(f"state pair {k} = ({i[k]}, {j[k]}) after ({i[k - 1]}, {j[k - 1]}): pairs must be sorted "
                    "by (i, j), each once")

@@ -15,7 +15,7 @@ import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
-from .. import bounds
+from .. import boundary as boundaries
 from ..cell import Fidelity
 
 #: Default numerics of the env: ``Fidelity.quick()`` with a 5 % stress tolerance, a 2 % unbalanced
@@ -49,9 +49,7 @@ def _sequence(value) -> tuple | None:
         return tuple(value)
     except TypeError:
         return None
-N_RANGE = (bounds.DISCS_MIN, 5443)  # discs: the smallest specimen that generates; the paper's size is the cap
-#: discs of a periodic specimen: the smallest periodic cell that holds the paper grading, up to the paper's size
-PERIODIC_N_RANGE = (bounds.PERIODIC_DISCS_MIN, 5443)
+N_MAX = 5443  # discs: the paper's size is the cap; the least is the boundary's (Boundary.discs_min)
 BOUNDARIES = ("periodic", "walls")
 
 
@@ -142,7 +140,7 @@ class EnvConfig:
     @property
     def n_range(self) -> tuple[int, int]:
         """The disc counts a specimen of this boundary may have."""
-        return PERIODIC_N_RANGE if self.boundary == "periodic" else N_RANGE
+        return boundaries.named("boundary", self.boundary).discs_min, N_MAX
 
     @classmethod
     def from_keywords(cls, kwargs: dict) -> EnvConfig:

@@ -224,4 +224,4 @@ class SpecimenEpisode:
         """RGB frame of the latest snapshot (end of the last completed stage)."""
         return render.draw_specimen(self.cell.records.snapshots[-1], self.cell.sim.radius, self.config.render_px,
                                     title=f"step {self.steps}  s = {self.cell.suction:.0f} kPa",
-                                    periodic=self.config.boundary == "periodic")
+                                    boundary=self.cell.specimen.bounded_by)

@@ -24,8 +24,8 @@ import numpy
 import xarray
 
 from dem_lab import __version__
+from dem_lab.boundary import WALLS, named
 from dem_lab.bounds import InputError
-from dem_lab.specimen import PERIODIC_PROTOCOL, PROTOCOL
 
 from .programme import Programme, parse_programme
 from .schema import SCALES, ProgrammeError
@@ -90,7 +90,7 @@ class Manifest:
                           "sha256": hashlib.sha256(prog.text.encode()).hexdigest()},
             "scale": prog.scale, "versions": versions(),
             "specimen": {**prog.specimen,
-                         "protocol": PERIODIC_PROTOCOL if prog.specimen.get("boundary") == "periodic" else PROTOCOL},
+                         "protocol": named("boundary", prog.specimen.get("boundary", WALLS.name)).protocol},
             "material": asdict(prog.material), "fidelity": asdict(prog.fidelity),
             "suction_model": {"a": prog.suction_model.a, "b_per_kPa": prog.suction_model.b,
                               "track_void_ratio": prog.track_void_ratio},

@@ -17,12 +17,12 @@ from __future__ import annotations
 
 import numpy as np
 from matplotlib import rc_context
-from matplotlib.collections import EllipseCollection, LineCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.patches import Rectangle
 
-from dem_lab.export import inside_cell
+from dem_lab.boundary import of_file
+from dem_lab.picture import draw_specimen as draw
+from dem_lab.picture import drawn_contacts
 
 from .records import SHEAR_WINDOW, Ensemble, Test, ensembles
 
@@ -314,10 +314,8 @@ def _snapshot(ds, record: int, prefer: str) -> int:
 
 def _contacts(ds, k: int):
     """Contacts of snapshot ``k`` that carry a normal force: (i, j, f_n [N])."""
-    ci, cj = ds["snap_contact_i"].values[k].astype(int), ds["snap_contact_j"].values[k].astype(int)
-    fn = ds["snap_contact_fn"].values[k].astype(float)
-    ok = (ci >= 0) & (cj >= 0) & np.isfinite(fn) & (fn > 0)
-    return ci[ok], cj[ok], fn[ok]
+    return drawn_contacts(ds["snap_contact_i"].values[k], ds["snap_contact_j"].values[k],
+                          ds["snap_contact_fn"].values[k])
 
 
 def max_contact_force(ds, snapshots) -> float:
@@ -330,26 +328,10 @@ def draw_specimen(ax, ds, k: int, title: str, fmax: float | None = None):
     contacting discs, width proportional to the normal force ``f_n = N + P_s`` (seed Eq. 7), the
     widest line at ``fmax`` [N] (default this snapshot's largest force; pass one value for every
     panel of a picture so that their forces compare)."""
-    x, y, r = ds["snap_x"].values[k], ds["snap_y"].values[k], ds["radius"].values
-    ax.add_collection(EllipseCollection(2 * r, 2 * r, 0, units="xy", offsets=np.c_[x, y],
-                                        offset_transform=ax.transData, facecolors="#d9d9d9",
-                                        edgecolors="#999999", linewidths=0.2))
     ci, cj, fn = _contacts(ds, k)
     scale = fmax if fmax is not None else float(fn.max(initial=0.0))
-    left, right, bottom, top = ds["snap_wall_pos"].values[k]
-    drawn = np.ones(fn.size, dtype=bool)
-    if ds.attrs.get("boundary") == "periodic":
-        # a periodic cell's centres are wrapped into it: leave out the contacts that reach across its edges
-        drawn = inside_cell(x, y, ci, cj, right - left, top - bottom)
-    if drawn.any() and scale > 0:
-        seg = np.stack([np.c_[x[ci[drawn]], y[ci[drawn]]], np.c_[x[cj[drawn]], y[cj[drawn]]]], axis=1)
-        ax.add_collection(LineCollection(seg, linewidths=0.2 + 2.8 * fn[drawn] / scale, colors="#8b0000",
-                                         gid=f"forces:{k}"))
-    ax.add_patch(Rectangle((left, bottom), right - left, top - bottom, fill=False, lw=1.5, color="k"))
-    pad = 0.02 * (right - left)
-    ax.set_xlim(left - pad, right + pad)
-    ax.set_ylim(bottom - pad, top + pad)
-    ax.set_aspect("equal")
+    draw(ax, ds["snap_x"].values[k], ds["snap_y"].values[k], ds["radius"].values, ds["snap_wall_pos"].values[k],
+         ci, cj, fn, of_file(ds.attrs), fmax=scale, gid=f"forces:{k}")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     here = float(fn.max(initial=0.0))

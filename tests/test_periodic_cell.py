@@ -31,6 +31,7 @@ from conftest import git_archive
 from naive import naive_cell_love_weber, naive_minimum_image
 
 from dem_lab import Fidelity, Specimen, TriaxialCell, bounds
+from dem_lab.boundary import PERIODIC
 from dem_lab.cell import equilibrium
 from dem_lab.cell.batch import drive_batch
 from dem_lab.core import Material, PeriodicSimulation, periodic
@@ -434,5 +435,5 @@ def test_vtk_and_env_pictures_leave_out_the_contacts_across_the_cell_edges(run):
     assert np.all(length <= 2 * ds.radius.values.max())
     assert mesh.point_data["contacts"][: ds.sizes["particle"]].sum() == 2 * ok.sum()
     snap = cell.records.snapshots[-1]
-    full, cut = env_picture(snap, cell.sim.radius), env_picture(snap, cell.sim.radius, periodic=True)
+    full, cut = env_picture(snap, cell.sim.radius), env_picture(snap, cell.sim.radius, boundary=PERIODIC)
     assert full.shape == cut.shape and not np.array_equal(full, cut)

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..boundary import PERIODIC
 from ..core import periodic
 from ..core.measure import (
     NetworkSums,
@@ -92,7 +93,7 @@ class CellMeasurements:
         """``|sigma1_contact - sigma1_wall|`` (kPa) at the last step: the axial stress that is not yet at
         rest (``equilibrium.at_equilibrium``)."""
         c1, _ = self.contact_stresses()
-        return abs(c1 - self.wall_stresses(instantaneous=True)[0])
+        return abs(c1 - self.stresses(instantaneous=True)[0])
 
     def box(self) -> np.ndarray:
         """``[x_left, x_right, y_bottom, y_top]`` (m): the walls."""
@@ -102,9 +103,9 @@ class CellMeasurements:
         """The disc centres (m) as pictures and snapshots show them."""
         return self.sim.pos
 
-    def wall_stresses(self, instantaneous: bool = False):
-        """``(sigma1, sigma3)`` (kPa) from the wall loads averaged over the last servo interval
-        (or of the last step, to compare with the contact stress of that step)."""
+    def stresses(self, instantaneous: bool = False):
+        """``(sigma1, sigma3)`` (kPa) the records hold: here the wall stresses, from the wall loads averaged
+        over the last servo interval (or of the last step, to compare with the contact stress of that step)."""
         load = self.sim.wall_load if instantaneous else self.sim.wall_load_mean
         s1, s3 = servo.wall_stresses(load, self.sim.wall_pos, self.material.thickness)
         return s1 / 1e3, s3 / 1e3
@@ -177,7 +178,7 @@ class PeriodicMeasurements(CellMeasurements):
     """Measurements of a ``PeriodicSimulation`` (docs/physics.md, "Periodic cell"), the names of
     :class:`CellMeasurements`:
 
-    * the cell's stress (``wall_stresses``, the records' ``sigma1``, ``sigma3``) is the Love-Weber
+    * the cell's stress (``stresses``, the records' ``sigma1``, ``sigma3``) is the Love-Weber
       average over the cell, ``-(1 / (A t)) sum_c f^c (x) d^c`` (``core.measure``, minimum-image
       branch vectors, ``A = det h``): the same as ``contact_stresses``;
     * the servo reads the same average of the elastic contact forces only (``elastic_cell_sums``:
@@ -211,9 +212,7 @@ class PeriodicMeasurements(CellMeasurements):
         """The servo's reading: :meth:`elastic_cell_stresses` (kPa)."""
         return self.elastic_cell_stresses()
 
-    elastic_wall_stresses = servo_stresses  # the walled name, for callers that use it
-
-    def wall_stresses(self, instantaneous: bool = False):
+    def stresses(self, instantaneous: bool = False):
         """The cell's stress (kPa): the Love-Weber average of the last step (no walls, nothing to average
         over a servo interval)."""
         return self.contact_stresses()
@@ -228,9 +227,8 @@ class PeriodicMeasurements(CellMeasurements):
         return abs(self.contact_stresses()[0] - self.elastic_cell_stresses()[0])
 
     def box(self) -> np.ndarray:
-        """``[0, h_xx, 0, h_yy]`` (m): the rectangle of the cell (its origin stays at 0)."""
-        h = self.sim.cell_h
-        return np.array([0.0, h[0, 0], 0.0, h[1, 1]])
+        """``[0, h_xx, 0, h_yy]`` (m): the rectangle of the cell (``boundary.PERIODIC.box``)."""
+        return PERIODIC.box(self.sim.cell_h)
 
     def pictured_positions(self) -> np.ndarray:
         """The disc centres wrapped into the cell (``periodic.wrapped``)."""

@@ -14,12 +14,12 @@ import math
 import os
 from pathlib import Path
 
-import numpy as np
 import xarray as xr
 
-from ..core import Material, PeriodicSimulation, Simulation
+from .. import boundary as boundaries
+from ..core import Material
 from ..specimen import Specimen
-from ..validation import FILE_FORMAT, FORMAT_ATTR, RestoreError, check_saved, read_dataset, state_dims
+from ..validation import FILE_FORMAT, FORMAT_ATTR, RestoreError, check_saved, read_dataset
 from .fidelity import Fidelity
 from .records import RecordBuffer, encoding
 from .suction import SuctionModel
@@ -47,7 +47,7 @@ def saved_dataset(cell) -> xr.Dataset:
     of it restores (:func:`restore_cell`) to a cell that continues bit-identically."""
     ds = cell.results
     state = cell.sim.state_dict()
-    for name, dims in state_dims(cell.sim.boundary == "periodic").items():
+    for name, dims in cell.specimen.bounded_by.state_dims.items():
         ds["state_" + name] = (dims, state[name], {"long_name": "saved simulation state (restart)", "units": "SI"})
     saved = {k: (bool(state[k]) if k == "needs_build" else state[k]) for k in _SIM_KEYS}
     saved.update({k: getattr(cell, k) for k in _CELL_KEYS})
@@ -84,19 +84,15 @@ def restore_cell(cls, path, autosave=None, progress: bool | None = None, threads
 def _rebuild(ds: xr.Dataset, st: dict) -> tuple:
     """``(specimen, material, fidelity, suction model, simulation)`` of a Dataset that passed
     ``validation.check_saved``."""
-    periodic = ds.attrs.get("boundary", "walls") == "periodic"
     attrs = ds.attrs
+    kind = boundaries.of_file(attrs)
     material = Material.from_attrs(attrs)
     fidelity = Fidelity.from_attrs(attrs)
-    state = {name: ds["state_" + name].values for name in state_dims(periodic)}
+    state = {name: ds["state_" + name].values for name in kind.state_dims}
     state["radius"] = ds["radius"].values
     state.update({k: st[k] for k in _SIM_KEYS})
     state.update(local_damping=fidelity.local_damping, mass_scale=fidelity.mass_scale)
-    sim = (PeriodicSimulation if periodic else Simulation).from_state(state, material)
-    if periodic:
-        spec = Specimen(state["pos"], state["radius"], None, json.loads(attrs["specimen_json"]),
-                        cell=np.array(json.loads(attrs["cell_initial_shape"])))
-    else:
-        spec = Specimen(state["pos"], state["radius"], np.array(json.loads(attrs["cell_initial_wall_pos"])),
-                        json.loads(attrs["specimen_json"]))
+    sim = kind.simulation_class().from_state(state, material)
+    spec = kind.specimen(Specimen, state["pos"], state["radius"], kind.initial_shape(attrs),
+                         json.loads(attrs["specimen_json"]))
     return spec, material, fidelity, SuctionModel(float(attrs["suction_a"]), float(attrs["suction_b"])), sim

@@ -40,7 +40,7 @@ class Recorder:
         view, sim = self.view, self.view.sim
         net = view.network()
         c1, c3 = view.contact_stresses(net)
-        s1, s3 = view.wall_stresses()
+        s1, s3 = view.stresses()
         eps1, eps3 = view.strains()
         p = 0.5 * (s1 + s3)
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -83,7 +83,7 @@ def result_attrs(cell) -> dict:
         "suction_track_void_ratio": int(cell.track_void_ratio),
         "stage_duration": math.nan if cell.stage_duration is None else cell.stage_duration,
         "stage_duration_units": "s of physical time (NaN: stages end at equilibrium)",
-        **_initial_boundary(cell.specimen),
+        **cell.specimen.bounded_by.initial_attrs(cell.specimen.shape),
         "specimen_json": json.dumps(cell.specimen.info),
         "axes": "axial = vertical y (sigma1, eps1); lateral = horizontal x (sigma3, eps3); compression positive",
         "threading_layer": cell.sim.threading_layer,
@@ -95,15 +95,3 @@ def result_attrs(cell) -> dict:
     attrs.update({f"specimen_{k}": v for k, v in cell.specimen.info.items()})
     return attrs
 
-
-def _initial_boundary(specimen) -> dict:
-    """The attrs of the specimen's boundary as the cell received it: the walls (``cell_initial_wall_pos``),
-    or ``boundary = "periodic"`` and the cell's shape (``cell_initial_shape``, 2 x 2, columns the edge
-    vectors, m)."""
-    if specimen.boundary == "periodic":
-        return {"boundary": "periodic",
-                "boundary_note": "doubly periodic cell: sigma1, sigma3 are the Love-Weber average over the cell; "
-                                 "snap_wall_pos is the cell's rectangle [0, h_xx, 0, h_yy], snap_x, snap_y the centres "
-                                 "wrapped into it (docs/physics.md, Periodic cell)",
-                "cell_initial_shape": json.dumps(np.asarray(specimen.cell, dtype=float).tolist())}
-    return {"cell_initial_wall_pos": json.dumps([float(v) for v in specimen.wall_pos])}

@@ -62,14 +62,12 @@ from tqdm.auto import tqdm
 
 from .. import bounds
 from ..bounds import EQUILIBRIUM, check_duration
-from ..core import Material, PeriodicSimulation, Simulation, SimulationError
+from ..core import Material, Simulation, SimulationError
 from ..core.material import DEFAULT_THICKNESS
 from ..specimen import Specimen, check_boundary
 from . import equilibrium, persistence, servo
 from .fidelity import Fidelity
 from .hooks import Hooks, cell_view, hook_name
-from .measurements import CellMeasurements, Geometry, PeriodicMeasurements
-from .periodic_servo import PeriodicServo
 from .recording import THICKNESS_CONVENTION, Recorder, result_attrs
 from .records import RecordBuffer
 from .suction import SuctionModel, bonding_stress
@@ -188,7 +186,7 @@ class TriaxialCell:
                              f"{specimen.boundary!r}: generate the specimen with boundary={boundary!r} "
                              "(Specimen.paper / Specimen.generate) or leave boundary out")
         self.boundary = specimen.boundary
-        periodic_cell = self.boundary == "periodic"
+        kind = self.bounded_by = specimen.bounded_by
         if sim is not None and sim.boundary != self.boundary:
             raise ValueError(f"sim has boundary {sim.boundary!r}, the specimen {self.boundary!r}")
         self.specimen = specimen
@@ -202,21 +200,15 @@ class TriaxialCell:
             stage_duration = None
         self.stage_duration = check_duration("stage_duration", stage_duration)
         if sim is None:
-            sim_class, shape = (PeriodicSimulation, specimen.cell) if periodic_cell else (Simulation, specimen.wall_pos)
-            sim = sim_class(specimen.pos, specimen.radius, shape, self.material, dt=1e-12,
+            sim = kind.simulation_class()(specimen.pos, specimen.radius, specimen.shape, self.material, dt=1e-12,
                             local_damping=f.local_damping, mass_scale=f.mass_scale)
             sim.dt = f.dt if f.dt is not None else f.dt_fraction * sim.dt_critical
             _check_network_dt(sim)
         sim.threads = threads
         self.sim = sim
-        if periodic_cell:
-            self.geometry = Geometry.of_cell(specimen.cell, sim.radius)
-            self.measure = PeriodicMeasurements(sim, self.material, self.geometry, f.n_angle_bins)
-            self.servo = PeriodicServo(f, self.material, self.geometry.d_mean, self.measure)
-        else:
-            self.geometry = Geometry.of(specimen.wall_pos, sim.radius)
-            self.measure = CellMeasurements(sim, self.material, self.geometry, f.n_angle_bins)
-            self.servo = servo.WallServo(f, self.material, self.geometry.d_mean)
+        self.geometry = kind.geometry(specimen.shape, sim.radius)
+        self.measure = kind.measurements(sim, self.material, self.geometry, f.n_angle_bins)
+        self.servo = kind.servo(f, self.material, self.geometry.d_mean, self.measure)
         self.r_m = specimen.mean_radius
         self.suction = math.nan
         self.target = {"sigma1": 0.0, "sigma3": 0.0}  # kPa, the stress state the cell holds
@@ -421,7 +413,7 @@ class TriaxialCell:
                              lateral=lateral, stop=lambda: "strain" if self.measure.strains()[0] >= eps_end else None,
                              progress_total=axial_strain,
                              progress_value=lambda: axial_strain - (eps_end - self.measure.strains()[0]))
-        s1, s3 = self.measure.wall_stresses()
+        s1, s3 = self.measure.stresses()
         self.target = {"sigma1": s1, "sigma3": s3}
         self._end("strain")
 
