@@ -128,8 +128,9 @@ class Boundary:
         raise NotImplementedError
 
     def geometry(self, shape, radius):
-        """The initial geometry (``cell.measurements.Geometry``) of a specimen of ``shape``."""
-        raise NotImplementedError
+        """The initial geometry (``cell.measurements.Geometry``) of a specimen of ``shape``: its :meth:`box`."""
+        from ..cell.measurements import Geometry
+        return Geometry.of(self.box(shape), radius)
 
     def measurements(self, sim, material, geometry, n_angle_bins: int):
         """What the cell measures: stresses, strains, void ratio (``cell.measurements``)."""

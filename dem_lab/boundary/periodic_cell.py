@@ -100,10 +100,6 @@ class PeriodicCell(Boundary):
         from ..core import PeriodicSimulation
         return PeriodicSimulation
 
-    def geometry(self, shape, radius):
-        from ..cell.measurements import Geometry
-        return Geometry.of_cell(shape, radius)
-
     def measurements(self, sim, material, geometry, n_angle_bins):
         from ..cell.measurements import PeriodicMeasurements
         return PeriodicMeasurements(sim, material, geometry, n_angle_bins)

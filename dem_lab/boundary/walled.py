@@ -74,10 +74,6 @@ class Walls(Boundary):
         from ..core import Simulation
         return Simulation
 
-    def geometry(self, shape, radius):
-        from ..cell.measurements import Geometry
-        return Geometry.of(shape, radius)
-
     def measurements(self, sim, material, geometry, n_angle_bins):
         from ..cell.measurements import CellMeasurements
         return CellMeasurements(sim, material, geometry, n_angle_bins)

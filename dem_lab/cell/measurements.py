@@ -49,17 +49,12 @@ class Geometry:
     d_mean: float
 
     @classmethod
-    def of(cls, wall_pos, radius) -> Geometry:
-        w = np.asarray(wall_pos, dtype=float)
+    def of(cls, box, radius) -> Geometry:
+        """The geometry of a specimen in the rectangle ``box`` ``[x_left, x_right, y_bottom, y_top]`` (m: the
+        walls, or a periodic cell's ``Boundary.box``)."""
+        w = np.asarray(box, dtype=float)
         return cls(float(w[RIGHT] - w[LEFT]), float(w[TOP] - w[BOTTOM]), float(np.sum(np.pi * radius**2)),
                    float(2.0 * np.mean(radius)))
-
-    @classmethod
-    def of_cell(cls, cell, radius) -> Geometry:
-        """The geometry of a rectangular periodic cell of shape ``cell`` (m): ``width0 = h_xx``,
-        ``height0 = h_yy``."""
-        h = np.asarray(cell, dtype=float)
-        return cls(float(h[0, 0]), float(h[1, 1]), float(np.sum(np.pi * radius**2)), float(2.0 * np.mean(radius)))
 
 
 class CellMeasurements:
