@@ -46,6 +46,17 @@ def test_each_boundary_implements_the_whole_interface(kind):
     assert kind.name and kind.label and kind.protocol and kind.shape_attr and kind.state_dims
 
 
+@pytest.mark.parametrize("name", ["WallMeasurements", "PeriodicMeasurements"])
+def test_each_boundary_measures_everything_the_cell_reads(name):
+    """Both measurement classes implement every method the shared ``CellMeasurements`` leaves to them."""
+    from dem_lab.cell import measurements
+
+    cls = getattr(measurements, name)
+    todo = _abstract(measurements.CellMeasurements)
+    assert {"stresses", "servo_stresses", "strains", "strain_rates", "area"} <= todo
+    assert sorted(m for m in todo if getattr(cls, m) is getattr(measurements.CellMeasurements, m)) == []
+
+
 def test_the_boundaries_by_name_and_from_files():
     assert boundaries.NAMES == ("walls", "periodic")
     assert boundaries.named("boundary", "periodic") is PERIODIC and boundaries.named("b", WALLS) is WALLS

@@ -2,7 +2,7 @@
 
 The shape is ``wall_pos = [x_left, x_right, y_bottom, y_top]`` (m). The walls own the saved arrays of
 their positions, velocities, loads and contact history (``core.state.WALL_FIELDS``), stresses from the
-wall forces over the wall lengths (``cell.measurements.CellMeasurements``) and the wall servo.
+wall forces over the wall lengths (``cell.measurements.WallMeasurements``) and the wall servo.
 """
 
 from __future__ import annotations
@@ -75,8 +75,8 @@ class Walls(Boundary):
         return Simulation
 
     def measurements(self, sim, material, geometry, n_angle_bins):
-        from ..cell.measurements import CellMeasurements
-        return CellMeasurements(sim, material, geometry, n_angle_bins)
+        from ..cell.measurements import WallMeasurements
+        return WallMeasurements(sim, material, geometry, n_angle_bins)
 
     def servo(self, fidelity, material, d_mean, measure):
         from ..cell.servo import WallServo

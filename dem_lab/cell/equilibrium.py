@@ -3,7 +3,7 @@
 Quasi-static control (docs/physics.md, "Stage control"):
 
 * **at target**: both elastic wall stresses (the servo's reading,
-  ``CellMeasurements.elastic_wall_stresses``) within ``Fidelity.stress_tol`` of the target,
+  ``WallMeasurements.elastic_wall_stresses``) within ``Fidelity.stress_tol`` of the target,
   ``|sigma - sigma*| <= tol sigma*`` per axis;
 * **at equilibrium**: at target, Yade's unbalanced force ratio at most
   ``Fidelity.unbalanced_tol``, and no inertial stress left: the axial contact (Love-Weber) stress
