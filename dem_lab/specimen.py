@@ -210,7 +210,7 @@ class Specimen:
             "relax_iterations": int(iters), "draws": draws, "generation_seconds": time.perf_counter() - t0,
             "void_ratio": float(spec.void_ratio), "coordination": float(spec.coordination()),
         }
-        spec.info.update(kind.specimen_data(shape)[1])
+        spec.info.update(kind.specimen_data(shape)[1])   # a periodic specimen's info names it, as its file does
         return spec
 
     @classmethod

@@ -34,8 +34,8 @@ state. They run between the servo loop's chunks of steps, so results are bit-ide
 without them. An exception in a hook stops the stage: the records so far are kept, the stage's
 records end with ``hook_error`` and the cell raises :class:`HookError` (a :class:`StageError`).
 
-Boundary: the specimen's (``Specimen.boundary``): four servo-controlled walls, or a doubly periodic
-cell (``core.PeriodicSimulation``) whose strain rates the servo sets (``periodic_servo``), stresses
+Boundary: the specimen's (``Specimen.bounded_by``, ``dem_lab.boundary``): four servo-controlled walls,
+or a doubly periodic cell (``core.PeriodicSimulation``) whose strain rates the servo sets (``periodic_servo``), stresses
 from the Love-Weber average over the cell (``measurements.PeriodicMeasurements``; docs/physics.md,
 "Periodic cell"). The stages, records and files are the same.
 
