@@ -1,8 +1,8 @@
 """The interface every boundary implements: what bounds the discs, as one object.
 
-A boundary (:class:`Boundary`; the two are ``walled.WALLS`` and ``periodic_cell.PERIODIC``) answers
-every question the layers above the Numba core ask about what bounds the discs, so that none of them
-tests a name:
+A boundary (:class:`Boundary`; the two are ``walled.Walls`` and ``periodic_cell.PeriodicCell``, their
+objects ``dem_lab.boundary.WALLS`` and ``PERIODIC``) answers every question the layers above the Numba
+core ask about what bounds the discs, so that none of them tests a name:
 
 * the specimen: its disc-count bound, default aspect, generation protocol and library name, how its
   centres are drawn, relaxed and numbered, its shape (the walls' ``wall_pos`` or the cell's ``cell``)
@@ -50,8 +50,15 @@ class Boundary:
     discs_min: int = 1
     #: the ``Specimen`` attribute holding the shape
     shape_attr: str = ""
-    #: dims of each ``state_<name>`` array of a saved cell (``Simulation.state_dict`` less the radius)
-    state_dims: dict = {}
+    #: the dims of each of the boundary's own saved arrays
+    own_dims: tuple = ()
+
+    def __init__(self, disc_dims: dict):
+        #: dims of each ``state_<name>`` array of a saved cell: every array the simulation saves
+        #: (``STATE_ARRAYS``) but the radius, the discs' ``disc_dims`` and the boundary's own
+        saved = self.simulation_class().STATE_ARRAYS
+        self.state_dims = {**disc_dims, **{name: self.own_dims for name in saved
+                                           if name not in disc_dims and name != "radius"}}
 
     def __repr__(self) -> str:
         return f"<boundary {self.name}>"

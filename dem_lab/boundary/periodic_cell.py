@@ -20,9 +20,6 @@ from ..core import periodic
 from ..validation import E_MAX, REDUCED_MAX, Bad, json_attr, within
 from .base import Boundary
 
-#: the cell's ``state_<name>`` arrays in a saved cell besides the discs' (``PeriodicSimulation.STATE_ARRAYS``)
-CELL_STATE = ("cell_h", "cell_grad", "cell_h_ref")
-
 
 def checked_cell(name: str, h) -> None:
     """``core.periodic.check_cell`` of ``h``, refused as ``validation.Bad`` naming ``name``."""
@@ -47,10 +44,8 @@ class PeriodicCell(Boundary):
     protocol = "periodic-random-jacobi-v1"
     shape_attr = "cell"
     aspect = 1.0   # no platens, so no end restraint to keep away from the middle
+    own_dims = ("xy", "edge")   # of its own saved arrays
     discs_min = bounds.PERIODIC_DISCS_MIN
-
-    def __init__(self, disc_dims: dict):
-        self.state_dims = {**disc_dims, **{name: ("xy", "edge") for name in CELL_STATE}}
 
     def check_discs(self, name, n):
         return bounds.check_periodic_discs(name, n)

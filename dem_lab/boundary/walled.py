@@ -18,9 +18,6 @@ from ..core.neighbours import build_pairs
 from ..validation import E_MAX, Bad, checked_walls, json_attr, within
 from .base import Boundary
 
-#: the walls' ``state_<name>`` arrays in a saved cell besides the discs' (``Simulation.STATE_ARRAYS``)
-WALL_STATE = ("wall_pos", "wall_vel", "wall_load", "wall_shear", "wall_load_mean", "wall_contacts")
-
 
 class Walls(Boundary):
     """Four walls (module docstring)."""
@@ -30,10 +27,8 @@ class Walls(Boundary):
     protocol = "random-jacobi-v2"
     shape_attr = "wall_pos"
     aspect = 2.0
+    own_dims = ("wall",)   # of its own saved arrays
     discs_min = bounds.DISCS_MIN
-
-    def __init__(self, disc_dims: dict):
-        self.state_dims = {**disc_dims, **{name: ("wall",) for name in WALL_STATE}}
 
     def check_discs(self, name, n):
         return bounds.check_discs(name, n)
