@@ -3,8 +3,10 @@ arrays the core saves, and the layers above ask them instead of testing a bounda
 
 from __future__ import annotations
 
+import copy
 import inspect
 import pathlib
+import pickle
 import re
 import subprocess
 import sys
@@ -12,6 +14,7 @@ import sys
 import numpy as np
 import pytest
 
+from dem_lab import Specimen
 from dem_lab import boundary as boundaries
 from dem_lab.boundary import PERIODIC, WALLS, Boundary
 from dem_lab.bounds import InputError
@@ -87,6 +90,14 @@ def test_the_saved_state_arrays_are_those_the_simulation_saves(kind, sim_class):
         shape = np.shape(state[name])
         assert len(shape) == len(dims), name
         assert all(sizes[d] in (None, s) for d, s in zip(dims, shape, strict=True)), (name, dims, shape)
+
+
+def test_a_pickled_or_copied_specimen_keeps_the_one_boundary_object():
+    """Specimens cross process pools pickled: the boundary comes back as the same object, not a copy."""
+    h = np.diag([0.1, 0.1])
+    spec = Specimen(np.array([[0.05, 0.05]]), np.array([0.01]), None, cell=h)
+    assert pickle.loads(pickle.dumps(spec)).bounded_by is PERIODIC
+    assert copy.deepcopy(WALLS) is WALLS
 
 
 def test_the_shapes_and_their_boxes():

@@ -63,6 +63,10 @@ class Boundary:
     def __repr__(self) -> str:
         return f"<boundary {self.name}>"
 
+    def __reduce__(self):
+        # one object per boundary: a pickled (or copied) specimen or cell gets the same object back
+        return by_name, (self.name,)
+
     # -- specimens ------------------------------------------------------------------------------------
     def check_discs(self, name: str, n) -> int:
         """``n`` as an int if a specimen of this boundary may have that many discs, else ``BoundsError``."""
@@ -176,3 +180,8 @@ class Boundary:
         inside its ``box`` ``[x_left, x_right, y_bottom, y_top]`` (m)."""
         return np.ones(len(ci), dtype=bool)
 
+
+def by_name(name: str) -> Boundary:
+    """The boundary called ``name`` (``dem_lab.boundary.BY_NAME``)."""
+    from . import BY_NAME  # the package imports this module
+    return BY_NAME[name]
