@@ -1,4 +1,5 @@
-"""The seed paper's figures 6-13, regenerated from result files, plus specimen pictures and lab overlays.
+"""The seed paper's figures 6-13, regenerated from result files, plus specimen pictures and the lab overlays
+(``lab_figures``).
 
 Each builder takes the DEM tests and the lab tests and returns a matplotlib ``Figure``, or raises
 :class:`NotRun` naming the inputs it lacked (the report lists it as "not run"). Tests are chosen by
@@ -24,6 +25,11 @@ from dem_lab.boundary import of_file
 from dem_lab.picture import draw_specimen as draw
 from dem_lab.picture import drawn_contacts
 
+from .figure_kit import WINDOW_NOTE, NotRun
+from .figure_kit import bond_color as _color
+from .figure_kit import legend as _legend
+from .figure_kit import new_figure as _new
+from .lab_figures import lab_collapse, lab_compression, lab_shear
 from .records import SHEAR_WINDOW, Ensemble, Test, ensembles
 
 PATHS = {"constant_p": "constant p", "constant_sigma3": "constant sigma3"}
@@ -32,11 +38,6 @@ PATH_STYLE = {"lw": 0.5, "alpha": 0.4, "zorder": 2}            # the records bet
 WET_STYLE = {"lw": 7, "alpha": 0.3, "solid_capstyle": "round", "zorder": 1.5}   # under the curves
 BAND = {"alpha": 0.2, "lw": 0, "zorder": 1}
 BAND_LABEL = "shaded: min-max over the replicates"
-WINDOW_NOTE = f"records averaged over eps1 windows of {SHEAR_WINDOW:g}"
-
-
-class NotRun(Exception):
-    """A figure whose inputs are absent."""
 
 
 def _feeding(tests, fig: str, need=lambda t: True) -> list[Ensemble]:
@@ -44,24 +45,6 @@ def _feeding(tests, fig: str, need=lambda t: True) -> list[Ensemble]:
     if not out:
         raise NotRun(f"no result file lists '{fig}' in its figures attr with the records this figure needs")
     return sorted(out, key=lambda t: (t.initial_bond, t.wet_p or 0, t.wet_stress_ratio or 0, t.test_id))
-
-
-def _color(bonds, b):
-    """One colour per initial bond value."""
-    cycle = ["#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22"]
-    return cycle[sorted(set(bonds)).index(b) % len(cycle)]
-
-
-def _legend(ax, **kw):
-    h, labels = ax.get_legend_handles_labels()
-    if h:
-        uniq = dict(zip(labels, h, strict=True))
-        ax.legend(uniq.values(), uniq.keys(), fontsize=7, **kw)
-
-
-def _new(nrows=1, ncols=1, size=(6.4, 4.4), **kw):
-    fig = Figure(figsize=size, layout="constrained")
-    return fig, fig.subplots(nrows, ncols, squeeze=False, **kw)
 
 
 def _ep(ax):
@@ -369,88 +352,6 @@ def specimen_iso(dem, lab):
 def specimen_shear(dem, lab):
     """Specimen and force chains before/after collapse during shear (the test of seed Fig 12)."""
     return _specimen(dem, ("12", "9", "10", "13"), lambda t: t.shears, "Specimen, collapse during shear")
-
-
-# -- laboratory overlays (seed Sec. 4.1, Figs 3-5) --------------------------------------------------
-
-def _lab(lab):
-    if not lab:
-        raise NotRun("no laboratory CSV given (--lab)")
-    return lab
-
-
-def _lab_label(t: Test) -> str:
-    return f"lab {t.origin}" + (" [SYNTHETIC]" if t.synthetic else "")
-
-
-def _lab_color(lab, t: Test) -> str:
-    return _color([u.origin for u in lab], t.origin)
-
-
-def lab_compression(dem, lab):
-    """Seed Fig 3 against Fig 6: normalised void ratio e/e0 against p for DEM and laboratory tests."""
-    lab = _lab(lab)
-    fig, ax = _new(size=(6.8, 4.6))
-    ax = ax[0, 0]
-    for t in (t for t in dem if t.figures and t.figures & {"6a", "6b"} and t.path == "isotropic"):
-        s = t.compression_states()
-        e0 = t.rec["e"][0]
-        ax.plot(s["p"], s["e"] / e0, "-", color="grey", lw=0.8, marker="o", ms=2, label="DEM compression (states)")
-        if t.wets:
-            sa = t.compression_states(after_wet=True)
-            c = t.mean_collapse()
-            ax.plot([c["p"], c["p"]], [c["e_before"] / e0, c["e_after"] / e0], color="grey", lw=2)
-            ax.plot(sa["p"], sa["e"] / e0, ":", color="grey")
-    for t in (t for t in lab if t.path == "isotropic"):
-        e0 = t.rec["e"][0]
-        ax.plot(t.rec["p"], t.rec["e"] / e0, "-o", ms=2, lw=1, color=_lab_color(lab, t), label=_lab_label(t))
-    ax.set_xscale("log")
-    ax.set_xlabel("mean (net) stress p [kPa] (log scale)")
-    ax.set_ylabel("normalised void ratio e / e0 [1]")
-    ax.set_title("Compression and wetting: DEM (grey) against laboratory data")
-    _legend(ax)
-    return fig
-
-
-def lab_collapse(dem, lab):
-    """Seed Fig 3 against Fig 6b: collapse de/e0 against the mean stress wetted at."""
-    lab = _lab(lab)
-    fig, ax = _new()
-    ax = ax[0, 0]
-    for group, style in ((dem, dict(marker="s", ms=5)), (lab, dict(marker="o", ms=9, mfc="none"))):
-        pts: dict[tuple, list] = {}
-        for t in (t for t in group if t.path == "isotropic" and t.wets and (t.figures is None or "6b" in t.figures)):
-            c = t.mean_collapse() if isinstance(t, Ensemble) else t.collapse()
-            key = (f"DEM, {t.label}" if t.origin == "DEM" else f"{_lab_label(t)}, {t.label}", t.initial_bond)
-            pts.setdefault(key, []).append((c["p"], c["de"] / t.rec["e"][0]))
-        bonds = [k[1] for k in pts]
-        for (lbl, b), xy in pts.items():
-            x, y = np.array(sorted(xy)).T
-            ax.plot(x, y, "-", lw=0.8, color=_color(bonds, b), label=lbl, **style)
-    ax.set_xscale("log")
-    ax.set_xlabel("mean (net) stress at wetting p [kPa] (log scale)")
-    ax.set_ylabel("collapse de / e0 [1]")
-    ax.set_title("Collapse against mean stress: DEM (squares), laboratory (circles)")
-    _legend(ax)
-    return fig
-
-
-def lab_shear(dem, lab):
-    """Seed Figs 4-5 against Figs 8-9: q/p against axial strain from the start of shear."""
-    lab = _lab(lab)
-    fig, ax = _new(size=(6.8, 4.6))
-    ax = ax[0, 0]
-    for t in (t for t in dem if t.figures and t.figures & {"8", "9"} and t.shears and t.path == "constant_p"):
-        c = t.shear_states()
-        ax.plot(c["eps1"], c["q"] / c["p"], color="grey", lw=0.8, label=f"DEM, constant p ({WINDOW_NOTE})")
-    for t in (t for t in lab if t.shears):
-        c = t.shear_curve()
-        ax.plot(c["eps1"], c["q"] / c["p"], "-o", ms=2, lw=1, color=_lab_color(lab, t), label=_lab_label(t))
-    ax.set_xlabel("axial strain eps1 from start of shear [1]")
-    ax.set_ylabel("stress ratio q/p [1] (each source's own p, q)")
-    ax.set_title("Shear: DEM (grey) against laboratory data")
-    _legend(ax)
-    return fig
 
 
 FIGURES = {
