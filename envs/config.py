@@ -13,6 +13,7 @@ import difflib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
+from .. import boundary as boundaries
 from .. import bounds
 from ..cell import Fidelity
 
@@ -49,9 +50,6 @@ def _sequence(value) -> tuple | None:
         return None
 
 
-#: discs of a walled / a periodic specimen (``bounds.ENV_DISCS``, ``bounds.ENV_PERIODIC_DISCS``)
-N_RANGE = (bounds.ENV_DISCS.lo, bounds.ENV_DISCS.hi)
-PERIODIC_N_RANGE = (bounds.ENV_PERIODIC_DISCS.lo, bounds.ENV_PERIODIC_DISCS.hi)
 BOUNDARIES = ("periodic", "walls")
 
 
@@ -136,12 +134,13 @@ class EnvConfig:
     @property
     def n_range(self) -> tuple[int, int]:
         """The disc counts a specimen of this boundary may have."""
-        return PERIODIC_N_RANGE if self.boundary == "periodic" else N_RANGE
+        return self.disc_bound.lo, self.disc_bound.hi
 
     @property
     def disc_bound(self) -> bounds.Bound:
-        """The bound of ``n`` for this boundary (``bounds.ENV_PERIODIC_DISCS`` or ``ENV_DISCS``)."""
-        return bounds.ENV_PERIODIC_DISCS if self.boundary == "periodic" else bounds.ENV_DISCS
+        """The bound of ``n`` for this boundary (its ``env_discs``: ``bounds.ENV_PERIODIC_DISCS`` or
+        ``ENV_DISCS``)."""
+        return boundaries.named("boundary", self.boundary).env_discs
 
     @classmethod
     def from_keywords(cls, kwargs: dict) -> EnvConfig:
