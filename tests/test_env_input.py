@@ -82,9 +82,15 @@ def test_specimen_seeds_take_any_sequence_of_integers(seeds):
     assert env.config.specimen_seeds == (0, 1, 2) and all(type(s) is int for s in env.config.specimen_seeds)
 
 
-@pytest.mark.parametrize("seeds", ["012", 3, {0: 1}, [], [0, -1], [0.0], np.zeros((2, 2), dtype=int)])
+@pytest.mark.parametrize("seeds", ["012", 3, {0: 1}, [], np.zeros((2, 2), dtype=int)])
 def test_specimen_seeds_that_are_not_a_sequence_of_integers_are_refused(seeds):
     with pytest.raises(ValueError, match="(?s)specimen_seeds = .*: must be a non-empty sequence of integers >= 0"):
+        WettingPathEnv(n=80, specimen_seeds=seeds)
+
+
+@pytest.mark.parametrize("seeds,bad", [([0, -1], r"\[1\] = -1"), ([0.0], r"\[0\] = 0\.0")])
+def test_a_seed_that_is_not_an_integer_ge_0_is_refused_naming_its_place_and_the_seed_bound(seeds, bad):
+    with pytest.raises(ValueError, match=r"specimen_seeds" + bad + r": must be an integer in \[0, 2\*\*63\)"):
         WettingPathEnv(n=80, specimen_seeds=seeds)
 
 
@@ -107,7 +113,7 @@ def test_a_refused_reset_ends_the_running_episode():
     env.reset(seed=0)
     with pytest.raises(ValueError, match="reset option sigma1"):
         env.reset(seed=0, options={"p": -1.0})
-    with pytest.raises(RuntimeError, match=r"the last reset\(\) was refused \(ValueError: reset option"):
+    with pytest.raises(RuntimeError, match=r"the last reset\(\) was refused \((ValueError|BoundsError): reset option"):
         env.step(LOAD)
     env.reset(seed=0)   # a good reset starts an episode again
     env.step(LOAD)
