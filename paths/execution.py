@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dem_lab.cell import stages
+from dem_lab import stages
 
 from .manifest import now
 

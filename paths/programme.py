@@ -18,8 +18,8 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from dem_lab import bounds
+from dem_lab import stages as cell_stages
 from dem_lab.cell import Fidelity, SuctionModel
-from dem_lab.cell import stages as cell_stages
 from dem_lab.core import Material
 from dem_lab.specimen import PAPER_E0, PAPER_N
 
@@ -264,7 +264,7 @@ def _test(test: dict, where: str, point: dict, default_seed: int, head: dict,
 
 
 def _cell_stages(stages: list[dict]) -> list[Stage]:
-    """Programme stages -> cell stages, by the keys declared in ``dem_lab.cell.stages`` (each key
+    """Programme stages -> cell stages, by the keys declared in ``dem_lab.stages`` (each key
     feeds its cell keyword; a compress list or ``via_kPa`` gives one stage per stress); a stage's
     own ``stage_duration_s`` becomes the ``duration`` of each cell stage it gives."""
     out, p_now = [], 0.0

@@ -8,7 +8,7 @@ into one :class:`ProgrammeError`.
 The stage keys map to the :class:`~dem_lab.cell.TriaxialCell` stages of seed section 3.2:
 ``set_adhesion`` (``P_s``, N, Eq. 5), ``set_suction`` (kPa, Eq. 4 inverted), ``compress``,
 ``load``, ``hold``, ``wet`` and ``shear``; each kind's keys, units and bounds are declared once, in
-``dem_lab.cell.stages``, and :data:`STAGE_KEYS` is built from that declaration.
+``dem_lab.stages``, and :data:`STAGE_KEYS` is built from that declaration.
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ import re
 from dataclasses import dataclass
 
 from dem_lab import bounds
+from dem_lab import stages as cell_stages
 from dem_lab.bounds import Bound
-from dem_lab.cell import stages as cell_stages
 from dem_lab.cell.fidelity import Fidelity
 from dem_lab.core.material import Material
 from dem_lab.preparation import PREPARATIONS
@@ -210,7 +210,7 @@ TEST_SPECIAL = ("sweep", "stages")
 
 
 def stage_key(param: cell_stages.Param) -> Key:
-    """The programme key of a stage parameter declared in ``dem_lab.cell.stages``."""
+    """The programme key of a stage parameter declared in ``dem_lab.stages``."""
     if param.type == "duration":
         return DURATION
     if param.type == "str":

@@ -14,8 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dem_lab import bounds
-from dem_lab.cell import stages
+from dem_lab import bounds, stages
 
 from .records import Test
 

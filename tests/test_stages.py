@@ -1,4 +1,4 @@
-"""The stage registry (``dem_lab.cell.stages``) against the layers that read it.
+"""The stage registry (``dem_lab.stages``) against the layers that read it.
 
 Each side is read on its own terms: the cell's stages from the source of ``TriaxialCell`` (the kinds
 it begins) and its methods' signatures, the programme's from ``paths.schema.STAGE_KEYS``; a stage
@@ -15,8 +15,8 @@ from dem_lab.paths import schema
 from dem_lab.paths.programme import parse_programme
 from dem_lab.reports import labdata
 
-from dem_lab import Fidelity, Specimen, TriaxialCell
-from dem_lab.cell import records, stages, triaxial
+from dem_lab import Fidelity, Specimen, TriaxialCell, stages
+from dem_lab.cell import records, triaxial
 
 NUMBER_TYPES = ("", "number|numbers", "numbers")
 

@@ -11,7 +11,7 @@ import numpy as np
 import xarray as xr
 
 from ..provenance import cf_attrs
-from .stages import end_reason_text
+from ..stages import end_reason_text
 
 # name -> (units, long_name); the order is the order of variables in the Dataset
 RECORD_VARS = {

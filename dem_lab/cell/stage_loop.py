@@ -10,9 +10,10 @@ import math
 
 from tqdm.auto import tqdm
 
+from .. import stages
 from ..bounds import EQUILIBRIUM, check_duration
 from ..core import SimulationError
-from . import equilibrium, stages
+from . import equilibrium
 from .hooks import cell_view, hook_name
 
 PATHS = stages.HOLD_PATHS
@@ -210,7 +211,7 @@ class StageLoop:
     def _record(self, end: bool = False, reason: str = "") -> None:
         if end and reason not in stages.STAGES[self._stage].ends:   # the registry lists every end reason
             raise RuntimeError(f"stage {self._stage} ended with {reason!r}, not one of the end reasons "
-                               f"cell/stages.py declares for it: {stages.STAGES[self._stage].ends}")
+                               f"dem_lab/stages.py declares for it: {stages.STAGES[self._stage].ends}")
         self.recorder.record(self._stage, self.stage_index, self.suction, end, reason)
         if self.hooks.on_record is not None:
             self._call_hook("on_record", self.hooks.on_record)

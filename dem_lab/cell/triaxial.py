@@ -60,12 +60,12 @@ from pathlib import Path
 
 import xarray as xr
 
-from .. import bounds
+from .. import bounds, stages
 from ..bounds import EQUILIBRIUM, check_duration
 from ..core import Material, Simulation
 from ..core.material import DEFAULT_THICKNESS
 from ..specimen import Specimen, check_boundary
-from . import batch, persistence, servo, stages
+from . import batch, persistence, servo
 from .fidelity import Fidelity
 from .hooks import Hooks
 from .recording import THICKNESS_CONVENTION, Recorder, result_attrs
@@ -78,7 +78,7 @@ __all__ = ["EQUILIBRIUM", "PATHS", "STAGES", "THICKNESS_CONVENTION", "HookError"
 
 
 RATE_WINDOW_STEPS = 100  # steps over which a constant-rate compress averages its stress reading
-STAGES = tuple(stages.STAGES)   # the stage kinds (cell/stages.py)
+STAGES = tuple(stages.STAGES)   # the stage kinds (dem_lab/stages.py)
 END_REASONS = tuple(stages.END_REASONS)
 
 

@@ -21,8 +21,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .. import bounds
-from ..bounds import Bound
+from . import bounds
+from .bounds import Bound
 
 #: What ends a stage: the value of the records' ``end_reason`` (docs/results.md) and what it means.
 END_REASONS = {
