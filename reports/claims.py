@@ -130,14 +130,34 @@ def _iso(pool, wet: bool) -> list[Test]:
     return [t for t in pool if t.path == "isotropic" and t.wets == wet]
 
 
-def _curves(pool) -> dict[float, tuple[np.ndarray, np.ndarray, Test]]:
-    """Isotropic compression curves without wetting, the longest one per initial bond."""
-    out = {}
-    for t in _iso(pool, wet=False):
+def _curves(pool, control: str | None = None) -> dict[float, tuple[np.ndarray, np.ndarray, Test]]:
+    """Isotropic compression curves without wetting, the longest one per initial bond.
+
+    Tests of one bond that each give a single settled state (a constant-rate ramp to p, whose moving
+    end is not a state, then a hold at p: the quick programme's saturated curve, one test per stress)
+    are one curve through those states. With ``control``, only tests of that ``stage_control`` attr
+    count, where the pool has any (the reference curve made under the control of the tests it is
+    compared with)."""
+    tests = _iso(pool, wet=False)
+    if control is not None and any(_control(t) == control for t in tests):
+        tests = [t for t in tests if _control(t) == control]
+    out, single = {}, defaultdict(list)
+    for t in tests:
         p, e = t.compression_curve(settled=_settled(t))
+        if p.size == 1:
+            single[t.initial_bond].append((p[0], e[0], t))
         if p.size >= 2 and (t.initial_bond not in out or p.size > out[t.initial_bond][0].size):
             out[t.initial_bond] = (p, e, t)
+    for b, states in single.items():
+        states.sort(key=lambda s: s[0])
+        if len(states) >= 2 and (b not in out or len(states) > out[b][0].size):
+            out[b] = (np.array([s[0] for s in states]), np.array([s[1] for s in states]), states[0][2])
     return dict(sorted(out.items()))
+
+
+def _control(t: Test) -> str | None:
+    """The stage control a DEM test ran under (attr ``stage_control``; None for lab data)."""
+    return t.attrs.get("stage_control") if t.attrs else None
 
 
 def _collapses(pool) -> dict[float, list[dict]]:
@@ -336,7 +356,10 @@ def near_reference_curve(pool, reference: str, points: str, scale: str, tol: flo
     q = f"mean |e - e_ref(p)| / {scale} (reference: {reference})"
     wet = _iso(pool, wet=True)
     if reference == "saturated":
-        sat = {b: c for b, c in _curves(pool).items() if b == 0}
+        controls = [_control(t) for t in wet]     # the reference is loaded as most wetting tests are
+        control = max(sorted(set(controls), key=str), key=controls.count) if controls else None
+        sat = {b: c for b, c in _curves(pool, control).items() if b == 0} or \
+            {b: c for b, c in _curves(pool).items() if b == 0}
         if not sat:
             return _not_run(q, "needs an isotropic compression curve with bond 0 and no wetting")
         p_ref, e_ref, ref_t = sat[0]

@@ -154,9 +154,18 @@ class Test:
         else:
             sel = comp & (idx < (eps[0][0] + 1 if eps else self.n))
         if settled:
-            sel &= self.rec["end_of_stage"] == 1
+            sel &= (self.rec["end_of_stage"] == 1) & ~self.moving_ends()
         p, e = self.rec["p"], self.rec["e"]
         return idx[sel & np.isfinite(p) & np.isfinite(e) & (p > 0)]
+
+    def moving_ends(self) -> np.ndarray:
+        """Per record: True where a constant-rate ``compress`` stage ended on reaching its stress
+        (``end_reason`` ``stress``): the specimen is still moving there and part of its stress is
+        collisional (docs/physics.md, "Constant-rate loading"), so that record is not a settled state."""
+        ds = self.ds
+        if ds is None or "end_reason" not in ds:
+            return np.zeros(self.n, bool)
+        return np.asarray(ds["end_reason"].values).astype(str) == "stress"
 
     def compression_states(self, after_wet: bool = False) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Settled states of :meth:`compression_curve`: (keys, {p, e}); a key is the record's stage index,

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import xarray as xr
 from dem_lab.reports import load_claims
 from dem_lab.reports.claims import FAILS, HOLDS
 from dem_lab.reports.ensemble import INCONCLUSIVE, evaluate_ensemble
@@ -130,3 +131,66 @@ def test_collapse_peak_inside_the_range_decides_the_interior_maximum():
 @pytest.mark.parametrize("late, expected", [(0.7, HOLDS), (0.3, FAILS)])
 def test_late_collapse_decides_the_release_rate(late, expected):
     assert evaluate_ensemble(CLAIMS, wet_replicates(0.01, late))["f7_rate_smaller_at_high_Ps"].verdict == expected
+
+
+def _ramp_hold(r, p, e_moving, e_held):
+    """The saturated curve under constant-rate loading, one test per stress: a ramp to ``p`` that ends
+    moving (end_reason ``stress``, not a state) and a hold at ``p`` to ``e_held``."""
+    t = _test(f"sat_p{p}", r, ("6b",), "isotropic", 0, [("set_adhesion", {"p": [0.0], "e": [0.262]}),
+                                                       ("compress", {"p": [p], "e": [e_moving]}),
+                                                       ("compress", {"p": [p], "e": [e_held]})])
+    t.attrs["stage_control"] = "equilibrium"
+    t.ds = xr.Dataset({"end_reason": ("record", np.array(["set", "stress", "equilibrium"]))})
+    return t
+
+
+def _flat_saturated(r):
+    """A saturated curve under another control (1 ms stages) that jams at the first load: flat."""
+    ps = [1.0, 10.0, 98.0, 1000.0]
+    t = _test("iso_Ps0", r, ("6a",), "isotropic", 0, [("compress", {"p": [p], "e": [0.225]}) for p in ps])
+    t.attrs["stage_control"] = "duration 0.001 s"
+    return t
+
+
+def rate_protocol_replicates(offset: float, seed: int = 0, noise: float = 0.002) -> tuple[list[Records], list]:
+    """K specimens: the saturated curve compacts 0.225 -> 0.214 from 1 to 98 kPa under constant rate
+    (the ramp ends at 0.262, moving); 20 N wetted at each stress collapses from 0.262 to that curve plus
+    ``offset`` (in e) plus noise. Returns the tests and the naive per-specimen statistic
+    ``sum |e_after - e_sat(p)| / sum de``."""
+    rng = np.random.default_rng(seed)
+    e_sat = {1.0: 0.225, 10.0: 0.221, 98.0: 0.214, 1000.0: 0.222}
+    out, naive = [], []
+    for r in range(K):
+        out += [_ramp_hold(r, p, 0.262, e) for p, e in e_sat.items()] + [_flat_saturated(r)]
+        dev = de_sum = 0.0
+        for p, e in e_sat.items():
+            after = e + offset + rng.normal(0, noise)
+            wet = {"p": np.full(4, p), "e": np.linspace(0.262, after, 5)[1:], "bond": 20 * (1 - np.arange(1, 5) / 4)}
+            t = _test(f"wet_Ps20_p{p:g}", r, ("6b", "7"), "isotropic", 20,
+                      [("compress", {"p": [p], "e": [0.262]}), ("wet", wet)])
+            t.attrs["stage_control"], t.wet_p = "equilibrium", p
+            out.append(t)
+            dev, de_sum = dev + abs(after - e), de_sum + 0.262 - after
+        naive.append(dev / de_sum)
+    return out, naive
+
+
+@pytest.mark.parametrize("offset, expected", [(0.0, HOLDS), (-0.025, FAILS)])
+def test_post_collapse_states_scored_on_the_saturated_curve_of_their_own_control(offset, expected):
+    """Collapsed states on the constant-rate saturated curve hold "on the saturated curve"; states denser
+    than it by 0.025 (about 0.6 of the collapse) do not. The margins are the naive offset over the
+    collapse against the held states: the flat 1 ms curve in the same pool is not the reference, nor
+    are the moving ends of the ramps (0.262)."""
+    claims = [c for c in load_claims() if c.id == "f6b_after_collapse_on_saturated"]
+    tests, naive = rate_protocol_replicates(offset)
+    v = evaluate_ensemble(claims, tests)["f6b_after_collapse_on_saturated"]
+    assert v.verdict == expected
+    tol = claims[0].params["tol"]
+    margins = [pr.margin for pr in v.per_replicate]
+    assert margins == pytest.approx([tol - s for s in naive], rel=1e-9)
+
+
+def test_ramp_ends_are_not_settled_states():
+    t = _ramp_hold(0, 98.0, 0.262, 0.214)
+    p, e = t.compression_curve(settled=True)
+    assert p.tolist() == [98.0] and e.tolist() == [0.214]
