@@ -351,7 +351,9 @@ def near_reference_curve(pool, reference: str, points: str, scale: str, tol: flo
     the collapse at each stress) or ``reference_range`` (e range of the reference). The statistic is
     ``sum |e - e_ref(p)| / sum scale`` over the states: the mean offset in units of the collapse, which
     one state near a jagged stretch of the reference moves little (the largest offset did).
-    Margin: ``tol - statistic``.
+    Margin: ``(tol - statistic) / max(tol, statistic)``: ``1 - statistic / tol`` below the bar, ``tol /
+    statistic - 1`` above it (at least -1), so that a specimen whose scale is nearly 0 (a saturated
+    curve that barely moves) counts as one clear miss rather than outweighing the other specimens.
     """
     q = f"mean |e - e_ref(p)| / {scale} (reference: {reference})"
     wet = _iso(pool, wet=True)
@@ -389,7 +391,8 @@ def near_reference_curve(pool, reference: str, points: str, scale: str, tol: flo
     s = float(np.sum(scl))
     r = float(np.sum(dev)) / s if s > 0 else np.inf
     return Verdict.of(r <= tol, q, f"mean deviation {_g(np.mean(dev))} = {_g(r)} x {scale} "
-                                   f"(mean {_g(np.mean(scl))}), {len(dev)} states (limit {tol})", tol - r)
+                                   f"(mean {_g(np.mean(scl))}), {len(dev)} states (limit {tol})",
+                      (tol - r) / max(tol, r) if np.isfinite(r) else -1.0)
 
 
 def release_rate(pool, min_collapse_fraction: float) -> Verdict:
@@ -437,8 +440,8 @@ def bonding_stress(pool, expected: dict, tol: float) -> Verdict:
         loaded = (t.rec["p"] > 0) & (zz > 0)
         if not loaded.any():
             continue
-        i = int(np.argmax(loaded & (t.rec["end_of_stage"] == 1))) if (loaded & (t.rec["end_of_stage"] == 1)).any() \
-            else int(np.argmax(loaded))
+        settled = loaded & (t.rec["end_of_stage"] == 1) & ~t.moving_ends()
+        i = int(np.argmax(settled)) if settled.any() else int(np.argmax(loaded))
         z, e = float(zz[i]), float(t.rec["e"][i])
         rm = float(t.attrs["R_m"]) if "R_m" in t.attrs else float(np.mean(ds["radius"].values))
         th = float(t.attrs["material_thickness"])

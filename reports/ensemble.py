@@ -20,6 +20,7 @@ single-specimen verdicts of ``reports.claims``, marked "1 specimen".
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from dataclasses import dataclass, field, replace
@@ -169,8 +170,19 @@ def scored_on(tests) -> str:
     span = f"seed {seeds[0]}" if len(seeds) == 1 else (
         f"seeds {seeds[0]}-{seeds[-1]}" if seeds == list(range(seeds[0], seeds[-1] + 1)) else
         "seeds " + ", ".join(map(str, seeds)))
+    rates = sorted({st["inertial_number"] for t in dem for st in _stages(t) if "inertial_number" in st})
+    loading = f", loading at constant rate I = {'/'.join(f'{r:g}' for r in rates)}" if rates else ""
     return (f"{len(seeds)} specimen{'s' if len(seeds) != 1 else ''} ({span}) of {each('specimen_n')} discs, "
-            f"{each('boundary', 'walls')}, stage control {each('stage_control')}")
+            f"{each('boundary', 'walls')}, stage control {each('stage_control')}{loading}")
+
+
+def _stages(test) -> list[dict]:
+    """The programme stages of a test (attr ``test_json``, docs/programmes.md); [] where absent."""
+    try:
+        stages = json.loads((test.attrs or {}).get("test_json", "{}")).get("stages", [])
+    except (TypeError, ValueError, AttributeError):
+        return []
+    return [st for st in stages if isinstance(st, dict)] if isinstance(stages, list) else []
 
 
 def combine(verdicts: list[Verdict]) -> EnsembleVerdict:

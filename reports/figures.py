@@ -119,7 +119,14 @@ def fig6b(dem, lab):
     ts = _feeding(dem, "6b", lambda t: t.path == "isotropic" and t.wets)
     fig, ax = _new(size=(6.8, 4.8))
     ax = ax[0, 0]
-    for s in _saturated(dem)[:1]:
+    sat = _saturated(dem)
+    held = sorted((s for s in sat if "6b" in s.figures and s.compression_states()["p"].size == 1),
+                  key=lambda s: s.compression_states()["p"][0])
+    if len(held) >= 2:   # the constant-rate saturated curve: one ramp-and-hold test per stress, its held states
+        st = [s.compression_states() for s in held]
+        ax.plot([x["p"][0] for x in st], [x["e"][0] for x in st], "k--", lw=1, marker="o", ms=2.5, zorder=3,
+                label="P_s = 0 N (saturated: loaded at constant rate, held at p)")
+    for s in ([] if len(held) >= 2 else sat[:1]):
         st = s.compression_states()
         _band(ax, s, st["p"], st, "e", "k")
         ax.plot(st["p"], st["e"], "k--", lw=1, marker="o", ms=2.5, zorder=3, label="P_s = 0 N (saturated, Fig. 6a)")

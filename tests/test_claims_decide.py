@@ -7,6 +7,8 @@ docs/reports.md "Curves"). No simulation is run; none of these numbers is a meas
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import xarray as xr
@@ -140,6 +142,7 @@ def _ramp_hold(r, p, e_moving, e_held):
                                                        ("compress", {"p": [p], "e": [e_moving]}),
                                                        ("compress", {"p": [p], "e": [e_held]})])
     t.attrs["stage_control"] = "equilibrium"
+    t.attrs["test_json"] = json.dumps({"stages": [{"stage": "compress", "p_kPa": p, "inertial_number": 0.001}]})
     t.ds = xr.Dataset({"end_reason": ("record", np.array(["set", "stress", "equilibrium"]))})
     return t
 
@@ -187,10 +190,52 @@ def test_post_collapse_states_scored_on_the_saturated_curve_of_their_own_control
     assert v.verdict == expected
     tol = claims[0].params["tol"]
     margins = [pr.margin for pr in v.per_replicate]
-    assert margins == pytest.approx([tol - s for s in naive], rel=1e-9)
+    assert margins == pytest.approx([(tol - s) / max(tol, s) for s in naive], rel=1e-9)
+    assert "loading at constant rate I = 0.001" in v.scored_on
 
 
 def test_ramp_ends_are_not_settled_states():
     t = _ramp_hold(0, 98.0, 0.262, 0.214)
     p, e = t.compression_curve(settled=True)
     assert p.tolist() == [98.0] and e.tolist() == [0.214]
+
+
+def bcde_replicates(ranges, offset: float) -> list[Records]:
+    """K specimens: a saturated curve falling by ``ranges[r]`` from 1 to 1000 kPa (1 ms stages) and the
+    curve B-C-D-E compressed after wetting at 1 kPa, ``offset`` (in e) above it at every stress."""
+    out = []
+    ps = [1.0, 10.0, 98.0, 1000.0]
+    for r, span in enumerate(ranges):
+        e_sat = 0.225 - span * np.log10(ps) / 3
+        out.append(_test("iso_Ps0", r, ("6a",), "isotropic", 0,
+                         [("compress", {"p": [p], "e": [e]}) for p, e in zip(ps, e_sat, strict=True)]))
+        wet = {"p": np.full(4, 1.0), "e": np.linspace(0.262, e_sat[0] + offset, 5)[1:],
+               "bond": 20 * (1 - np.arange(1, 5) / 4)}
+        post = [("compress", {"p": [p], "e": [e + offset]}) for p, e in zip(ps[1:], e_sat[1:], strict=True)]
+        t = _test("wet_Ps20_p1_BCDE", r, ("6b",), "isotropic", 20,
+                  [("compress", {"p": [1.0], "e": [0.262]}), ("wet", wet), *post])
+        t.wet_p = 1.0
+        out.append(t)
+    for t in out:
+        t.attrs["stage_control"] = "duration 0.001 s"
+    return out
+
+
+def test_a_nearly_flat_saturated_curve_does_not_undecide_the_bcde_claim():
+    """Every specimen's curve B-C-D-E lies 0.004 off its saturated curve, 0.3-0.4 of that curve's range
+    (0.01) on seven specimens and 4 times it on the eighth, whose saturated curve barely moves (0.001).
+    Every specimen misses the bar (0.1 of the range); the bounded margin decides it, where ``tol - r``
+    (one specimen at -3.9) leaves the interval across 0."""
+    claims = [c for c in load_claims() if c.id == "f6b_bcde_on_saturated"]
+    ranges = [0.012, 0.010, 0.011, 0.013, 0.010, 0.012, 0.011, 0.001]
+    v = evaluate_ensemble(claims, bcde_replicates(ranges, 0.004))["f6b_bcde_on_saturated"]
+    assert v.verdict == FAILS and v.n == K
+    tol = claims[0].params["tol"]
+    r = [tol * (1 - pr.margin) if pr.margin >= 0 else tol / (1 + pr.margin) for pr in v.per_replicate]
+    assert r == pytest.approx([0.004 / x for x in ranges], rel=1e-6)    # the statistic: offset over range
+    old = [tol - x for x in r]        # the unbounded margin on the same statistic
+    lo = np.mean(old) - 2.365 * np.std(old, ddof=1) / np.sqrt(K)
+    hi = np.mean(old) + 2.365 * np.std(old, ddof=1) / np.sqrt(K)
+    assert lo < 0 < hi
+    near = evaluate_ensemble(claims, bcde_replicates(ranges[:-1] + [0.012], 0.0005))["f6b_bcde_on_saturated"]
+    assert near.verdict == HOLDS
