@@ -172,12 +172,16 @@ def test_quick_programme_covers_every_figure_and_suction_mode():
 
 
 def test_quick_programme_is_the_main_job_element():
-    """The main job scores every claim on 6 periodic cells of 200 discs (docs/physics.md,
-    "Representativeness": the periodic collapse has converged from 200 discs), 1 ms stages."""
+    """The main job scores every claim on 6 or more periodic cells of 200 discs (docs/physics.md,
+    "Representativeness": the periodic collapse has converged from 200 discs); its Fig. 6b/7 wetting
+    tests are loaded at constant rate and held to equilibrium (docs/reproduction.md), the rest 1 ms stages."""
     quick = validate_file(shipped()["quick"])["quick"]
     assert quick.specimen["boundary"] == "periodic" and quick.specimen["n"] == 200
-    assert {t.attrs["replicates"] for t in quick.tests} == {6}
-    assert {t.attrs["stage_duration"] for t in quick.tests} == {0.001}
+    assert {t.attrs["replicates"] for t in quick.tests} == {6, 10, 12}
+    rate = [t for t in quick.tests if any("inertial_number" in s.kwargs for s in t.stages)]
+    assert {f for t in rate for f in t.attrs["figures"].split(",")} == {"6b", "7"}
+    assert {t.attrs["stage_duration"] for t in rate} == {"equilibrium"}
+    assert {t.attrs["stage_duration"] for t in quick.tests if t not in rate} == {0.001}
 
 
 def test_stage_duration_at_programme_test_and_stage_level():
