@@ -14,11 +14,12 @@ For each cell of the map and each specimen seed, on the public cell API:
 
 Controls: ``equilibrium`` (every stage to equilibrium), ``hold`` (stages held ``--hold`` s of physical
 time once at target), ``rate`` (``compress`` at the inertial number ``--inertial-number`` at each
-target stress, wetting held to equilibrium). The summary per cell: the saturated compaction
-``e(1) - e(p_ref)`` (``p_ref`` 100 kPa), the collapse curve with the held-out interior-maximum test
-(``protocol_study.held_out_from``: peak stress chosen on the first half of the seeds, tested on the
-other half), the offsets; means with 95 % t intervals over the seeds. Each (cell, seed) is one JSON
-line appended to ``--raw``, so a run can stop and go on. Usage::
+target stress, wetting held to equilibrium; with ``--wet-from held`` each bonded copy is first held at
+``p`` to equilibrium, as the saturated copy is, and ``e_before`` is that held state). The summary per
+cell: the saturated compaction ``e(1) - e(p_ref)`` (``p_ref`` 100 kPa), the collapse curve with the
+held-out interior-maximum test (``protocol_study.held_out_from``: peak stress chosen on the first half
+of the seeds, tested on the other half), the offsets; means with 95 % t intervals over the seeds.
+Each (cell, seed) is one JSON line appended to ``--raw``, so a run can stop and go on. Usage::
 
     python benchmarks/protocol_map.py run --prep random --control equilibrium --seeds 0-5 --raw map.jsonl
     python benchmarks/protocol_map.py table map.jsonl --md out.md --json out.json
@@ -48,7 +49,8 @@ P_REF = 100.0
 def cell_key(args) -> dict:
     return {"prep": args.prep, "control": args.control, "release": args.release, "boundary": "periodic",
             "n": args.n, "hold_s": args.hold if args.control == "hold" else None,
-            "inertial_number": args.inertial_number if args.control == "rate" else None}
+            "inertial_number": args.inertial_number if args.control == "rate" else None,
+            "wet_from": args.wet_from if args.control == "rate" else None}
 
 
 def _load(cell, p, args, reached: dict) -> float | None:
@@ -90,6 +92,9 @@ def run_seed(seed: int, args) -> dict:
     for p in args.ladder:
         e_before[p] = _load(bonded, p, args, p_bonded)
         wet = copy.deepcopy(bonded)
+        if args.control == "rate" and args.wet_from == "held":   # as the saturated copy: at rest at p, then wetted
+            wet.compress(p)
+            e_before[p] = wet.measure.void_ratio()
         _wet(wet, args)
         e_after[p] = wet.measure.void_ratio()
     return {**cell_key(args), "seed": seed, "e0": spec.void_ratio, "ladder": list(args.ladder),
@@ -113,7 +118,7 @@ def run(args) -> None:
     if raw.exists():
         for line in raw.read_text().splitlines():
             r = json.loads(line)
-            done.add((json.dumps({k: r[k] for k in cell_key(args)}, sort_keys=True), r["seed"]))
+            done.add((json.dumps({k: r.get(k) for k in cell_key(args)}, sort_keys=True), r["seed"]))
     key = json.dumps(cell_key(args), sort_keys=True)
     for seed in _seeds(args.seeds):
         if (key, seed) in done:
@@ -141,7 +146,8 @@ def _name(r) -> str:
     ctl = r["control"] + (f" {r['hold_s'] * 1e3:g} ms" if r["control"] == "hold" else "") + \
         (f" I={r['inertial_number']:g}" if r["control"] == "rate" else "")
     release = f"{r['release']} increments" if r["release"].isdigit() else r["release"]
-    return f"{r['prep']}, {ctl}, {release}, {r['boundary']} {r['n']}"
+    held = " (wetted after a hold at p)" if r.get("wet_from") == "held" else ""
+    return f"{r['prep']}, {ctl}{held}, {release}, {r['boundary']} {r['n']}"
 
 
 def summarise(rows: list[dict]) -> dict:
@@ -215,6 +221,9 @@ def main(argv=None) -> None:
     r.add_argument("--release", default="4", help="'K' increments or 'rate R' (N/s)")
     r.add_argument("--hold", type=float, default=1e-3, help="s of physical time per stage (control hold)")
     r.add_argument("--inertial-number", type=float, default=1e-3, help="control rate: I at each target stress")
+    r.add_argument("--wet-from", default="moving", choices=("moving", "held"),
+                   help="control rate: wet the bonded copy from the ramp's moving end, or after holding it at p "
+                        "to equilibrium (the quick programme's Fig. 6b tests)")
     r.add_argument("--n", type=int, default=200)
     r.add_argument("--seeds", default="0-5")
     r.add_argument("--ladder", type=float, nargs="+", default=list(LADDER))

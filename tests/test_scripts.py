@@ -249,3 +249,10 @@ def test_protocol_map(tmp_path, monkeypatch):
         assert de[k] == pytest.approx([r["e_before"][str(p)] - r["e_after"][str(p)] for p in (10.0, 30.0, 100.0)])
     assert cell["held_out"]["n_select"] == 2 and cell["held_out"]["p_star"] in (10.0, 30.0, 100.0)
     assert "rate I=0.001" in md.read_text()
+    mod.main(["run", "--control", "rate", "--n", "40", "--seeds", "0-1", "--ladder", "10", "30", "100",
+              "--wet-from", "held", "--raw", str(raw)])   # a second cell: the bonded copies held at p, then wetted
+    assert len(raw.read_text().splitlines()) == 6
+    mod.main(["table", str(raw), "--json", str(js)])
+    cells = json.loads(js.read_text())["cells"]
+    assert sorted(len(c["seeds"]) for c in cells.values()) == [2, 4]
+    assert any("wetted after a hold at p" in name for name in cells)
