@@ -47,7 +47,7 @@ P_REF = 100.0
 
 
 def cell_key(args) -> dict:
-    return {"prep": args.prep, "control": args.control, "release": args.release, "boundary": "periodic",
+    return {"prep": args.prep, "control": args.control, "release": args.release, "boundary": args.boundary,
             "n": args.n, "hold_s": args.hold if args.control == "hold" else None,
             "inertial_number": args.inertial_number if args.control == "rate" else None,
             "wet_from": args.wet_from if args.control == "rate" else None}
@@ -72,7 +72,7 @@ def _wet(cell, args) -> None:
 
 
 def run_seed(seed: int, args) -> dict:
-    spec = Specimen.paper(n=args.n, seed=seed, boundary="periodic", preparation=args.prep)
+    spec = Specimen.paper(n=args.n, seed=seed, boundary=args.boundary, preparation=args.prep)
     hold = args.hold if args.control == "hold" else None
     t0, c0 = time.perf_counter(), time.process_time()
 
@@ -225,6 +225,7 @@ def main(argv=None) -> None:
                    help="control rate: wet the bonded copy from the ramp's moving end, or after holding it at p "
                         "to equilibrium (the quick programme's Fig. 6b tests)")
     r.add_argument("--n", type=int, default=200)
+    r.add_argument("--boundary", default="periodic", choices=("periodic", "walls"))
     r.add_argument("--seeds", default="0-5")
     r.add_argument("--ladder", type=float, nargs="+", default=list(LADDER))
     r.add_argument("--raw", required=True)
