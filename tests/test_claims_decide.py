@@ -7,8 +7,11 @@ docs/reports.md "Curves"). No simulation is run; none of these numbers is a meas
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
+import xarray as xr
 from dem_lab.reports import load_claims
 from dem_lab.reports.claims import FAILS, HOLDS
 from dem_lab.reports.ensemble import INCONCLUSIVE, evaluate_ensemble
@@ -130,3 +133,109 @@ def test_collapse_peak_inside_the_range_decides_the_interior_maximum():
 @pytest.mark.parametrize("late, expected", [(0.7, HOLDS), (0.3, FAILS)])
 def test_late_collapse_decides_the_release_rate(late, expected):
     assert evaluate_ensemble(CLAIMS, wet_replicates(0.01, late))["f7_rate_smaller_at_high_Ps"].verdict == expected
+
+
+def _ramp_hold(r, p, e_moving, e_held):
+    """The saturated curve under constant-rate loading, one test per stress: a ramp to ``p`` that ends
+    moving (end_reason ``stress``, not a state) and a hold at ``p`` to ``e_held``."""
+    t = _test(f"sat_p{p}", r, ("6b",), "isotropic", 0, [("set_adhesion", {"p": [0.0], "e": [0.262]}),
+                                                       ("compress", {"p": [p], "e": [e_moving]}),
+                                                       ("compress", {"p": [p], "e": [e_held]})])
+    t.attrs["stage_control"] = "equilibrium"
+    t.attrs["test_json"] = json.dumps({"stages": [{"stage": "compress", "p_kPa": p, "inertial_number": 0.001}]})
+    t.ds = xr.Dataset({"end_reason": ("record", np.array(["set", "stress", "equilibrium"]))})
+    return t
+
+
+def _flat_saturated(r):
+    """A saturated curve under another control (1 ms stages) that jams at the first load: flat."""
+    ps = [1.0, 10.0, 98.0, 1000.0]
+    t = _test("iso_Ps0", r, ("6a",), "isotropic", 0, [("compress", {"p": [p], "e": [0.225]}) for p in ps])
+    t.attrs["stage_control"] = "duration 0.001 s"
+    return t
+
+
+def rate_protocol_replicates(offset: float, seed: int = 0, noise: float = 0.002) -> tuple[list[Records], list]:
+    """K specimens: the saturated curve compacts 0.225 -> 0.214 from 1 to 98 kPa under constant rate
+    (the ramp ends at 0.262, moving); 20 N wetted at each stress collapses from 0.262 to that curve plus
+    ``offset`` (in e) plus noise. Returns the tests and the naive per-specimen statistic
+    ``sum |e_after - e_sat(p)| / sum de``."""
+    rng = np.random.default_rng(seed)
+    e_sat = {1.0: 0.225, 10.0: 0.221, 98.0: 0.214, 1000.0: 0.222}
+    out, naive = [], []
+    for r in range(K):
+        out += [_ramp_hold(r, p, 0.262, e) for p, e in e_sat.items()] + [_flat_saturated(r)]
+        dev = de_sum = 0.0
+        for p, e in e_sat.items():
+            after = e + offset + rng.normal(0, noise)
+            wet = {"p": np.full(4, p), "e": np.linspace(0.262, after, 5)[1:], "bond": 20 * (1 - np.arange(1, 5) / 4)}
+            t = _test(f"wet_Ps20_p{p:g}", r, ("6b", "7"), "isotropic", 20,
+                      [("compress", {"p": [p], "e": [0.262]}), ("wet", wet)])
+            t.attrs["stage_control"], t.wet_p = "equilibrium", p
+            out.append(t)
+            dev, de_sum = dev + abs(after - e), de_sum + 0.262 - after
+        naive.append(dev / de_sum)
+    return out, naive
+
+
+@pytest.mark.parametrize("offset, expected", [(0.0, HOLDS), (-0.025, FAILS)])
+def test_post_collapse_states_scored_on_the_saturated_curve_of_their_own_control(offset, expected):
+    """Collapsed states on the constant-rate saturated curve hold "on the saturated curve"; states denser
+    than it by 0.025 (about 0.6 of the collapse) do not. The margins are the naive offset over the
+    collapse against the held states: the flat 1 ms curve in the same pool is not the reference, nor
+    are the moving ends of the ramps (0.262)."""
+    claims = [c for c in load_claims() if c.id == "f6b_after_collapse_on_saturated"]
+    tests, naive = rate_protocol_replicates(offset)
+    v = evaluate_ensemble(claims, tests)["f6b_after_collapse_on_saturated"]
+    assert v.verdict == expected
+    tol = claims[0].params["tol"]
+    margins = [pr.margin for pr in v.per_replicate]
+    assert margins == pytest.approx([(tol - s) / max(tol, s) for s in naive], rel=1e-9)
+    assert "loading at constant rate I = 0.001" in v.scored_on
+
+
+def test_ramp_ends_are_not_settled_states():
+    t = _ramp_hold(0, 98.0, 0.262, 0.214)
+    p, e = t.compression_curve(settled=True)
+    assert p.tolist() == [98.0] and e.tolist() == [0.214]
+
+
+def bcde_replicates(ranges, offset: float) -> list[Records]:
+    """K specimens: a saturated curve falling by ``ranges[r]`` from 1 to 1000 kPa (1 ms stages) and the
+    curve B-C-D-E compressed after wetting at 1 kPa, ``offset`` (in e) above it at every stress."""
+    out = []
+    ps = [1.0, 10.0, 98.0, 1000.0]
+    for r, span in enumerate(ranges):
+        e_sat = 0.225 - span * np.log10(ps) / 3
+        out.append(_test("iso_Ps0", r, ("6a",), "isotropic", 0,
+                         [("compress", {"p": [p], "e": [e]}) for p, e in zip(ps, e_sat, strict=True)]))
+        wet = {"p": np.full(4, 1.0), "e": np.linspace(0.262, e_sat[0] + offset, 5)[1:],
+               "bond": 20 * (1 - np.arange(1, 5) / 4)}
+        post = [("compress", {"p": [p], "e": [e + offset]}) for p, e in zip(ps[1:], e_sat[1:], strict=True)]
+        t = _test("wet_Ps20_p1_BCDE", r, ("6b",), "isotropic", 20,
+                  [("compress", {"p": [1.0], "e": [0.262]}), ("wet", wet), *post])
+        t.wet_p = 1.0
+        out.append(t)
+    for t in out:
+        t.attrs["stage_control"] = "duration 0.001 s"
+    return out
+
+
+def test_a_nearly_flat_saturated_curve_does_not_undecide_the_bcde_claim():
+    """Every specimen's curve B-C-D-E lies 0.004 off its saturated curve, 0.3-0.4 of that curve's range
+    (0.01) on seven specimens and 4 times it on the eighth, whose saturated curve barely moves (0.001).
+    Every specimen misses the bar (0.1 of the range); the bounded margin decides it, where ``tol - r``
+    (one specimen at -3.9) leaves the interval across 0."""
+    claims = [c for c in load_claims() if c.id == "f6b_bcde_on_saturated"]
+    ranges = [0.012, 0.010, 0.011, 0.013, 0.010, 0.012, 0.011, 0.001]
+    v = evaluate_ensemble(claims, bcde_replicates(ranges, 0.004))["f6b_bcde_on_saturated"]
+    assert v.verdict == FAILS and v.n == K
+    tol = claims[0].params["tol"]
+    r = [tol * (1 - pr.margin) if pr.margin >= 0 else tol / (1 + pr.margin) for pr in v.per_replicate]
+    assert r == pytest.approx([0.004 / x for x in ranges], rel=1e-6)    # the statistic: offset over range
+    old = [tol - x for x in r]        # the unbounded margin on the same statistic
+    lo = np.mean(old) - 2.365 * np.std(old, ddof=1) / np.sqrt(K)
+    hi = np.mean(old) + 2.365 * np.std(old, ddof=1) / np.sqrt(K)
+    assert lo < 0 < hi
+    near = evaluate_ensemble(claims, bcde_replicates(ranges[:-1] + [0.012], 0.0005))["f6b_bcde_on_saturated"]
+    assert near.verdict == HOLDS
