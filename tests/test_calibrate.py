@@ -112,16 +112,21 @@ def test_killed_calibration_resumes_to_the_same_posterior(tmp_path):
     f.write_text(TINY, encoding="utf-8")
     ref, out = tmp_path / "ref", tmp_path / "killed"
     assert main(["calibrate", *_calibrate_args(f, ref)]) == 0
-    proc = subprocess.Popen([sys.executable, "-m", "dem_lab", "calibrate", *_calibrate_args(f, out)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.monotonic() + 120
-        while not (out / "iter1" / "p0" / "checkpoints").exists() and proc.poll() is None:
-            assert time.monotonic() < deadline, "the calibration never reached its second iteration"
-            time.sleep(0.05)
-    finally:
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait()
+    log = tmp_path / "killed.log"
+    with open(log, "w") as err:
+        proc = subprocess.Popen([sys.executable, "-m", "dem_lab", "calibrate", *_calibrate_args(f, out)],
+                                stdout=subprocess.DEVNULL, stderr=err)
+        try:
+            # the second iteration's directory appears as it starts; its first DEM run takes seconds
+            deadline = time.monotonic() + 120
+            while not (out / "iter1").exists() and proc.poll() is None:
+                assert time.monotonic() < deadline, "the calibration never reached its second iteration"
+                time.sleep(0.02)
+            assert proc.poll() is None, f"the calibration ended before it was killed:\n{log.read_text()}"
+        finally:
+            if proc.poll() is None:
+                os.kill(proc.pid, signal.SIGKILL)
+            proc.wait()
     assert not (out / "posterior.json").exists()
     assert (out / "iter0" / "posterior.json").exists()
     assert main(["calibrate", *_calibrate_args(f, out)]) == 0

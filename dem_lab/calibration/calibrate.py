@@ -74,6 +74,14 @@ class Prior:
         return PARAMS[self.name][2]
 
 
+
+def _write_json(path: Path, obj) -> None:
+    """Write a checkpoint file whole or not at all (temporary file, then ``os.replace``): a calibration
+    killed while writing resumes from the previous file, never from half of one."""
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(obj, indent=1), encoding="utf-8")
+    os.replace(tmp, path)
+
 def parse_priors(params: str, priors: list[str] | None = None) -> list[Prior]:
     """``"b,friction"`` and optional ``["b=0.002:0.03"]`` -> uniform priors (default ranges in ``PARAMS``)."""
     names = [p.strip() for p in params.split(",") if p.strip()]
@@ -297,7 +305,7 @@ def calibrate(csv_path, out, params: str = "b,friction", priors: list[str] | Non
         if old != settings:
             raise CalibrationError(f"{out} holds a calibration with other settings ({sfile}); choose another --out")
     else:
-        sfile.write_text(json.dumps(settings, indent=1), encoding="utf-8")
+        _write_json(sfile, settings)
     y_lab, names = lab_vector(tests)
     floor = np.array([FLOOR[k] for _, _, k in names])
     t0, us, ys, failed, n_runs = time.perf_counter(), [], [], 0, 0
@@ -310,7 +318,7 @@ def calibrate(csv_path, out, params: str = "b,friction", priors: list[str] | Non
         else:
             u_it = _next_points(it, per_iter, d, seed, post_u)
             idir.mkdir(parents=True, exist_ok=True)
-            pfile.write_text(json.dumps(u_it.tolist()), encoding="utf-8")
+            _write_json(pfile, u_it.tolist())
         thetas = [_theta(pri, u) for u in u_it]
         tasks = [t for j, th in enumerate(thetas) for t in _task_list(tests, pri, th, idir / f"p{j}", settings)]
         log(f"iteration {it}: {len(u_it)} points, {len(tasks)} DEM runs")
@@ -333,13 +341,13 @@ def calibrate(csv_path, out, params: str = "b,friction", priors: list[str] | Non
         sur = fit_surrogate(np.array(us), np.array(ys), floor)
         post_u = sample_posterior(sur, y_lab, d, seed + 1000 * (it + 1))
         state = {"iteration": it, "points": len(us), **summary(pri, post_u)}
-        (idir / "posterior.json").write_text(json.dumps(state, indent=1), encoding="utf-8")
+        _write_json(idir / "posterior.json", state)
         log("  posterior: " + ", ".join(f"{k} = {v['mean']:.4g} [{v['ci95'][0]:.4g}, {v['ci95'][1]:.4g}]"
                                         for k, v in state["params"].items()))
     result = _result(pri, tests, np.array(us), np.array(ys), y_lab, names, sur, post_u, out)
     result.update({"dem_runs": n_runs, "failed_points": failed, "points": len(us),
                    "wall_time_s_this_session": time.perf_counter() - t0, "settings": settings})
-    (out / "posterior.json").write_text(json.dumps(result, indent=1), encoding="utf-8")
+    _write_json(out / "posterior.json", result)
     return result
 
 
