@@ -3,7 +3,8 @@
 For a study directory of ``benchmarks/calibration_study.py`` (its ``--out``), the response surface is
 fitted on every point run, as the calibration's last iteration does, and evaluated at the true
 parameters; ``r = (y_lab - mu(truth)) / sd`` per compared value, with ``chi2 = sum r^2`` against the
-number of values (about that many if the noise model holds). Also the mean absolute correlation
+number of values (about that many if the noise model holds), and ``r' C^-1 r`` with the noise model's
+full covariance ``C`` (the same expectation, for Gaussian noise). Also the mean absolute correlation
 between the values' replicate deviations (the likelihood takes them as independent). Usage::
 
     python benchmarks/calibration_diagnostic.py runs/calibration_study runs/calibration_study_1001
@@ -35,13 +36,16 @@ def diagnose(study: Path) -> dict:
     sur = cal.fit_surrogate(np.array(us), np.array(ys), floor)
     pri = cal.parse_priors(",".join(TRUTH), PRIORS)
     ut = np.array([[(TRUTH[p.name] - p.lo) / (p.hi - p.lo) for p in pri]])
-    r = (y - sur.predict(ut)[0]) / np.sqrt(sur.var)
+    res = y - sur.predict(ut)[0]
+    r = res / np.sqrt(sur.var)
+    maha = float(res @ np.linalg.solve(sur.cov, res))   # r' C^-1 r with the correlated noise model
     dev = (np.array(ys) - np.array(ys).mean(axis=1, keepdims=True)).reshape(-1, len(y))
     corr = None   # of one value with itself: none
     if len(y) > 1:
         c = np.corrcoef(dev.T)
         corr = float(np.nanmean(np.abs(c[np.triu_indices_from(c, 1)])))
-    return {"study": str(study), "chi2_at_truth": float((r ** 2).sum()), "values": len(r),
+    return {"study": str(study), "chi2_at_truth": float((r ** 2).sum()), "mahalanobis2_at_truth": maha,
+            "values": len(r),
             "residuals": [{"test_id": t, "row": row, "quantity": k, "r": round(float(v), 3)}
                           for (t, row, k), v in zip(names, r, strict=True)],
             "mean_abs_corr_of_replicate_deviations": corr}

@@ -61,7 +61,8 @@ def main(argv=None) -> int:
                                     strict=True)}
     summary = {"truth": TRUTH, "priors": PRIORS, "synthetic_seed": args.synthetic_seed, "truth_inside_95": inside,
                "interval_over_prior_width": width,
-               "posterior": res["params"], "correlation": res["correlation"], "rmse": res["rmse"],
+               "noise_model": res["noise_model"], "posterior": res["params"], "correlation": res["correlation"],
+               "rmse": res["rmse"],
                "dem_runs": res["dem_runs"], "points": res["points"], "failed_points": res["failed_points"],
                "synthetic_seconds": t1 - t0, "calibration_seconds": t2 - t1, "workers": args.workers,
                "n": args.n, "machine_start": machine, "load_average_end": list(os.getloadavg()),

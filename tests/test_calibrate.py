@@ -37,12 +37,12 @@ def test_surface_recovers_a_quadratic_and_pools_the_replicate_variance():
     naive_var = np.mean([np.var(ys[i, :, 0], ddof=1) for i in range(len(u))])
     assert sur.s2_rep[0] == pytest.approx(naive_var)
     assert sur.s2_fit[0] == pytest.approx(0.0, abs=1e-20)
-    assert sur.var[0] == pytest.approx(naive_var)
+    assert sur.var[0] == pytest.approx(1.5 * naive_var)     # 1 + 1/R with R = 2 replicates
 
 
-def test_likelihood_is_the_gaussian_sum_written_out():
+def test_gaussian_likelihood_is_the_sum_written_out():
     sur = cal.Surrogate(coef=np.array([[1.0, 2.0], [0.5, -1.0], [0.0, 3.0]]), quadratic=False,
-                        var=np.array([0.04, 0.25]), s2_rep=np.zeros(2), s2_fit=np.zeros(2))
+                        cov=np.diag([0.04, 0.25]), s2_rep=np.zeros(2), s2_fit=np.zeros(2), nu=np.inf)
     u = np.array([[0.2, 0.7]])
     mu = [1.0 + 0.5 * 0.2 + 0.0 * 0.7, 2.0 - 1.0 * 0.2 + 3.0 * 0.7]
     y = np.array([1.3, 2.0])
@@ -50,11 +50,60 @@ def test_likelihood_is_the_gaussian_sum_written_out():
     assert cal.log_likelihood(sur, u, y)[0] == pytest.approx(naive)
 
 
+@pytest.mark.parametrize("nu", [cal.T_DOF, 2.5, np.inf])
+def test_likelihood_matches_scipy_multivariate_t_and_normal(nu):
+    """A correlated 3-value case: differences of the log-likelihood between points (it is defined up to
+    a constant) equal scipy's multivariate t (or normal) log density at the surface's predictions."""
+    from scipy import stats
+
+    rng = np.random.default_rng(4)
+    a = rng.normal(size=(3, 3))
+    cov = a @ a.T + 0.1 * np.eye(3)
+    coef = rng.normal(size=(3, 3))                     # linear surface in 2 parameters, 3 quantities
+    sur = cal.Surrogate(coef=coef, quadratic=False, cov=cov, s2_rep=np.zeros(3), s2_fit=np.zeros(3), nu=nu)
+    y = rng.normal(size=3)
+    u = rng.uniform(0, 1, (6, 2))
+    mu = np.column_stack([np.ones(6), u]) @ coef
+    ref = (stats.multivariate_normal(mean=y, cov=cov).logpdf(mu) if np.isinf(nu)
+           else stats.multivariate_t(loc=y, shape=cov, df=nu).logpdf(mu))
+    got = cal.log_likelihood(sur, u, y)
+    np.testing.assert_allclose(got - got[0], ref - ref[0], rtol=1e-10, atol=1e-10)
+
+
+def test_replicate_covariance_is_one_specimens_and_shrunk_as_written_out():
+    """The pooled covariance from the replicates' contrasts is one specimen's (not the variance of a
+    mean), and its shrinkage is the Ledoit-Wolf formula computed naively sample by sample."""
+    rng = np.random.default_rng(5)
+    n, reps, m = 40, 3, 4
+    true = np.array([[1.0, 0.6, 0.0, 0.0], [0.6, 1.0, 0.0, 0.0], [0.0, 0.0, 4.0, 0.0], [0.0, 0.0, 0.0, 0.25]])
+    ys = rng.normal(size=(n, 1, m)) * 5 + rng.multivariate_normal(np.zeros(m), true, size=(n, reps))
+    x = cal.replicate_contrasts(ys)
+    assert x.shape == (n * (reps - 1), m)
+    pooled = sum(np.cov(ys[i].T, ddof=1) for i in range(n)) / n      # naive pooled per-point covariance
+    np.testing.assert_allclose(x.T @ x / len(x), pooled, rtol=1e-10)
+    # naive Ledoit & Wolf (2004) on the standardised draws, target mu * I
+    sd = np.sqrt(np.diag(x.T @ x) / len(x))
+    z = x / sd
+    s = z.T @ z / len(z)
+    mu = np.trace(s) / m
+    d2 = np.linalg.norm(s - mu * np.eye(m), "fro") ** 2 / m
+    b2 = min(sum(np.linalg.norm(np.outer(zi, zi) - s, "fro") ** 2 / m for zi in z) / len(z) ** 2, d2)
+    want = np.diag(sd) @ (b2 / d2 * mu * np.eye(m) + (1 - b2 / d2) * s) @ np.diag(sd)
+    got = cal.shrunk_covariance(x)
+    np.testing.assert_allclose(got, want, rtol=1e-10)
+    np.testing.assert_allclose(np.diag(got), np.diag(pooled), rtol=1e-10)   # the diagonal is kept
+    assert 0 < got[0, 1] < pooled[0, 1]                                      # a correlation shrunk, kept
+    assert abs(got[0, 1] - 0.6) < 0.2 and np.diag(got) == pytest.approx(np.diag(true), rel=0.35)
+    sur = cal.fit_surrogate(rng.uniform(0, 1, (n, 2)), ys, floor=np.zeros(m))
+    # the lab specimen's scatter plus the surface's own R specimens' deviation from the ensemble mean
+    np.testing.assert_allclose(np.diag(sur.cov), (1 + 1 / reps) * np.diag(got) + sur.s2_fit, rtol=1e-10)
+
+
 def test_posterior_matches_a_grid_integration():
     """Two linear quantities: the emcee posterior's mean, sd, interval and correlation agree with a
     brute-force grid over the prior box (the naive reference)."""
     sur = cal.Surrogate(coef=np.array([[0.0, 0.0], [1.0, 0.5], [0.0, 1.0]]), quadratic=False,
-                        var=np.array([0.1 ** 2, 0.08 ** 2]), s2_rep=np.zeros(2), s2_fit=np.zeros(2))
+                        cov=np.diag([0.1 ** 2, 0.08 ** 2]), s2_rep=np.zeros(2), s2_fit=np.zeros(2), nu=np.inf)
     y = np.array([0.45, 0.6])
     priors = [cal.Prior("b", 0.0, 0.02), cal.Prior("friction", 10.0, 30.0)]
     got = cal.summary(priors, cal.sample_posterior(sur, y, 2, seed=3))

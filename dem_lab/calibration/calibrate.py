@@ -8,11 +8,16 @@ CMAME 350), on a surrogate:
    (``scipy.stats.qmc.Sobol``);
 2. after every iteration a quadratic response surface of each compared quantity (the replicate
    mean) is fitted in the parameters by least squares, over every point run so far;
-3. the likelihood of the lab values ``y`` is Gaussian and independent per quantity,
-   ``y_m ~ N(mu_m(theta), s2_rep,m + s2_fit,m + floor_m^2)``: ``s2_rep`` is the DEM's own
-   specimen-to-specimen variance (pooled over the points, replicates ``ddof = 1``; the lab
-   specimen is one draw of that scatter, which is not model error), ``s2_fit`` the residual
-   variance of the surface (its own error), ``floor`` a resolution floor (``FLOOR``);
+3. the likelihood of the lab vector ``y`` is a multivariate Student t with ``T_DOF`` degrees of
+   freedom, ``y ~ t_nu(mu(theta), C)``, ``C = (1 + 1/R) S_rep + diag(s2_fit + floor^2)``
+   (docs/calibration.md, "The noise model"). ``S_rep`` is the DEM's own specimen-to-specimen
+   covariance of ONE specimen (pooled over the points from the replicates' Helmert contrasts, shrunk
+   towards its diagonal by Ledoit & Wolf 2004, J. Multivariate Anal. 88, since the replicates are
+   few): the lab specimen is one draw of that scatter, which is not model error, and the surface is
+   fitted to the mean of the same ``R`` specimens at every point, which deviates from the ensemble
+   mean by ``S_rep / R`` more. ``s2_fit`` is the residual variance of the surface (its own error),
+   ``floor`` a resolution floor (``FLOOR``). The t (a Gaussian whose scale is itself uncertain) keeps
+   one intermittent collapse, far in the Gaussian's tail, from pinning the parameters;
 4. the posterior over the prior box is sampled on the surface with emcee's affine-invariant
    ensemble sampler (Foreman-Mackey et al. 2013, PASP 125), and the next iteration's points are
    drawn from it.
@@ -53,6 +58,9 @@ PARAMS = {
 FLOOR = {"depsv": 1e-4, "deps1": 1e-4, "ratio": 0.01}
 SETTINGS = "calibration.json"
 WALKERS_PER_PARAM, MCMC_STEPS, MCMC_BURN = 8, 1500, 500
+#: degrees of freedom of the Student t likelihood (the robust default of Lange, Little & Taylor 1989,
+#: JASA 84, "Robust statistical modeling using the t distribution")
+T_DOF = 4.0
 
 
 class CalibrationError(InputError):
@@ -118,35 +126,81 @@ def design(u: np.ndarray, quadratic: bool) -> np.ndarray:
 
 @dataclass
 class Surrogate:
-    """Least-squares response surface of every quantity's replicate mean, with the noise of each."""
+    """Least-squares response surface of every quantity's replicate mean, with its noise model."""
 
     coef: np.ndarray        # (terms, M)
     quadratic: bool
-    var: np.ndarray         # (M,) s2_rep + s2_fit + floor^2
-    s2_rep: np.ndarray
+    cov: np.ndarray         # (M, M) C = (1 + 1/R) S_rep + diag(s2_fit + floor^2)
+    s2_rep: np.ndarray      # (M,) one specimen's variance, the diagonal of S_rep
     s2_fit: np.ndarray
+    nu: float = T_DOF       # Student t degrees of freedom; np.inf: Gaussian
+
+    @property
+    def var(self) -> np.ndarray:
+        """Per-value noise variance, the diagonal of ``cov``."""
+        return np.diag(self.cov).copy()
 
     def predict(self, u: np.ndarray) -> np.ndarray:
         return design(np.atleast_2d(u), self.quadratic) @ self.coef
 
 
-def fit_surrogate(u: np.ndarray, ys: np.ndarray, floor: np.ndarray) -> Surrogate:
+def replicate_contrasts(ys: np.ndarray) -> np.ndarray:
+    """``(n * (R - 1), M)`` independent zero-mean draws of one specimen's deviation from ``ys`` (n, R, M):
+    per point the Helmert contrasts of its ``R`` replicates (orthonormal and orthogonal to their mean)."""
+    from scipy.linalg import helmert
+
+    h = helmert(ys.shape[1])            # (R - 1, R)
+    return np.einsum("qr,nrm->nqm", h, ys).reshape(-1, ys.shape[2])
+
+
+def shrunk_covariance(x: np.ndarray) -> np.ndarray:
+    """Covariance of zero-mean draws ``x`` (k, M), shrunk towards its diagonal: Ledoit & Wolf (2004,
+    J. Multivariate Anal. 88, eq. 14 with the estimators of its section 3.3) applied to the
+    standardised draws, whose target ``mu I`` is then the identity, i.e. the diagonal of the
+    covariance is kept and the correlations are shrunk towards zero."""
+    k, m = x.shape
+    sd = np.sqrt((x ** 2).mean(axis=0))
+    z = x / np.where(sd > 0, sd, 1.0)
+    s = z.T @ z / k
+    mu = np.trace(s) / m
+    d2 = ((s - mu * np.eye(m)) ** 2).sum() / m
+    outer = np.einsum("ki,kj->kij", z, z)
+    b2 = min(((outer - s) ** 2).sum() / m / k ** 2, d2)
+    shrink = b2 / d2 if d2 > 0 else 1.0
+    r = shrink * mu * np.eye(m) + (1.0 - shrink) * s
+    return sd[:, None] * r * sd[None, :]
+
+
+def fit_surrogate(u: np.ndarray, ys: np.ndarray, floor: np.ndarray, nu: float = T_DOF) -> Surrogate:
     """``u`` (n, d) points in [0, 1]^d, ``ys`` (n, R, M) replicate values (module docstring, step 2-3)."""
     n, d = u.shape
+    reps = ys.shape[1]
     mean = ys.mean(axis=1)
-    s2_rep = ys.var(axis=1, ddof=1).mean(axis=0)
+    s_rep = shrunk_covariance(replicate_contrasts(ys))
+    s2_rep = np.diag(s_rep).copy()
     quadratic = n >= 1 + d + d * (d + 1) // 2 + 2
     x = design(u, quadratic)
     coef, *_ = np.linalg.lstsq(x, mean, rcond=None)
     dof = n - x.shape[1]
     s2_fit = ((x @ coef - mean) ** 2).sum(axis=0) / dof if dof > 0 else s2_rep.copy()
-    return Surrogate(coef, quadratic, s2_rep + s2_fit + floor ** 2, s2_rep, s2_fit)
+    cov = (1.0 + 1.0 / reps) * s_rep + np.diag(s2_fit + floor ** 2)
+    return Surrogate(coef, quadratic, cov, s2_rep, s2_fit, nu)
+
+
+def log_density(sur: Surrogate, r: np.ndarray) -> np.ndarray:
+    """Log density (up to a constant) of residuals ``r`` (k, M) under the noise model: multivariate
+    Student t, ``-(nu + M)/2 log(1 + r' C^-1 r / nu)``, or Gaussian ``-r' C^-1 r / 2`` if ``nu`` is inf."""
+    chol = np.linalg.cholesky(sur.cov)
+    w = np.linalg.solve(chol, np.atleast_2d(r).T)     # (M, k); ||w||^2 = r' C^-1 r
+    maha = (w ** 2).sum(axis=0)
+    if np.isinf(sur.nu):
+        return -0.5 * maha
+    return -0.5 * (sur.nu + len(sur.cov)) * np.log1p(maha / sur.nu)
 
 
 def log_likelihood(sur: Surrogate, u: np.ndarray, y_lab: np.ndarray) -> np.ndarray:
-    """Gaussian log-likelihood (up to a constant) of the lab vector at points ``u`` (k, d)."""
-    r = sur.predict(u) - y_lab
-    return -0.5 * (r ** 2 / sur.var).sum(axis=1)
+    """Log-likelihood (up to a constant) of the lab vector at points ``u`` (k, d)."""
+    return log_density(sur, sur.predict(u) - y_lab)
 
 
 def sample_posterior(sur: Surrogate, y_lab: np.ndarray, d: int, seed: int) -> np.ndarray:
@@ -364,7 +418,7 @@ def _result(pri, tests, us, ys, y_lab, names, sur, post_u, out: Path) -> dict:
     """Posterior summary, RMSE per quantity, the best evaluated point and the predictive band."""
     res = summary(pri, post_u)
     # best evaluated point: the highest likelihood of the DEM's own replicate means
-    ll = -0.5 * (((ys.mean(axis=1) - y_lab) ** 2) / sur.var).sum(axis=1)
+    ll = log_density(sur, ys.mean(axis=1) - y_lab)
     best = int(np.argmax(ll))
     best_mean = ys[best].mean(axis=0)
     u_mean = np.clip(post_u.mean(axis=0), 0, 1)
@@ -380,6 +434,8 @@ def _result(pri, tests, us, ys, y_lab, names, sur, post_u, out: Path) -> dict:
             for k in QUANTITIES if (kinds == k).any()}
     res.update({"rmse": rmse, "best_point": {"theta": _theta(pri, us[best]), "log_likelihood": float(ll[best])},
                 "noise_sd": {"replicate": np.sqrt(sur.s2_rep).tolist(), "surface": np.sqrt(sur.s2_fit).tolist()},
+                "noise_model": {"likelihood": "gaussian" if np.isinf(sur.nu) else "student_t", "nu": float(sur.nu),
+                                "cov": "(1 + 1/R) S_rep (Ledoit-Wolf, towards its diagonal) + diag(s2_fit + floor^2)"},
                 "observations": [{"test_id": t, "row": r, "quantity": k, "lab": float(y_lab[i]),
                                   "fit": float(at_mean[i]), "band": [float(band_lo[i]), float(band_hi[i])],
                                   "best_dem": float(best_mean[i])} for i, (t, r, k) in enumerate(names)]})
