@@ -4,8 +4,10 @@ For a study directory of ``benchmarks/calibration_study.py`` (its ``--out``), th
 fitted on every point run, as the calibration's last iteration does, and evaluated at the true
 parameters; ``r = (y_lab - mu(truth)) / sd`` per compared value, with ``chi2 = sum r^2`` against the
 number of values (about that many if the noise model holds), and ``r' C^-1 r`` with the noise model's
-full covariance ``C`` (the same expectation, for Gaussian noise). Also the mean absolute correlation
-between the values' replicate deviations (the likelihood takes them as independent). Usage::
+full covariance ``C`` (the same expectation, for Gaussian noise); the posterior on the surface of all runs
+under the calibration's noise model and under the first one (independent Gaussians with the pooled
+replicate variance), both sampled with the same seed. Also the mean absolute correlation
+between the values' replicate deviations (the first noise model took them as independent). Usage::
 
     python benchmarks/calibration_diagnostic.py runs/calibration_study runs/calibration_study_1001
 """
@@ -13,6 +15,7 @@ between the values' replicate deviations (the likelihood takes them as independe
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -44,8 +47,13 @@ def diagnose(study: Path) -> dict:
     if len(y) > 1:
         c = np.corrcoef(dev.T)
         corr = float(np.nanmean(np.abs(c[np.triu_indices_from(c, 1)])))
+    # the first noise model on the same runs: independent Gaussians with the pooled replicate variance
+    first = dataclasses.replace(sur, cov=np.diag(sur.s2_rep + sur.s2_fit + floor ** 2), nu=np.inf)
+    posteriors = {name: {k: [round(v["mean"], 6)] + [round(c, 6) for c in v["ci95"]]
+                         for k, v in cal.summary(pri, cal.sample_posterior(m, y, len(pri), seed=3))["params"].items()}
+                  for name, m in (("noise_model", sur), ("first_noise_model", first))}
     return {"study": str(study), "chi2_at_truth": float((r ** 2).sum()), "mahalanobis2_at_truth": maha,
-            "values": len(r),
+            "posterior_mean_ci95_on_all_runs": posteriors, "values": len(r),
             "residuals": [{"test_id": t, "row": row, "quantity": k, "r": round(float(v), 3)}
                           for (t, row, k), v in zip(names, r, strict=True)],
             "mean_abs_corr_of_replicate_deviations": corr}
