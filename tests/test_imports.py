@@ -51,3 +51,21 @@ def test_every_top_level_module_imports_first_in_a_fresh_process():
             " capture_output=True).returncode]\n"
             "print(bad)")
     assert _python(code) == "[]"
+
+
+def test_every_source_folder_is_a_package_of_the_wheel():
+    """A plain ``pip install .`` (the README's main job) ships only the packages pyproject.toml lists; the
+    editable install of the tests finds every folder anyway, so a new sub-package left out of the list
+    passes every other test and breaks the installed ``dem-lab``."""
+    import tomllib
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    tool = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]
+    folders = {v: k for k, v in tool["package-dir"].items()}   # folder -> package name
+    listed = set(tool["packages"])
+    for top, name in folders.items():
+        for d in sorted((root / top).rglob("*")):
+            if d.is_dir() and "__pycache__" not in d.parts and (any(d.glob("*.py")) or any(d.glob("*.toml"))):
+                package = ".".join([name, *d.relative_to(root / top).parts])
+                assert package in listed, f"{d.relative_to(root)} is not in pyproject.toml's packages"
