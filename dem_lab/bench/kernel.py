@@ -262,10 +262,10 @@ def run_vs_one(n: int = DEFAULT_N, steps: int = 2000, threads: int = 2, repeat: 
     one = reference_state(n, seed, p_s, stress, verbose=verbose, threads=1)
     many = reference_state(n, seed, p_s, stress, verbose=verbose, threads=threads)
     many.adapt_threads = adapt
-    for sim in (one, many):
-        sim.run(1)  # compiles, and the chooser's first probe
     times = {"one": [], "many": []}
     with cpu_load(load):
+        for sim in (one, many):
+            sim.run(1)  # compiles, and the chooser's first probe: under the load, as a user's run starts
         load_before = list(os.getloadavg())
         for _ in range(repeat):
             for key, sim in (("one", one), ("many", many)):

@@ -323,10 +323,13 @@ def step_ranges(discs, walls, contacts, old, plan, side, pair_law, wall_law, dt,
         step_range(t, discs, walls, contacts, old, plan, side, pair_law, wall_law, dt, alpha, blk)
 
 
-#: particle-steps of one timed probe run (a few milliseconds of one core), and its step bounds
-PROBE_WORK = 200_000
-PROBE_STEPS = (2, 256)
-#: a probe is repeated this many times per kernel; the fastest run counts (a load spike slows one)
+#: particle-steps of one timed probe run (tens of milliseconds of one core: longer than the
+#: scheduler's time slice, so that a thread sharing its core with another process is seen waiting),
+#: and its step bounds
+PROBE_WORK = 2_000_000
+PROBE_STEPS = (2, 1024)
+#: a probe is repeated this many times per kernel, in turns; the mean run counts (under contention
+#: the typical run is slow, while the fastest may have missed the other process)
 PROBE_REPEATS = 2
 #: run this many times the last probe's wall time before probing again
 REPROBE_FACTOR = 20.0
@@ -345,7 +348,7 @@ class KernelChooser:
 
     :meth:`pick` returns the kernel to run, probing first when one is due; :meth:`ran` books the
     seconds a run took. ``probes`` lists each probe as ``(serial_s, parallel_s, steps)``: the
-    fastest of ``PROBE_REPEATS`` runs of ``steps`` steps on a copy of the state.
+    mean of ``PROBE_REPEATS`` runs of ``steps`` steps on a copy of the state.
     """
 
     def __init__(self, reprobe_factor: float = REPROBE_FACTOR):
@@ -372,7 +375,7 @@ class KernelChooser:
         args = sim.kernel_args(steps)
         copies = {k: _scratch(args) for k in (serial, parallel)}
         info = np.zeros(4, dtype=np.int64)
-        best = {serial: math.inf, parallel: math.inf}
+        mean = {serial: 0.0, parallel: 0.0}
         if not self._warm:  # one step each first: a compile or cache load is not timed
             for k in (serial, parallel):
                 k(*_scratch(sim.kernel_args(1)), info)
@@ -382,9 +385,8 @@ class KernelChooser:
                 start = time.perf_counter()
                 k(*copies[k], info)
                 done = int(info[0])
-                if done > 0:
-                    best[k] = min(best[k], (time.perf_counter() - start) * steps / done)
-        if math.isfinite(best[serial]) and math.isfinite(best[parallel]):
-            self.use_parallel = best[parallel] < best[serial]
-            self.probes.append((best[serial], best[parallel], steps))
+                mean[k] += (time.perf_counter() - start) * steps / done / PROBE_REPEATS if done > 0 else math.inf
+        if math.isfinite(mean[serial]) and math.isfinite(mean[parallel]):
+            self.use_parallel = mean[parallel] < mean[serial]
+            self.probes.append((mean[serial], mean[parallel], steps))
         self._until_probe = self.reprobe_factor * (time.perf_counter() - t0)
