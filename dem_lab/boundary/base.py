@@ -132,8 +132,9 @@ class Boundary:
         raise NotImplementedError
 
     def shape_in(self, ds) -> np.ndarray:
-        """The shape a specimen file (``Specimen.to_dataset``) holds."""
-        raise NotImplementedError
+        """The shape a specimen file (``Specimen.to_dataset``) holds: its variable :attr:`shape_attr`,
+        the name :meth:`specimen_data` writes it under."""
+        return ds[self.shape_attr].values.copy()
 
     # -- the cell -------------------------------------------------------------------------------------
     def simulation_class(self):

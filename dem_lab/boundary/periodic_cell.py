@@ -89,9 +89,6 @@ class PeriodicCell(Boundary):
         return ({"cell": (("xy", "edge"), shape, {"units": "m", "long_name": "periodic cell shape h: its "
                                                   "edge vectors are the columns"})}, {"boundary": self.name})
 
-    def shape_in(self, ds):
-        return ds["cell"].values.copy()
-
     def simulation_class(self):
         from ..core import PeriodicSimulation
         return PeriodicSimulation

@@ -63,9 +63,6 @@ class Walls(Boundary):
         return {"wall_pos": ("wall", shape, {"units": "m",
                                              "long_name": "wall positions [x_left, x_right, y_bottom, y_top]"})}, {}
 
-    def shape_in(self, ds):
-        return ds["wall_pos"].values.copy()
-
     def simulation_class(self):
         from ..core import Simulation
         return Simulation
