@@ -54,6 +54,7 @@ import xarray as xr
 
 from . import boundary as boundaries
 from . import bounds
+from .atomic import replacing
 from .core.neighbours import spatial_order
 
 PROTOCOL = boundaries.WALLS.protocol
@@ -279,13 +280,8 @@ class Specimen:
 
     def save(self, path) -> None:
         """Write to netCDF atomically (temporary file, then rename)."""
-        path = Path(path)
-        tmp = path.with_suffix(path.suffix + f".{os.getpid()}.tmp")
-        try:
+        with replacing(path) as tmp:
             self.to_dataset().to_netcdf(tmp, engine="netcdf4")
-            os.replace(tmp, path)
-        finally:
-            tmp.unlink(missing_ok=True)
 
     @classmethod
     def load(cls, path) -> Specimen:

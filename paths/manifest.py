@@ -9,10 +9,8 @@ process that schedules the tests writes it, atomically (temporary file, then ``o
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
-import os
 import platform
 import sys
 from dataclasses import asdict
@@ -24,6 +22,7 @@ import numpy
 import xarray
 
 from dem_lab import __version__
+from dem_lab.atomic import replacing
 from dem_lab.boundary import WALLS, named
 from dem_lab.bounds import InputError
 
@@ -165,13 +164,10 @@ class Manifest:
     def save(self) -> None:
         self.data["updated"] = now()
         self.directory.mkdir(parents=True, exist_ok=True)
-        tmp = self.path.with_name(f"manifest.json.{os.getpid()}.tmp")
         try:
-            tmp.write_text(json.dumps(self.data, indent=1), encoding="utf-8")
-            os.replace(tmp, self.path)
+            with replacing(self.path) as tmp:   # a failed write (a full disk) leaves no partial file
+                tmp.write_text(json.dumps(self.data, indent=1), encoding="utf-8")
         except OSError as exc:
-            with contextlib.suppress(OSError):   # a failed write (a full disk) leaves no partial file
-                tmp.unlink(missing_ok=True)
             if exc.filename is None:      # write() errors carry no path: name the file being written
                 raise OSError(exc.errno, exc.strerror or str(exc), str(self.path)) from exc
             raise

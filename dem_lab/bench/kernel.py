@@ -42,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import replacing
 from .machine import machine_info
 
 PREP_PROTOCOL = "bench-kernel-v2"
@@ -123,9 +124,8 @@ def reference_state(n: int = DEFAULT_N, seed: int = 0, p_s: float = DEFAULT_P_S,
              "wall_pos": sim.wall_pos, **sim.contacts.arrays()}
         if cache:
             path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-            np.savez(tmp, **d)
-            os.replace(tmp, path)
+            with replacing(path, suffix=".npz") as tmp:
+                np.savez(tmp, **d)
     contacts = ContactTable.from_arrays(len(d["radius"]), {k: d[k] for k in (
         "pair_i", "pair_j", "pair_fs", "pair_fn", "pair_ft", "wall_fs", "wall_fn", "wall_ft")})
     extra = {"threads": threads} if threads and "threads" in inspect.signature(Simulation).parameters else {}

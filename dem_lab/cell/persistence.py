@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from pathlib import Path
 
 import xarray as xr
 
 from .. import boundary as boundaries
+from ..atomic import replacing
 from ..core import Material
 from ..specimen import Specimen
 from ..validation import FILE_FORMAT, FORMAT_ATTR, RestoreError, check_saved, read_dataset
@@ -31,15 +31,11 @@ _CELL_KEYS = ("suction", "target", "stage_index")
 
 def write_atomic(ds: xr.Dataset, path) -> None:
     """Write ``ds`` as compressed netCDF4 (``records.encoding``) through a temporary file in the same
-    directory and ``os.replace``; the temporary file is removed whatever happens."""
+    directory and ``os.replace`` (``dem_lab.atomic``)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    try:
+    with replacing(path) as tmp:
         ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding(ds))
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def saved_dataset(cell) -> xr.Dataset:
