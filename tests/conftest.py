@@ -48,6 +48,63 @@ def git_archive(commit: str, dest: Path, *paths: str) -> Path:
     return dest
 
 
+#: What the result files gained after the older commits the ``validate`` comparisons run (docs/results.md):
+#: snapshot velocities, the bridge count (0 under the seed's rule, checked), the CF and provenance attributes,
+#: the threading layer, the capillary-range option (0: the seed's rule, checked); ``time`` and ``eps1``
+#: became coordinates, the text variables lost their ``units = 1``, and a hold that ends off its target
+#: ends with ``duration_off_target`` where it said ``duration``.
+ADDED_SINCE = {"vars": ("snap_vx", "snap_vy", "snap_omega"),
+               "attrs": ("Conventions", "source", "dem_lab_git_commit", "history", "references", "threading_layer",
+                         "threading_layer_note", "specimen_generation_seconds")}
+
+
+def _same_value(a, b) -> bool:
+    """``a == b``, with NaN equal to NaN (an attribute such as ``stage_duration`` is NaN for 'to equilibrium')."""
+    try:
+        return bool(np.array_equal(a, b, equal_nan=True))
+    except TypeError:        # text, dicts: no NaN to care about
+        return a == b
+
+
+def assert_same_results(before, after) -> None:
+    """The result Datasets of an older commit (``before``) and of this code (``after``) hold the same
+    records and snapshots: every variable the older file has, bit for bit, with the same dimensions, and
+    the same attributes (less :data:`ADDED_SINCE` and how long the specimen took to generate). The
+    variable attributes of text variables are left out (their wording changed); those of numbers are
+    compared."""
+    import json
+
+    import xarray as xr
+
+    after = after.reset_coords().drop_vars([v for v in ADDED_SINCE["vars"] if v in after and v not in before])
+    before = before.reset_coords()
+    if "duration_off_target" not in before["end_reason"].attrs["long_name"]:
+        # the older code named a hold that ended off its target "duration" too
+        after["end_reason"] = after["end_reason"].where(after["end_reason"] != "duration_off_target", "duration")
+    if "bridges" in after and "bridges" not in before:
+        assert float(abs(after["bridges"]).max()) == 0.0   # the seed's rule: no bridge beyond contact
+        after = after.drop_vars("bridges")
+    if "material_capillary_range" in after.attrs and "material_capillary_range" not in before.attrs:
+        assert after.attrs["material_capillary_range"] == 0.0
+    attrs = []
+    for ds in (before, after):
+        a = {k: v for k, v in ds.attrs.items() if k not in ADDED_SINCE["attrs"] and k != "material_capillary_range"}
+        info = json.loads(a.pop("specimen_json"))
+        info.pop("generation_seconds")
+        attrs.append({**a, "specimen_json": info})
+    assert sorted(attrs[0]) == sorted(attrs[1])
+    for key, value in attrs[0].items():
+        assert _same_value(value, attrs[1][key]), key
+    assert sorted(before.data_vars) == sorted(after.data_vars)
+    for name in before.data_vars:
+        b, a = before[name], after[name]
+        assert b.dims == a.dims, name
+        assert np.array_equal(b.values, a.values, equal_nan=b.dtype.kind == "f"), name
+        if b.dtype.kind not in "US":
+            assert b.attrs == a.attrs, name
+    xr.testing.assert_equal(before, after)
+
+
 def undamped(material: Material | None = None, **over) -> Material:
     """Table I (or ``material``) with every dashpot switched off."""
     m = material or Material()

@@ -10,21 +10,21 @@ wet in increments, shear) on a 200-disc specimen, run through the public stage A
   over a real cell test, servo and records included.
 * ``@pytest.mark.validate``: against the code of commit ``b778c8f`` (before the kernels and the
   cell were restructured), run in a subprocess from a ``git archive`` copy of that commit: the
-  records and snapshots must be identical (attrs too, less the ``threading_layer`` attrs the
-  older code did not write, and the time the specimen took to generate). Needs git and the repository's history.
+  records and snapshots must be identical, bit for bit, attrs too (``conftest.assert_same_results``:
+  less what the result files gained since, ``conftest.ADDED_SINCE``, and the time the specimen took to
+  generate). Needs git and the repository's history.
 """
 
 from __future__ import annotations
 
 import functools
-import json
 import os
 import subprocess
 import sys
 
 import pytest
 import xarray as xr
-from conftest import git_archive
+from conftest import assert_same_results, git_archive
 from naive import run_steps_reference
 
 from dem_lab import Fidelity, Specimen, TriaxialCell
@@ -73,15 +73,5 @@ def test_cell_records_equal_those_of_the_code_before_the_restructuring(tmp_path)
     ours.to_netcdf(tmp_path / "after.nc", engine="netcdf4")
     with xr.open_dataset(tmp_path / "after.nc", engine="netcdf4") as ds:
         after = ds.load()
-    assert after.attrs.pop("threading_layer") == "serial"
-    after.attrs.pop("threading_layer_note")
-    # added since: the capillary-range option, off (the seed's rule), and its bridge count
-    assert after.attrs.pop("material_capillary_range") == 0.0
-    assert float(abs(after["bridges"]).max()) == 0.0
-    after = after.drop_vars("bridges")
-    for ds in (before, after):  # how long generating the specimen took differs run to run
-        ds.attrs.pop("specimen_generation_seconds")
-        info = json.loads(ds.attrs["specimen_json"])
-        info.pop("generation_seconds")
-        ds.attrs["specimen_json"] = json.dumps(info)
-    xr.testing.assert_identical(before, after)
+    assert after.attrs["threading_layer"] == "serial"
+    assert_same_results(before, after)

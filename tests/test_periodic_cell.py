@@ -18,7 +18,6 @@ the contact dashpots too; the walled cell on the same specimen size stays within
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import subprocess
@@ -27,7 +26,7 @@ import sys
 import numpy as np
 import pytest
 import xarray as xr
-from conftest import git_archive
+from conftest import assert_same_results, git_archive
 from naive import naive_cell_love_weber, naive_minimum_image
 
 from dem_lab import Fidelity, Specimen, TriaxialCell, bounds
@@ -390,8 +389,8 @@ def test_report_picture_leaves_out_the_contacts_across_the_cell_edges(run):
 def test_walled_cell_records_equal_those_of_the_code_before_the_periodic_cell(tmp_path):
     """The walled cell's programme of ``test_cell_records`` (200 discs: bond, compress to equilibrium and
     for a time, hold, wet, shear) run by the code of the branch point in a subprocess and by this code:
-    records, snapshots and attrs identical (less the commit in ``source`` and how long the specimen took
-    to generate)."""
+    records, snapshots and attrs identical (``conftest.assert_same_results``: less what the files gained
+    since and how long the specimen took to generate)."""
     from test_cell_records import PROGRAMME, SETUP
 
     old = git_archive(BRANCH_POINT, tmp_path / "before")
@@ -407,13 +406,7 @@ def test_walled_cell_records_equal_those_of_the_code_before_the_periodic_cell(tm
         subprocess.run([sys.executable, "-c", code], cwd=path or tmp_path, env=env, check=True)
         with xr.open_dataset(out, engine="netcdf4") as ds:
             files[name] = ds.load()
-    for ds in files.values():
-        for key in ("source", "dem_lab_git_commit", "specimen_generation_seconds"):
-            ds.attrs.pop(key, None)  # the copy of the branch point is not a git checkout: no commit
-        info = json.loads(ds.attrs["specimen_json"])
-        info.pop("generation_seconds")
-        ds.attrs["specimen_json"] = json.dumps(info)
-    xr.testing.assert_identical(files["before"], files["after"])
+    assert_same_results(files["before"], files["after"])
 
 
 def test_vtk_and_env_pictures_leave_out_the_contacts_across_the_cell_edges(run):
