@@ -279,6 +279,7 @@ def test_duration_stage_ends_at_its_duration_after_reaching_the_target(specimen)
     # the same stage to equilibrium follows the same trajectory up to the hold's end: the time at
     # which its servo first reads the stresses within tolerance is when the hold began
     eq = make_cell(specimen, servo_interval=20)
+    eq.compiled_loop = False  # driven here interval by interval (the Python loop's requests)
     eq.set_adhesion(2.0)
     steps = eq.compress.steps(eq, p=20)
     n = next(steps)

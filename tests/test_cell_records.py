@@ -46,8 +46,9 @@ cell = TriaxialCell(Specimen.generate(n=200, seed=5), fidelity=Fidelity.quick(st
 
 def _run(specimen, on_reference: bool = False) -> xr.Dataset:
     cell = TriaxialCell(specimen, fidelity=Fidelity.quick(stress_tol=0.01), progress=False)
-    if on_reference:
+    if on_reference:  # the Python stage loop (the compiled servo loop's reference) on the reference kernel
         cell.sim.run = functools.partial(cell.sim.run_with, run_steps_reference)
+        cell.compiled_loop = False
     exec(PROGRAMME, {"cell": cell})  # noqa: S102 - the fixed programme above
     return cell.results
 

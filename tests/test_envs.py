@@ -17,7 +17,7 @@ from dem_lab.envs.wetting_path import WettingPathEnv
 from gymnasium.utils.env_checker import check_env
 
 import dem_lab
-from dem_lab.core import SimulationError
+from dem_lab.core import SimulationError, servo_loop
 
 ENV_ID = "dem_lab/WettingPath-v0"
 TINY = {"n": 80, "specimen_seeds": (0, 1), "max_dem_steps": 20_000, "max_episode_steps": 20}
@@ -173,6 +173,7 @@ def test_dem_blow_up_ends_the_episode_with_info_error(monkeypatch):
         raise SimulationError("non-finite state of disc 3 (test)", sim.step_count, 3)
 
     monkeypatch.setattr(sim, "run", blow_up)
+    monkeypatch.setattr(servo_loop.ServoLoop, "run", lambda loop: blow_up(0))  # the compiled loop's steps
     _, _, terminated, _, info = env.step(np.array([0.2, 0.2, 0.0], dtype=np.float32))
     assert terminated is True and "non-finite state of disc 3" in info["error"]
 

@@ -81,6 +81,7 @@ def test_the_one_driver_checks_before_each_step_call_and_stops_there(cell_factor
     from dem_lab.cell.batch import drive
 
     cell = cell_factory()
+    cell.compiled_loop = False  # one DEM step call per servo interval (the compiled loop runs to a record)
     calls = []
 
     def check():

@@ -1,6 +1,7 @@
 """The one stage driver: runs stages on one cell, or on many in lockstep (the vector env and sweeps).
 
-Each cell's stage is a generator of step requests (``TriaxialCell.stage_steps``). The driver
+Each cell's stage is a generator of step requests (``TriaxialCell.stage_steps``): a number of DEM steps,
+or a compiled servo loop that runs until its stage needs Python (``core.servo_loop``). The driver
 (:func:`drive_batch`) advances all of them together: it gathers every pending request, runs the DEM
 steps of all cells (``advance_all``), and resumes each generator. A cell whose stage fails gets its
 exception in the result list; the others carry on. :func:`drive` is the same driver on one cell,
@@ -16,6 +17,9 @@ from ..core.batch import batchable, step_batch, thread_count
 def advance_all(sims, steps) -> list:
     """Advance each simulation ``sims[k]`` by ``steps[k]`` steps; return the exception or None each.
 
+    A request may also be a compiled servo loop (``core.servo_loop.ServoLoop``: a stress-controlled
+    stage runs many servo intervals in one call); when there is one, every request runs in turn.
+
     When several simulations request the same number of steps and the request is worth more
     than one of Numba's threads (``core.batch.thread_count``: enough particle-steps per thread to
     pay for waking one; ``dem_lab.core.threads(n)`` sets the thread count), they go through the
@@ -23,18 +27,26 @@ def advance_all(sims, steps) -> list:
     errors bit-identical to the loop below); otherwise one after another, which is faster on one
     thread than the batched kernel.
     """
+    if any(hasattr(n, "run") for n in steps):
+        return [_advance(sim, n) for sim, n in zip(sims, steps, strict=True)]
     steps = [int(n) for n in steps]
     if (len(sims) > 1 and len(set(steps)) == 1 and steps[0] > 0
             and thread_count(steps[0] * sum(s.n for s in sims), len(sims)) > 1 and batchable(sims)):
         return step_batch(sims, steps)
-    errors = []
-    for sim, n in zip(sims, steps, strict=True):
-        try:
-            sim.run(n)
-            errors.append(None)
-        except SimulationError as exc:
-            errors.append(exc)
-    return errors
+    return [_advance(sim, n) for sim, n in zip(sims, steps, strict=True)]
+
+
+def _advance(sim, request):
+    """Run one request on ``sim``: a number of steps, or a compiled servo loop
+    (``core.servo_loop.ServoLoop``, which runs on its own simulation); the exception or None."""
+    try:
+        if hasattr(request, "run"):
+            request.run()
+        else:
+            sim.run(int(request))
+    except SimulationError as exc:
+        return exc
+    return None
 
 
 def drive(cell, steps, check=None):

@@ -37,7 +37,7 @@ class PeriodicServo(WallServo):
             return self.slave_lateral(sim, axial_rate, lateral[1])
         width, height = sim.cell_h[0, 0], sim.cell_h[1, 1]
         grad = sim.cell_grad
-        c_pp = self.material.pair_law().etan
+        c_pp = self.dashpot()
         cut = self.measure.cut_pairs()
         v3, v1 = self.inward_speeds(
             sim, (width, height), (c_pp * max(1, cut[0]), c_pp * max(1, cut[1])),
@@ -46,6 +46,15 @@ class PeriodicServo(WallServo):
         grad[:, :] = 0.0
         grad[0, 0] = -strain_rate(v3, width)
         grad[1, 1] = -strain_rate(v1, height)
+
+    def dashpot(self) -> float:
+        """The dashpot ``C`` (N s/m) of one contact of the servo law: a pair's normal ``eta_N t``."""
+        return self.material.pair_law().etan
+
+    def compiles(self, sim) -> bool:
+        """The compiled loop measures the area of a rectangular cell (``core.servo_loop``), the shape
+        this servo keeps (no shear of the cell)."""
+        return sim.cell_h[0, 1] == 0.0 and sim.cell_h[1, 0] == 0.0
 
     def slave_lateral(self, sim, axial_rate: float, hold) -> None:
         """``L_yy = -axial_rate``; ``L_xx`` such that at the end of the servo interval (the cell's

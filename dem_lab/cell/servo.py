@@ -36,6 +36,7 @@ from __future__ import annotations
 import collections
 import math
 
+from ..core.servo_loop import ServoLoop
 from ..core.walls import BOTTOM, LEFT, RIGHT, TOP
 
 P_REF_FLOOR = 1e3  # Pa: the rate cap never assumes less than 1 kPa of confinement
@@ -151,7 +152,7 @@ class WallServo:
         if lateral[0] == "epsv":
             return self.slave_lateral(sim, axial_rate, lateral[1])
         w = sim.wall_pos
-        c_w = self.material.etan_pw * self.material.thickness
+        c_w = self.dashpot()
         nc = sim.wall_contacts
         v3, v1 = self.inward_speeds(
             sim, (w[RIGHT] - w[LEFT], w[TOP] - w[BOTTOM]),
@@ -159,6 +160,27 @@ class WallServo:
             (sim.wall_vel[LEFT], sim.wall_vel[BOTTOM]), sigma1, sigma3, sigma1_target, axial_rate, lateral)
         set_axis_speed(sim.wall_vel, 0, v3)
         set_axis_speed(sim.wall_vel, 1, v1)
+
+    def dashpot(self) -> float:
+        """The dashpot ``C`` (N s/m) of one contact of the servo law (module docstring): a wall contact's
+        ``eta'_N t``."""
+        return self.material.etan_pw * self.material.thickness
+
+    def compiles(self, sim) -> bool:
+        """Whether the compiled servo loop (``core.servo_loop``) can run this boundary's stress control."""
+        return True
+
+    def compiled_loop(self, sim, target: dict, hold: float | None) -> ServoLoop:
+        """The compiled loop (``core.servo_loop.ServoLoop``) of stress control of both axes at ``target``
+        (kPa) to equilibrium (``hold`` None) or for ``hold`` simulated seconds, with this servo's law,
+        tolerances and integral terms: what ``StageLoop._servo_to_target`` runs on the Python loop."""
+        f, m = self.fidelity, self.material
+        controls = (target["sigma1"], target["sigma3"], f.stress_tol, f.unbalanced_tol, -1.0 if hold is None else hold,
+                    m.thickness, m.kn_pp, self.dashpot(), f.servo_gain, f.servo_integral_gain, f.inertial_number,
+                    sim.mass_scale * m.density, self.d_mean, f.servo_interval * sim.dt,
+                    getattr(sim, "reach", 0.0),  # a periodic cell's pair reach (its measurements' frame)
+                    m.kn_pw * m.thickness)
+        return ServoLoop(sim, controls, f.servo_interval, f.max_stage_steps, f.n_angle_bins, self.v_integral)
 
     def slave_lateral(self, sim, axial_rate: float, hold) -> None:
         """The axial walls strain at ``axial_rate`` (1/s); the lateral walls move so that at the end

@@ -7,12 +7,14 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 
 from tqdm.auto import tqdm
 
 from .. import stages
 from ..bounds import EQUILIBRIUM, check_duration
 from ..core import SimulationError
+from ..core.servo_loop import OUT_CAP, OUT_STOP
 from . import equilibrium
 from .hooks import cell_view, hook_name
 
@@ -56,7 +58,15 @@ def _no_steps(method, cell, kwargs):
 
 class StageLoop:
     """The stage machinery of :class:`~dem_lab.cell.TriaxialCell` (module docstring); it works on the
-    cell's ``sim``, ``measure``, ``servo``, ``recorder``, ``target`` and ``fidelity``."""
+    cell's ``sim``, ``measure``, ``servo``, ``recorder``, ``target`` and ``fidelity``.
+
+    ``compiled_loop``: stress control to a target (``_servo_to_target``) runs in the compiled servo
+    loop (``core.servo_loop``, bit-identical to the Python loop :meth:`_run`, which stays the reference
+    and runs every other stage); False (or the environment variable ``DEM_LAB_STAGE_LOOP=python`` at
+    import) runs it on the Python loop.
+    """
+
+    compiled_loop = os.environ.get("DEM_LAB_STAGE_LOOP", "compiled") != "python"
 
     # ================================================================== internals
     def _need_stress_state(self, stage: str) -> None:
@@ -135,7 +145,46 @@ class StageLoop:
                     return None
                 # held for the duration: at the target still, or say that it is not (a failing specimen)
                 return "duration" if self._stresses_at_target() else "duration_off_target"
+        if (self.compiled_loop and until is None and not (self.track_void_ratio and math.isfinite(self.suction))
+                and self.servo.compiles(self.sim)):
+            return (yield from self._run_compiled(what, hold))
         return (yield from self._run(what, axial_rate=None, lateral=("sigma3", self.target["sigma3"]), stop=done))
+
+    def _run_compiled(self, what, hold):
+        """:meth:`_run` of ``_servo_to_target`` in the compiled servo loop (``core.servo_loop``): the
+        generator yields the loop (a step request the driver runs, ``batch.advance_all``), which returns
+        when a record or a hook is due or the stage ends; the records, hooks and errors are the Python
+        loop's."""
+        f, sim = self.fidelity, self.sim
+        next_record = sim.step_count + f.record_interval
+        loop = self.servo.compiled_loop(sim, self.target, hold)
+        bar = tqdm(desc=what, disable=not self.progress, leave=False, unit="step")
+        try:
+            while True:
+                # an every-n-steps hook is tested after each interval, as on the Python loop
+                loop.due = sim.step_count + 1 if self.hooks.every_fn is not None else next_record
+                steps = sim.step_count
+                try:
+                    yield loop
+                except SimulationError as exc:
+                    self.servo.v_integral = loop.v_integral
+                    self._fail(what, exc)
+                self.servo.v_integral = loop.v_integral
+                self._reading = (sim.step_count, float(loop.read[0]), float(loop.read[1]))
+                if loop.outcome == OUT_STOP:
+                    break
+                if loop.outcome == OUT_CAP:
+                    self._step_limit(what, *self._reading[1:])
+                if sim.step_count >= next_record:
+                    self._record()
+                    next_record += f.record_interval
+                if self.hooks.every_due(sim.step_count):
+                    self._call_hook("every_n_steps", self.hooks.every_fn)
+                bar.update(sim.step_count - steps)
+        finally:
+            bar.close()
+        self.servo.stop(sim)
+        return loop.reason
 
     def _run(self, what, axial_rate, lateral, stop, progress_total=None, progress_value=None, isotropic_rate=None):
         """The servo loop of every stage, as a generator: it yields the number of DEM steps to run
@@ -157,16 +206,7 @@ class StageLoop:
                     if reason:
                         break
                 if sim.step_count - steps0 >= f.max_stage_steps:
-                    self._record()
-                    self.records.close_stage(self.stage_index, "step_limit")
-                    if self.autosave:
-                        self.save(self.autosave)
-                    raise StageError(
-                        f"stage {self.stage_index} ({self._stage}: {what}) did not reach its target within "
-                        f"{f.max_stage_steps} steps: target sigma1 = {self.target['sigma1']:.4g} kPa, "
-                        f"sigma3 = {self.target['sigma3']:.4g} kPa; reached sigma1 = {s1:.4g} kPa, "
-                        f"sigma3 = {s3:.4g} kPa, unbalanced force = {self.measure.unbalanced():.3g} "
-                        f"(tolerances: stress {f.stress_tol:g}, unbalanced {f.unbalanced_tol:g})")
+                    self._step_limit(what, s1, s3)
                 if self.track_void_ratio and math.isfinite(self.suction):
                     self._apply_suction(self.suction)
                 if isotropic_rate is None:
@@ -176,11 +216,7 @@ class StageLoop:
                 try:
                     yield f.servo_interval
                 except SimulationError as exc:
-                    self.records.close_stage(self.stage_index, "failed")
-                    if self.autosave:
-                        self.save(self.autosave)
-                    raise StageError(f"stage {self.stage_index} ({self._stage}: {what}) failed at step "
-                                     f"{exc.step}, disc {exc.particle}: {exc}") from exc
+                    self._fail(what, exc)
                 if sim.step_count >= next_record:
                     self._record()
                     next_record += f.record_interval
@@ -195,6 +231,29 @@ class StageLoop:
             bar.close()
         self.servo.stop(sim)
         return reason
+
+    def _step_limit(self, what, s1: float, s3: float):
+        """End the stage at ``Fidelity.max_stage_steps`` (the reading ``(s1, s3)`` in kPa): record, close
+        the records with ``step_limit``, autosave and raise :class:`StageError`."""
+        f = self.fidelity
+        self._record()
+        self.records.close_stage(self.stage_index, "step_limit")
+        if self.autosave:
+            self.save(self.autosave)
+        raise StageError(
+            f"stage {self.stage_index} ({self._stage}: {what}) did not reach its target within "
+            f"{f.max_stage_steps} steps: target sigma1 = {self.target['sigma1']:.4g} kPa, "
+            f"sigma3 = {self.target['sigma3']:.4g} kPa; reached sigma1 = {s1:.4g} kPa, "
+            f"sigma3 = {s3:.4g} kPa, unbalanced force = {self.measure.unbalanced():.3g} "
+            f"(tolerances: stress {f.stress_tol:g}, unbalanced {f.unbalanced_tol:g})")
+
+    def _fail(self, what, exc: SimulationError):
+        """The DEM failed (``exc``): close the records with ``failed``, autosave and raise :class:`StageError`."""
+        self.records.close_stage(self.stage_index, "failed")
+        if self.autosave:
+            self.save(self.autosave)
+        raise StageError(f"stage {self.stage_index} ({self._stage}: {what}) failed at step "
+                         f"{exc.step}, disc {exc.particle}: {exc}") from exc
 
     def _servo_reading(self):
         """``(sigma1, sigma3)`` (kPa): the servo loop's reading if taken at this step, else a new one."""

@@ -62,7 +62,8 @@ CACHE_DIR = cache_parent() / f"core-{sources_hash()}"
 
 def kernel(fn=None, **options):
     """``numba.njit`` with the options of the module docstring and its cache in :data:`CACHE_DIR`;
-    ``@kernel`` or ``@kernel(inline="always")``, ``@kernel(parallel=True)``, ...
+    ``@kernel`` or ``@kernel(inline="always")``, ``@kernel(parallel=True)``, ...; ``@kernel(fastmath=False)``
+    for code that must give the bits of the same arithmetic in Python (``servo_loop``: no fused multiply-add).
 
     Numba fixes a kernel's cache directory when the decorator runs, from ``numba.config.CACHE_DIR``;
     it is set for that moment only, so other code's caches stay where their users put them."""
@@ -71,6 +72,7 @@ def kernel(fn=None, **options):
     user_dir = numba.config.CACHE_DIR
     numba.config.CACHE_DIR = str(CACHE_DIR)
     try:
-        return njit(cache=True, error_model="numpy", fastmath=set(FASTMATH), **options)(fn)
+        options.setdefault("fastmath", set(FASTMATH))
+        return njit(cache=True, error_model="numpy", **options)(fn)
     finally:
         numba.config.CACHE_DIR = user_dir

@@ -1,0 +1,170 @@
+"""The compiled servo loop (``core.servo_loop``) against the Python stage loop it replaces.
+
+Scene: the same stages on two cells of the same specimen, one with ``StageLoop.compiled_loop`` on, one
+with the Python loop (the reference): P_s = 5 N, compress to 20 kPa to equilibrium, load to 60/30 kPa,
+compress to 40 kPa held for 0.2 ms, wet in two increments to equilibrium; periodic (100 discs) and
+between walls (80 discs), with records every 500 steps (several inside each stage), an every-n-steps hook
+and an on-record hook. Also: a contact table too small at the start (the kernel's overflow goes back to
+Python, which grows the table), the step cap, two disc ranges (threads), and two cells driven together.
+
+Tolerance: none. Every record variable, the final state arrays and scalars, the end reasons and the
+hooks' calls must be exactly equal (``np.array_equal``): the compiled loop computes what the Python loop
+computes, in its order of operations.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dem_lab import Fidelity, Specimen, TriaxialCell
+from dem_lab.cell.batch import drive_batch
+from dem_lab.cell.stage_loop import StageError, StageLoop
+from dem_lab.core import servo_loop as sl
+from dem_lab.core.state import ContactTable
+
+FIDELITY = Fidelity.quick(stress_tol=0.02, unbalanced_tol=0.02, mass_scale=8.0, inertial_number=5e-3,
+                          record_interval=500)
+
+
+@pytest.fixture(scope="module", params=["periodic", "walls"])
+def specimen(request):
+    return Specimen.generate(n=100 if request.param == "periodic" else 80, seed=3, boundary=request.param)
+
+
+class Counting:
+    """Counts the compiled loop's calls (so that a test knows which loop ran)."""
+
+    def __init__(self, monkeypatch):
+        self.calls = 0
+        run = sl.ServoLoop.run
+
+        def counted(loop):
+            self.calls += 1
+            return run(loop)
+        monkeypatch.setattr(sl.ServoLoop, "run", counted)
+
+
+def make(specimen, compiled, monkeypatch, fidelity=FIDELITY, **kw):
+    cell = TriaxialCell(specimen, fidelity=fidelity, progress=False, **kw)
+    monkeypatch.setattr(cell, "compiled_loop", compiled)
+    return cell
+
+
+def programme(cell):
+    cell.set_adhesion(5.0)
+    cell.compress(p=20)
+    cell.load(sigma1=60, sigma3=30)
+    cell.compress(p=40, duration=2e-4)
+    cell.wet(increments=2)
+
+
+def assert_same(a, b):
+    ra, rb = a.results, b.results
+    assert list(ra.data_vars) == list(rb.data_vars)
+    for name in ra.data_vars:
+        x, y = ra[name].values, rb[name].values
+        assert np.array_equal(x, y, equal_nan=x.dtype.kind == "f"), name
+    sa, sb = a.sim.state_dict(), b.sim.state_dict()
+    assert sa.keys() == sb.keys()
+    for name in sa:
+        assert np.array_equal(sa[name], sb[name]), name
+    assert a.servo.v_integral == b.servo.v_integral
+
+
+def test_pairwise_sum_is_numpys_sum():
+    rng = np.random.default_rng(1)
+    for n in [*range(0, 300), 1000, 2049, 5003, 70001]:
+        x = rng.exponential(1.0, n) * (rng.random(n) < 0.7)  # zeros as in the pair table
+        assert sl.pairwise_sum(x, 0, n) == float(x.sum()), n
+        # and a plain sequential sum does differ somewhere (the test can tell the orders apart)
+    y = rng.exponential(1.0, 5003)
+    assert sum(y.tolist()) != float(y.sum())
+
+
+def test_compiled_loop_is_bit_identical_to_the_python_loop(specimen, monkeypatch):
+    counting = Counting(monkeypatch)
+    calls = {True: [], False: []}
+    cells = {}
+    for compiled in (False, True):
+        def every(view, log=calls[compiled]):
+            log.append(("every", view.step, view.time, view.positions.tobytes()))
+
+        def on_record(view, log=calls[compiled]):
+            log.append(("record", view.step, view.record))
+        cells[compiled] = make(specimen, compiled, monkeypatch, every_n_steps=(200, every), on_record=on_record)
+        before = counting.calls
+        programme(cells[compiled])
+        assert (counting.calls > before) == compiled  # the loop named ran
+    assert_same(cells[False], cells[True])
+    assert calls[True] == calls[False] and len(calls[True]) > 12
+    reasons = list(cells[True].results["end_reason"].values)
+    assert "equilibrium" in reasons and "duration" in reasons
+
+
+def test_without_hooks_the_loop_returns_only_to_record(specimen, monkeypatch):
+    counting = Counting(monkeypatch)
+    cells = {c: make(specimen, c, monkeypatch) for c in (False, True)}
+    for cell in cells.values():
+        cell.set_adhesion(5.0)
+        cell.compress(p=20)
+    assert_same(cells[False], cells[True])
+    steps = cells[True].sim.step_count
+    # one call per record due (500 steps) and one that ends the stage, not one per 20-step interval
+    assert counting.calls <= steps // FIDELITY.record_interval + 2 < steps // FIDELITY.servo_interval
+
+
+def test_overflowing_contact_table_grows_as_on_the_python_loop(specimen, monkeypatch):
+    cells = {}
+    for compiled in (False, True):
+        cell = make(specimen, compiled, monkeypatch)
+        cell.sim.contacts = ContactTable(specimen.n, capacity=16)
+        cell.sim.needs_build = True
+        cell.compress(p=20)
+        assert cell.sim.contacts.capacity > 16
+        cells[compiled] = cell
+    assert_same(cells[False], cells[True])
+
+
+def test_step_cap_fails_alike(specimen, monkeypatch):
+    fid = Fidelity.quick(record_interval=500, max_stage_steps=1000, stress_tol=1e-6)
+    errors, cells = {}, {}
+    for compiled in (False, True):
+        cell = make(specimen, compiled, monkeypatch, fidelity=fid)
+        with pytest.raises(StageError, match="did not reach its target within 1000 steps") as info:
+            cell.compress(p=20)
+        errors[compiled], cells[compiled] = str(info.value), cell
+    assert errors[False] == errors[True]
+    assert list(cells[True].results["end_reason"].values)[-1] == "step_limit"
+    assert_same(cells[False], cells[True])
+
+
+def test_two_disc_ranges_give_the_serial_bits(specimen, monkeypatch):
+    serial = make(specimen, False, monkeypatch)
+    threaded = make(specimen, True, monkeypatch, threads=2)
+    threaded.sim.adapt_threads = False  # always the parallel kernel on two ranges
+    if threaded.sim.threading_layer == "serial":
+        pytest.skip("no threading layer the parallel kernel runs on")
+    for cell in (serial, threaded):
+        cell.compress(p=20)
+    assert_same(serial, threaded)
+
+
+def test_cells_driven_together_as_alone(specimen, monkeypatch):
+    alone = make(specimen, False, monkeypatch)
+    alone.compress(p=20)
+    alone.load(sigma1=30, sigma3=20)
+    pair = [make(specimen, True, monkeypatch) for _ in range(2)]
+    assert drive_batch(pair, [c.stage_steps("compress", p=20) for c in pair]) == [None, None]
+    assert drive_batch(pair, [c.stage_steps("load", sigma1=30, sigma3=20) for c in pair]) == [None, None]
+    for cell in pair:
+        assert_same(alone, cell)
+
+
+def test_stages_the_compiled_loop_does_not_run_stay_on_the_python_loop(specimen, monkeypatch):
+    counting = Counting(monkeypatch)
+    cell = make(specimen, True, monkeypatch)
+    cell.compress(p=20, inertial_number=1e-3)   # constant rate
+    cell.shear("constant_p", axial_strain=0.001, strain_rate=0.5)
+    assert counting.calls == 0
+    assert StageLoop.compiled_loop  # on by default
