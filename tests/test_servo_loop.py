@@ -68,7 +68,8 @@ def assert_same(a, b):
     sa, sb = a.sim.state_dict(), b.sim.state_dict()
     assert sa.keys() == sb.keys()
     for name in sa:
-        assert np.array_equal(sa[name], sb[name]), name
+        x = np.asarray(sa[name])
+        assert np.array_equal(x, sb[name], equal_nan=x.dtype.kind == "f"), name
     assert a.servo.v_integral == b.servo.v_integral
 
 
@@ -168,3 +169,17 @@ def test_stages_the_compiled_loop_does_not_run_stay_on_the_python_loop(specimen,
     cell.shear("constant_p", axial_strain=0.001, strain_rate=0.5)
     assert counting.calls == 0
     assert StageLoop.compiled_loop  # on by default
+
+
+def test_a_dem_failure_inside_the_loop_ends_the_stage_alike(specimen, monkeypatch):
+    messages, cells = {}, {}
+    for compiled in (False, True):
+        cell = make(specimen, compiled, monkeypatch)
+        cell.compress(p=20)
+        cell.sim.vel[3] = np.nan  # the next step finds a non-finite state
+        with pytest.raises(StageError, match="failed at step") as info:
+            cell.load(sigma1=30, sigma3=20)
+        messages[compiled], cells[compiled] = str(info.value), cell
+    assert messages[False] == messages[True] and "disc 3" in messages[True]
+    assert not np.isfinite(cells[True].sim.vel).all()
+    assert_same(cells[False], cells[True])
