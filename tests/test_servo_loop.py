@@ -14,6 +14,8 @@ computes, in its order of operations.
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import pytest
 
@@ -21,6 +23,7 @@ from dem_lab import Fidelity, Specimen, TriaxialCell
 from dem_lab.cell.batch import drive_batch
 from dem_lab.cell.stage_loop import StageError, StageLoop
 from dem_lab.core import servo_loop as sl
+from dem_lab.core import threads
 from dem_lab.core.state import ContactTable
 
 FIDELITY = Fidelity.quick(stress_tol=0.02, unbalanced_tol=0.02, mass_scale=8.0, inertial_number=5e-3,
@@ -33,14 +36,17 @@ def specimen(request):
 
 
 class Counting:
-    """Counts the compiled loop's calls (so that a test knows which loop ran)."""
+    """Counts the compiled loop's calls (so that a test knows which loop ran) and names the threads
+    they ran on."""
 
     def __init__(self, monkeypatch):
         self.calls = 0
+        self.threads = set()
         run = sl.ServoLoop.run
 
         def counted(loop):
             self.calls += 1
+            self.threads.add(threading.current_thread().name)
             return run(loop)
         monkeypatch.setattr(sl.ServoLoop, "run", counted)
 
@@ -151,15 +157,24 @@ def test_two_disc_ranges_give_the_serial_bits(specimen, monkeypatch):
     assert_same(serial, threaded)
 
 
-def test_cells_driven_together_as_alone(specimen, monkeypatch):
-    alone = make(specimen, False, monkeypatch)
-    alone.compress(p=20)
-    alone.load(sigma1=30, sigma3=20)
+@pytest.mark.parametrize("n_threads", [1, 2])
+def test_cells_driven_together_as_alone(specimen, monkeypatch, n_threads):
+    """Two cells through ``drive_batch``: each cell's loop stops on its own criterion (the second one
+    has another target), on one thread or on two pooled threads at once, with the bits of each alone."""
+    alone = [make(specimen, False, monkeypatch) for _ in range(2)]
+    for cell, s1 in zip(alone, (30, 45), strict=True):
+        cell.compress(p=20)
+        cell.load(sigma1=s1, sigma3=20)
+    counting = Counting(monkeypatch)
     pair = [make(specimen, True, monkeypatch) for _ in range(2)]
-    assert drive_batch(pair, [c.stage_steps("compress", p=20) for c in pair]) == [None, None]
-    assert drive_batch(pair, [c.stage_steps("load", sigma1=30, sigma3=20) for c in pair]) == [None, None]
-    for cell in pair:
-        assert_same(alone, cell)
+    with threads(n_threads):
+        assert drive_batch(pair, [c.stage_steps("compress", p=20) for c in pair]) == [None, None]
+        loads = [c.stage_steps("load", sigma1=s1, sigma3=20) for c, s1 in zip(pair, (30, 45), strict=True)]
+        assert drive_batch(pair, loads) == [None, None]
+    for a, b in zip(alone, pair, strict=True):
+        assert_same(a, b)
+    assert alone[0].sim.step_count != alone[1].sim.step_count  # they stopped apart
+    assert any(name.startswith("dem-lab-batch") for name in counting.threads) == (n_threads > 1)
 
 
 def test_stages_the_compiled_loop_does_not_run_stay_on_the_python_loop(specimen, monkeypatch):

@@ -12,13 +12,16 @@ from __future__ import annotations
 
 from ..core import SimulationError
 from ..core.batch import batchable, step_batch, thread_count
+from ..core.servo_loop import run_loops
 
 
 def advance_all(sims, steps) -> list:
     """Advance each simulation ``sims[k]`` by ``steps[k]`` steps; return the exception or None each.
 
     A request may also be a compiled servo loop (``core.servo_loop.ServoLoop``: a stress-controlled
-    stage runs many servo intervals in one call); when there is one, every request runs in turn.
+    stage runs many servo intervals in one call). The loops run together on OS threads
+    (``core.servo_loop.run_loops``) when their simulations step on one thread and the work (discs x
+    steps to the next record) is worth more than one (``thread_count``); any other request after them.
 
     When several simulations request the same number of steps and the request is worth more
     than one of Numba's threads (``core.batch.thread_count``: enough particle-steps per thread to
@@ -27,8 +30,19 @@ def advance_all(sims, steps) -> list:
     errors bit-identical to the loop below); otherwise one after another, which is faster on one
     thread than the batched kernel.
     """
-    if any(hasattr(n, "run") for n in steps):
-        return [_advance(sim, n) for sim, n in zip(sims, steps, strict=True)]
+    loops = [k for k, n in enumerate(steps) if hasattr(n, "run")]
+    if loops:
+        errors = [None] * len(sims)
+        n_threads = 1
+        if all(sims[k].threads in (None, 1) for k in loops):
+            n_threads = thread_count(sum(sims[k].n * max(steps[k].due - sims[k].step_count, 1) for k in loops),
+                                     len(loops))
+        for k, err in zip(loops, run_loops([steps[k] for k in loops], n_threads), strict=True):
+            errors[k] = err
+        for k in range(len(sims)):
+            if k not in loops:
+                errors[k] = _advance(sims[k], steps[k])
+        return errors
     steps = [int(n) for n in steps]
     if (len(sims) > 1 and len(set(steps)) == 1 and steps[0] > 0
             and thread_count(steps[0] * sum(s.n for s in sims), len(sims)) > 1 and batchable(sims)):
@@ -36,14 +50,10 @@ def advance_all(sims, steps) -> list:
     return [_advance(sim, n) for sim, n in zip(sims, steps, strict=True)]
 
 
-def _advance(sim, request):
-    """Run one request on ``sim``: a number of steps, or a compiled servo loop
-    (``core.servo_loop.ServoLoop``, which runs on its own simulation); the exception or None."""
+def _advance(sim, n: int):
+    """Run ``n`` steps on ``sim``; the exception or None."""
     try:
-        if hasattr(request, "run"):
-            request.run()
-        else:
-            sim.run(int(request))
+        sim.run(int(n))
     except SimulationError as exc:
         return exc
     return None

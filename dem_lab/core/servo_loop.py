@@ -22,6 +22,10 @@ bits (the cell's Python loop stays the reference; ``tests/test_servo_loop.py``):
 * the servo law of ``cell.servo.WallServo.inward_speeds`` (PI with anti-windup, inertial-number rate
   cap, smoothing) and its boundary form (``WallServo.update``, ``PeriodicServo.update``).
 
+:func:`run_loops` runs the loops of several simulations (the cells of a vector env) at once on OS threads,
+as ``core.batch`` steps several simulations: the kernel releases the GIL, each loop stops on its own
+criterion, and each simulation's bits are those of its loop run alone.
+
 The kernel is compiled without ``fastmath`` (``jit.kernel(fastmath=False)``): a fused multiply-add
 would round differently from Python. The kernels it calls (``stepping.step_loop``, the sums of
 ``measure``) keep their own options, as when Python calls them.
@@ -37,12 +41,13 @@ import numpy as np
 from numba.extending import overload
 
 from . import parallel
+from .batch import _pool
 from .boundary import is_periodic
 from .contact_law import PairLaw
 from .jit import kernel
 from .measure import contact_network, elastic_cell_sums, unbalanced_force_sum, wall_overlap_sums
 from .periodic import new_frame
-from .simulation import serial_kernel
+from .simulation import SimulationError, serial_kernel
 from .status import STATUS_OK
 from .stepping import step_loop
 from .walls import BOTTOM, LEFT, RIGHT, TOP, WALL_AXIS, WALL_SIDE, WallLaw
@@ -334,7 +339,7 @@ def stop_reason(bound, discs, contacts, law, ctl_f, ctl_i, state, dt, s1, s3):
     return 2 if at_target else 3
 
 
-@kernel(fastmath=False)
+@kernel(fastmath=False, nogil=True)
 def servo_loop(discs, bound, contacts, params, n_ranges, ctl_f, ctl_i, state, counts, info, read):
     """Servo intervals of a stress-controlled stage until one of the returns of the module docstring.
 
@@ -440,3 +445,18 @@ class ServoLoop:
                           self.info, self.read)
 
 
+
+
+def run_loops(loops, n_threads: int) -> list:
+    """Run each :class:`ServoLoop` of ``loops`` (of distinct simulations on the serial kernel), on
+    ``n_threads`` pooled OS threads when more than one (``core.batch``'s pool: threads that block, not
+    spin, while they wait); return the ``SimulationError`` or None of each."""
+    def one(loop):
+        try:
+            loop.run()
+        except SimulationError as exc:
+            return exc
+        return None
+    if n_threads <= 1 or len(loops) < 2:
+        return [one(loop) for loop in loops]
+    return list(_pool.get(n_threads).map(one, loops))
