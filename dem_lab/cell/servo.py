@@ -36,11 +36,8 @@ from __future__ import annotations
 import collections
 import math
 
-from ..core.servo_loop import ServoLoop
+from ..core.servo_loop import P_REF_FLOOR, SMOOTHING, ServoLoop  # the law's constants: one home for both loops
 from ..core.walls import BOTTOM, LEFT, RIGHT, TOP
-
-P_REF_FLOOR = 1e3  # Pa: the rate cap never assumes less than 1 kPa of confinement
-SMOOTHING = 0.5  # weight of the new command in the applied wall speed (the rest: the old speed)
 
 
 class RunningMean:

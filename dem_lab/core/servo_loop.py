@@ -63,8 +63,9 @@ TIME, V_INT_LATERAL, V_INT_AXIAL, REACHED = 0, 1, 2, 3
 #: ``ctl_i``: DEM steps per servo interval, the stage's first step, its step cap, the step a record or
 #: hook is due at (return there), orientation bins of the contact sums
 INTERVAL, STEPS0, MAX_STEPS, DUE, N_BINS = 0, 1, 2, 3, 4
-P_REF_FLOOR = 1e3  # Pa: cell.servo.P_REF_FLOOR
-SMOOTHING = 0.5    # cell.servo.SMOOTHING
+#: the servo law's constants, here so that the compiled and the Python loop (``cell.servo``) share one value
+P_REF_FLOOR = 1e3  # Pa: the rate cap never assumes less than 1 kPa of confinement
+SMOOTHING = 0.5  # weight of the new command in the applied wall speed (the rest: the old speed)
 
 
 @kernel(fastmath=False)
