@@ -62,11 +62,19 @@ def yield_stress_increases(pool, drop_fraction: float) -> Verdict:
                       _increasing_margin(list(py.values())))
 
 
-def collapse_increases_with_bond(pool, min_collapse_fraction: float = 0.0, p_kPa: float | None = None) -> Verdict:
+def collapse_increases_with_bond(pool, min_collapse_fraction: float = 0.0, p_kPa: float | None = None,
+                                 over_p: str = "min") -> Verdict:
     """Fig 6b: collapse de at the same wetting p, increasing with the initial bond. Stresses where every
     collapse is below ``min_collapse_fraction`` of the largest are too small to judge and skipped.
     With ``p_kPa`` only the wetting stress within 5 % of it is judged (the seed's example: FD > F'D at
-    98 kPa). Margin: the smallest step of de between bonds (over the judged stresses) / largest de there."""
+    98 kPa). Margin, ``over_p = "min"``: the smallest step of de between bonds (over the judged
+    stresses) / largest de there. ``over_p = "mean"``: for each pair of consecutive bonds, the mean
+    over the judged stresses of the paired step ``de(larger bond) - de(smaller bond)`` (the same
+    specimen wetted at the same p), / largest de; the smallest over the pairs: "larger for the larger
+    P_s" as the effect over the stresses, where stresses below every bond's yield stress (both bonds
+    still at e0, collapsing alike) add a step near 0 rather than deciding the claim alone."""
+    if over_p not in ("min", "mean"):
+        raise ValueError(f"over_p = {over_p!r}: 'min' or 'mean'")
     q = "collapse de at the same mean stress" + (f" (p = {p_kPa:g} kPa)" if p_kPa is not None else "")
     groups: list[list[dict]] = []
     for c in (c for cs in _collapses(pool).values() for c in cs):
@@ -80,11 +88,27 @@ def collapse_increases_with_bond(pool, min_collapse_fraction: float = 0.0, p_kPa
                         + (f", at {p_kPa:g} kPa" if p_kPa is not None else ""))
     big = max(abs(c["de"]) for g in groups for c in g)
     judged = [g for g in groups if big > 0 and max(abs(c["de"]) for c in g) >= min_collapse_fraction * big]
-    ok = bool(judged) and all(_increasing([c["de"] for c in g]) for g in judged)
-    margin = min((_increasing_margin([c["de"] for c in g]) for g in judged), default=-1.0)
     vals = "; ".join(f"p = {_g(g[0]['p'])} kPa: " + ", ".join(f"{_bond(c['test'])} -> {_g(c['de'])}" for c in g)
                      + ("" if g in judged else " (too small, skipped)") for g in groups)
+    if over_p == "mean":
+        steps = _paired_steps(judged)
+        margin = min((float(np.mean(d)) / big for d in steps.values()), default=-1.0)
+        vals += "; mean step over p: " + ", ".join(f"{lo:g} -> {hi:g}: {_g(np.mean(d))}"
+                                                   for (lo, hi), d in steps.items())
+        return Verdict.of(margin > 0, q, vals, margin)
+    ok = bool(judged) and all(_increasing([c["de"] for c in g]) for g in judged)
+    margin = min((_increasing_margin([c["de"] for c in g]) for g in judged), default=-1.0)
     return Verdict.of(ok, q, vals, margin)
+
+
+def _paired_steps(groups: list[list[dict]]) -> dict[tuple[float, float], list[float]]:
+    """``{(bond, next larger bond): [de(larger) - de(smaller) at each stress where both wetted]}`` over
+    ``groups`` (the collapses at one stress each, sorted by bond)."""
+    steps: dict[tuple[float, float], list[float]] = {}
+    for g in groups:
+        for a, b in zip(g[:-1], g[1:], strict=True):
+            steps.setdefault((a["test"].initial_bond, b["test"].initial_bond), []).append(b["de"] - a["de"])
+    return dict(sorted(steps.items()))
 
 
 def collapse_depends_on_p(pool, min_rel_range: float) -> Verdict:

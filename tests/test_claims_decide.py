@@ -8,6 +8,7 @@ docs/reports.md "Curves"). No simulation is run; none of these numbers is a meas
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -239,3 +240,49 @@ def test_a_nearly_flat_saturated_curve_does_not_undecide_the_bcde_claim():
     assert lo < 0 < hi
     near = evaluate_ensemble(claims, bcde_replicates(ranges[:-1] + [0.012], 0.0005))["f6b_bcde_on_saturated"]
     assert near.verdict == HOLDS
+
+
+BOND_CLAIMS = [c for c in load_claims() if c.id == "f6b_collapse_increases_with_Ps"]
+
+
+def bond_replicates(step: float, seed: int = 0, noise: float = 0.004) -> list[Records]:
+    """K specimens wetted at 1, 10, 98, 1000 kPa from 5 and 20 N: de(5 N) = 0.039, 0.039, 0.038, 0.006;
+    de(20 N) the same at 1 and 10 kPa (both bonds still at e0: alike) and ``step`` larger at 98 and
+    1000 kPa; independent noise (sd ``noise``) on every collapse."""
+    rng = np.random.default_rng(seed)
+    base = {1: 0.039, 10: 0.039, 98: 0.038, 1000: 0.006}
+    out = []
+    for r in range(K):
+        for bond in (5, 20):
+            for p, de in base.items():
+                extra = step if bond == 20 and p >= 98 else 0.0
+                out.append(_wet(r, bond, p, de + extra + rng.normal(0, noise), rng, 0.6))
+    return out
+
+
+@pytest.mark.parametrize("step, expected", [(0.012, HOLDS), (-0.012, FAILS)])
+def test_mean_paired_step_decides_collapse_increases_with_ps(step, expected):
+    v = evaluate_ensemble(BOND_CLAIMS, bond_replicates(step))["f6b_collapse_increases_with_Ps"]
+    assert v.verdict == expected and v.n == K
+
+
+def test_no_bond_effect_is_not_called_an_increase():
+    outcomes = [evaluate_ensemble(BOND_CLAIMS, bond_replicates(0.0, seed))["f6b_collapse_increases_with_Ps"].verdict
+                for seed in range(10)]
+    assert outcomes.count(HOLDS) <= 1
+
+
+def test_mean_paired_step_is_the_mean_of_the_paired_differences():
+    """Each specimen's margin is the mean over the four stresses of de(20 N) - de(5 N), over the
+    largest de; the smallest step (the old statistic) on the same data is set by the noise at 1 and
+    10 kPa, where the bonds collapse alike, and does not decide the clear step at 98 and 1000 kPa."""
+    tests = bond_replicates(0.012)
+    v = evaluate_ensemble(BOND_CLAIMS, tests)["f6b_collapse_increases_with_Ps"]
+    naive = []
+    for r in range(K):
+        de = {(t.initial_bond, t.wet_p): t.collapse()["de"] for t in tests if t.attrs["seed"] == r}
+        steps = [de[(20.0, p)] - de[(5.0, p)] for p in (1.0, 10.0, 98.0, 1000.0)]
+        naive.append(np.mean(steps) / max(de.values()))
+    assert [pr.margin for pr in v.per_replicate] == pytest.approx(naive, rel=1e-9)
+    old = [replace(c, params={**c.params, "over_p": "min"}) for c in BOND_CLAIMS]
+    assert evaluate_ensemble(old, tests)["f6b_collapse_increases_with_Ps"].verdict != HOLDS
