@@ -18,7 +18,9 @@ target stress, wetting held to equilibrium; with ``--wet-from held`` each bonded
 ``p`` to equilibrium, as the saturated copy is, and ``e_before`` is that held state). The summary per
 cell: the saturated compaction ``e(1) - e(p_ref)`` (``p_ref`` 100 kPa), the collapse curve with the
 held-out interior-maximum test (``protocol_study.held_out_from``: peak stress chosen on the first half
-of the seeds, tested on the other half), the offsets; means with 95 % t intervals over the seeds.
+of the seeds, tested on the other half; with ``table --p-star P`` fixed in advance at ``P`` kPa, chosen
+on other specimens' maps, and tested on every seed: a cell of 2-3 specimens), the offsets; means with
+95 % t intervals over the seeds.
 Each (cell, seed) is one JSON line appended to ``--raw``, so a run can stop and go on. Usage::
 
     python benchmarks/protocol_map.py run --prep random --control equilibrium --seeds 0-5 --raw map.jsonl
@@ -150,8 +152,9 @@ def _name(r) -> str:
     return f"{r['prep']}, {ctl}{held}, {release}, {r['boundary']} {r['n']}"
 
 
-def summarise(rows: list[dict]) -> dict:
-    """Per map cell: seeds, the saturated compaction, the collapse curve, the held-out test, offsets."""
+def summarise(rows: list[dict], p_star: float | None = None) -> dict:
+    """Per map cell: seeds, the saturated compaction, the collapse curve, the held-out test (``p_star``:
+    the peak stress fixed in advance, tested on every seed), offsets."""
     cells = defaultdict(list)
     for r in rows:
         cells[_name(r)].append(r)
@@ -165,7 +168,7 @@ def summarise(rows: list[dict]) -> dict:
         offset = (e_a - e_sat) / de
         i_ref = ps.index(P_REF) if P_REF in ps else len(ps) - 1
         de_by = {(P_S, r["seed"]): {p: float(de[k, j]) for j, p in enumerate(ps)} for k, r in enumerate(rs)}
-        held = held_out_from(de_by).get(P_S)
+        held = held_out_from(de_by, p_star if p_star in ps else None).get(P_S)
         out[name] = {
             "seeds": [r["seed"] for r in rs], "ladder": ps, "seconds": float(sum(r["seconds"] for r in rs)),
             "cpu_seconds": float(sum(r.get("cpu_seconds", math.nan) for r in rs)),
@@ -186,8 +189,8 @@ def markdown(summary: dict) -> str:
           "|---|---|---|---|---|---|---|---|---|"]
     for name, c in summary.items():
         h = c["held_out"]
-        held = [f"{h['p_star']:g} ({h['n_select']}/{h['n_test']})", _triple(h["low"]), _triple(h["high"])] \
-            if h else ["-"] * 3
+        held = [f"{h['p_star']:g} ({h['n_select'] or 'fixed in advance'}/{h['n_test']})", _triple(h["low"]),
+                _triple(h["high"])] if h else ["-"] * 3
         at_star = c["ladder"].index(h["p_star"]) if h else 0
         md.append(f"| {name} | {len(c['seeds'])} | {_fmt(c['sat_compaction'])} | {_fmt(c['sat_dyn_compaction'])} | "
                   + " | ".join(held) + f" | {_fmt([row[0] for row in c['offset']])} | "
@@ -205,7 +208,8 @@ def markdown(summary: dict) -> str:
             md.append(f"| {p:g} | " + " | ".join(v if isinstance(v, str) else _fmt(v) for v in col) + " |")
         h = c["held_out"]
         if h:
-            md.append(f"\nHeld-out interior maximum: p* = {h['p_star']:g} kPa chosen on {h['n_select']} seeds; on "
+            chosen = f"chosen on {h['n_select']} seeds" if h["n_select"] else "fixed in advance"
+            md.append(f"\nHeld-out interior maximum: p* = {h['p_star']:g} kPa {chosen}; on "
                       f"{h['n_test']}: de(p*) - de({h['p_low']:g}) = {h['low'][0]:.4f} [{h['low'][1]:.4f}, "
                       f"{h['low'][2]:.4f}], de(p*) - de({h['p_high']:g}) = {h['high'][0]:.4f} [{h['high'][1]:.4f}, "
                       f"{h['high'][2]:.4f}]")
@@ -233,12 +237,16 @@ def main(argv=None) -> None:
     t.add_argument("raw", nargs="+")
     t.add_argument("--md", type=Path)
     t.add_argument("--json", type=Path)
+    t.add_argument("--p-star", type=float, default=None,
+                   help="kPa: the peak stress fixed in advance (on other specimens), its paired differences tested "
+                        "on every seed of each cell instead of chosen on half of them (cells whose ladder lacks it: "
+                        "the split)")
     args = ap.parse_args(argv)
     if args.cmd == "run":
         run(args)
         return
     rows = [json.loads(line) for f in args.raw for line in Path(f).read_text().splitlines() if line.strip()]
-    summary = summarise(rows)
+    summary = summarise(rows, args.p_star)
     text = markdown(summary)
     if args.md:
         args.md.write_text(text)

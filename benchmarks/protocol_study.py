@@ -106,19 +106,26 @@ def held_out_maximum(tests) -> dict:
     return held_out_from(de)
 
 
-def held_out_from(de: dict) -> dict:
-    """:func:`held_out_maximum` on the collapses ``de[(P_s, seed)] = {wetting p: de}``."""
+def held_out_from(de: dict, p_star: float | None = None) -> dict:
+    """:func:`held_out_maximum` on the collapses ``de[(P_s, seed)] = {wetting p: de}``. With ``p_star``
+    (kPa, an interior stress of the ladder chosen in advance, on other specimens) no seed is spent on
+    choosing it: the paired differences are tested on every seed (``n_select`` 0), from 2 seeds."""
     out = {}
     for b in sorted({k[0] for k in de}):
         seeds = sorted(s for (bb, s), by in de.items() if bb == b)
         ps = sorted(set.intersection(*(set(de[(b, s)]) for s in seeds))) if seeds else []
-        if len(seeds) < 4 or len(ps) < 3:
+        if len(seeds) < (4 if p_star is None else 2) or len(ps) < 3:
             continue
-        select, test = seeds[: len(seeds) // 2], seeds[len(seeds) // 2:]
-        p_star = max(ps, key=lambda p: np.mean([de[(b, s)][p] for s in select]))
-        row = {"p_star": p_star, "p_low": ps[0], "p_high": ps[-1], "n_select": len(select), "n_test": len(test)}
+        if p_star is not None:
+            if not ps[0] < p_star < ps[-1] or p_star not in ps:
+                raise ValueError(f"p_star = {p_star!r} kPa: not an interior stress of the ladder {ps}")
+            select, test, peak = [], seeds, p_star
+        else:
+            select, test = seeds[: len(seeds) // 2], seeds[len(seeds) // 2:]
+            peak = max(ps, key=lambda p: np.mean([de[(b, s)][p] for s in select]))
+        row = {"p_star": peak, "p_low": ps[0], "p_high": ps[-1], "n_select": len(select), "n_test": len(test)}
         for end, p_end in (("low", ps[0]), ("high", ps[-1])):
-            row[end] = t_interval([de[(b, s)][p_star] - de[(b, s)][p_end] for s in test])
+            row[end] = t_interval([de[(b, s)][peak] - de[(b, s)][p_end] for s in test])
         out[b] = row
     return out
 

@@ -264,6 +264,19 @@ def test_protocol_map(tmp_path, monkeypatch):
     assert any("wetted after a hold at p" in name for name in cells)
 
 
+def test_held_out_peak_fixed_in_advance_is_tested_on_every_seed(monkeypatch):
+    """``held_out_from(de, p_star)``: no seed spent on choosing p*; the paired differences of all 3 seeds."""
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    held_out_from = script("benchmarks/protocol_study.py").held_out_from
+    de = {(20.0, s): {1.0: 0.03 + 0.001 * s, 100.0: 0.05, 1000.0: 0.01} for s in range(3)}
+    assert held_out_from(de) == {}                           # 3 seeds: too few to split
+    (row,) = held_out_from(de, 100.0).values()
+    assert (row["n_select"], row["n_test"], row["p_star"]) == (0, 3, 100.0)
+    assert row["low"][0] == pytest.approx(0.019) and row["high"][0] == pytest.approx(0.04)
+    with pytest.raises(ValueError, match="interior"):
+        held_out_from(de, 1000.0)
+
+
 def test_calibration_study_and_diagnostic(tmp_path, monkeypatch, library, capsys):
     """The identifiability study on a one-test template at 80 discs and 6 DEM runs (3 points x 2
     replicates, one iteration): the SYNTHETIC file with the truth, the summary, the report; then the
