@@ -37,7 +37,7 @@ def test_surface_recovers_a_quadratic_and_pools_the_replicate_variance():
     naive_var = np.mean([np.var(ys[i, :, 0], ddof=1) for i in range(len(u))])
     assert sur.s2_rep[0] == pytest.approx(naive_var)
     assert sur.s2_fit[0] == pytest.approx(0.0, abs=1e-20)
-    assert sur.var[0] == pytest.approx(1.5 * naive_var)     # 1 + 1/R with R = 2 replicates
+    assert sur.var[0] == pytest.approx(naive_var)     # one specimen's variance: the lab file is one specimen
 
 
 def test_gaussian_likelihood_is_the_sum_written_out():
@@ -95,8 +95,8 @@ def test_replicate_covariance_is_one_specimens_and_shrunk_as_written_out():
     assert 0 < got[0, 1] < pooled[0, 1]                                      # a correlation shrunk, kept
     assert abs(got[0, 1] - 0.6) < 0.2 and np.diag(got) == pytest.approx(np.diag(true), rel=0.35)
     sur = cal.fit_surrogate(rng.uniform(0, 1, (n, 2)), ys, floor=np.zeros(m))
-    # the lab specimen's scatter plus the surface's own R specimens' deviation from the ensemble mean
-    np.testing.assert_allclose(np.diag(sur.cov), (1 + 1 / reps) * np.diag(got) + sur.s2_fit, rtol=1e-10)
+    # the lab specimen's scatter plus the surface's residual variance (the points' own specimens' scatter)
+    np.testing.assert_allclose(sur.cov, got + np.diag(sur.s2_fit), rtol=1e-10)
 
 
 def test_posterior_matches_a_grid_integration():
@@ -154,13 +154,49 @@ def _calibrate_args(csv, out) -> list[str]:
             "--n", "80", "--workers", "1"]
 
 
-def test_killed_calibration_resumes_to_the_same_posterior(tmp_path):
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """An uninterrupted tiny calibration: 2 iterations of 2 points, 2 replicates of one test each."""
+    tmp = tmp_path_factory.mktemp("calibration")
+    f = tmp / "lab.csv"
+    f.write_text(TINY, encoding="utf-8")
+    assert main(["calibrate", *_calibrate_args(f, tmp / "ref")]) == 0
+    return f, tmp / "ref"
+
+
+def test_every_design_point_and_replicate_runs_on_a_specimen_of_its_own(reference):
+    """The specimen seeds written in the DEM result files of the whole design are all distinct (no two
+    points share a specimen, so the specimen effect is not common to the surface), follow point_seed,
+    and are reported in posterior.json."""
+    from dem_lab.validation import read_dataset
+
+    _, ref = reference
+    seeds = {}
+    for it in range(2):
+        for j in range(2):
+            files = sorted((ref / f"iter{it}" / f"p{j}").glob("*.nc"))
+            assert len(files) == 2, files                  # one test, 2 replicates
+            seeds[(it, j)] = sorted(int(read_dataset(fn).attrs["seed"]) for fn in files)
+    flat = [s for v in seeds.values() for s in v]
+    assert len(set(flat)) == len(flat) == 8, seeds
+    for (it, j), v in seeds.items():
+        first = cal.point_seed(0, 2, it * 2 + j)
+        assert v == [first, first + 1]
+    assert json.loads((ref / "posterior.json").read_text())["specimen_seeds"] == [0, 7]
+
+
+def test_point_seeds_are_distinct_for_any_base_and_replicate_count():
+    for base in (0, 5, 123):
+        for reps in (1, 2, 3):
+            seeds = [cal.point_seed(base, reps, i) + r for i in range(30) for r in range(reps)]
+            assert len(set(seeds)) == len(seeds) and min(seeds) == base
+
+
+def test_killed_calibration_resumes_to_the_same_posterior(tmp_path, reference):
     """SIGKILL during the second iteration (its points drawn from the first posterior, a DEM run under
     way), then the same command again: posterior.json equals that of an uninterrupted calibration."""
-    f = tmp_path / "lab.csv"
-    f.write_text(TINY, encoding="utf-8")
-    ref, out = tmp_path / "ref", tmp_path / "killed"
-    assert main(["calibrate", *_calibrate_args(f, ref)]) == 0
+    f, ref = reference
+    out = tmp_path / "killed"
     log = tmp_path / "killed.log"
     with open(log, "w") as err:
         proc = subprocess.Popen([sys.executable, "-m", "dem_lab", "calibrate", *_calibrate_args(f, out)],

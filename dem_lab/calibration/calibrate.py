@@ -9,21 +9,21 @@ CMAME 350), on a surrogate:
 2. after every iteration a quadratic response surface of each compared quantity (the replicate
    mean) is fitted in the parameters by least squares, over every point run so far;
 3. the likelihood of the lab vector ``y`` is a multivariate Student t with ``T_DOF`` degrees of
-   freedom, ``y ~ t_nu(mu(theta), C)``, ``C = (1 + 1/R) S_rep + diag(s2_fit + floor^2)``
+   freedom, ``y ~ t_nu(mu(theta), C)``, ``C = S_rep + diag(s2_fit + floor^2)``
    (docs/calibration.md, "The noise model"). ``S_rep`` is the DEM's own specimen-to-specimen
    covariance of ONE specimen (pooled over the points from the replicates' Helmert contrasts, shrunk
    towards its diagonal by Ledoit & Wolf 2004, J. Multivariate Anal. 88, since the replicates are
-   few): the lab specimen is one draw of that scatter, which is not model error, and the surface is
-   fitted to the mean of the same ``R`` specimens at every point, which deviates from the ensemble
-   mean by ``S_rep / R`` more. ``s2_fit`` is the residual variance of the surface (its own error),
-   ``floor`` a resolution floor (``FLOOR``). The t (a Gaussian whose scale is itself uncertain) keeps
-   one intermittent collapse, far in the Gaussian's tail, from pinning the parameters;
+   few): the lab specimen is one draw of that scatter, which is not model error. Every point runs
+   on specimens of its own (``point_seed``), so the scatter of the replicate means is independent
+   from point to point and shows in ``s2_fit``, the residual variance of the surface (its own
+   error); ``floor`` is a resolution floor (``FLOOR``). The t (a Gaussian whose scale is itself
+   uncertain) keeps one intermittent collapse, far in the Gaussian's tail, from pinning the parameters;
 4. the posterior over the prior box is sampled on the surface with emcee's affine-invariant
    ensemble sampler (Foreman-Mackey et al. 2013, PASP 125), and the next iteration's points are
    drawn from it.
 
-Every DEM run of a point is a programme test (``replay.programme_text``) run with
-``dem_lab.paths.run_test``; the runs of one iteration go to a process pool (or Dask) together.
+Every DEM run of a point is a programme test (``replay.programme_text``) on the point's own specimen
+seeds, run with ``dem_lab.paths.run_test``; the runs of one iteration go to a process pool (or Dask) together.
 Everything is seeded, and a run continues bit-identically from its checkpoint, so a killed
 calibration restarted on the same directory reaches the same posterior.
 """
@@ -138,7 +138,7 @@ class Surrogate:
 
     coef: np.ndarray        # (terms, M)
     quadratic: bool
-    cov: np.ndarray         # (M, M) C = (1 + 1/R) S_rep + diag(s2_fit + floor^2)
+    cov: np.ndarray         # (M, M) C = S_rep + diag(s2_fit + floor^2)
     s2_rep: np.ndarray      # (M,) one specimen's variance, the diagonal of S_rep
     s2_fit: np.ndarray
     nu: float = T_DOF       # Student t degrees of freedom; np.inf: Gaussian
@@ -180,9 +180,10 @@ def shrunk_covariance(x: np.ndarray) -> np.ndarray:
 
 
 def fit_surrogate(u: np.ndarray, ys: np.ndarray, floor: np.ndarray, nu: float = T_DOF) -> Surrogate:
-    """``u`` (n, d) points in [0, 1]^d, ``ys`` (n, R, M) replicate values (module docstring, step 2-3)."""
+    """``u`` (n, d) points in [0, 1]^d, ``ys`` (n, R, M) replicate values (module docstring, step 2-3),
+    each point's replicates on specimens of its own: the lab specimen's scatter ``S_rep`` plus the
+    surface's residual variance, which holds the scatter of the points' replicate means."""
     n, d = u.shape
-    reps = ys.shape[1]
     mean = ys.mean(axis=1)
     s_rep = shrunk_covariance(replicate_contrasts(ys))
     s2_rep = np.diag(s_rep).copy()
@@ -191,7 +192,7 @@ def fit_surrogate(u: np.ndarray, ys: np.ndarray, floor: np.ndarray, nu: float = 
     coef, *_ = np.linalg.lstsq(x, mean, rcond=None)
     dof = n - x.shape[1]
     s2_fit = ((x @ coef - mean) ** 2).sum(axis=0) / dof if dof > 0 else s2_rep.copy()
-    cov = (1.0 + 1.0 / reps) * s_rep + np.diag(s2_fit + floor ** 2)
+    cov = s_rep + np.diag(s2_fit + floor ** 2)
     return Surrogate(coef, quadratic, cov, s2_rep, s2_fit, nu)
 
 
@@ -241,11 +242,18 @@ def summary(priors: list[Prior], u_samples: np.ndarray) -> dict:
 
 
 # ============================================================================ running points
-def _task_list(tests, priors, theta, point_dir: Path, settings: dict) -> list[dict]:
+def point_seed(base: int, replicates: int, index: int) -> int:
+    """Specimen seed of the first replicate of design point ``index`` (counted over all iterations):
+    point ``i`` runs on seeds ``base + R i`` .. ``base + R i + R - 1``, so no two points (and no two
+    replicates) share a specimen and a resumed calibration runs the same ones."""
+    return base + replicates * index
+
+
+def _task_list(tests, priors, theta, point_dir: Path, settings: dict, seed: int) -> list[dict]:
     from dem_lab.paths import parse_programme
 
-    text = programme_text(tests, settings["csv_name"], name=point_dir.name, **settings["replay"],
-                          **overrides(priors, theta))
+    replay = {**settings["replay"], "seed": seed}
+    text = programme_text(tests, settings["csv_name"], name=point_dir.name, **replay, **overrides(priors, theta))
     point_dir.mkdir(parents=True, exist_ok=True)
     file = point_dir / "replay.toml"
     file.write_text(text, encoding="utf-8")
@@ -351,7 +359,8 @@ def calibrate(csv_path, out, params: str = "b,friction", priors: list[str] | Non
                 "params": [p.__dict__ for p in pri], "runs": runs, "iterations": iterations,
                 "points_per_iteration": per_iter, "seed": seed,
                 "replay": {"n": n, "boundary": boundary, "replicates": replicates, "seed": specimen_seed,
-                           "stage_duration_s": DEFAULTS["stage_duration_s"]}}
+                           "stage_duration_s": DEFAULTS["stage_duration_s"]},
+                "specimen_seeds": "point i (over all iterations) on seed + replicates * i + r, r < replicates"}
     out.mkdir(parents=True, exist_ok=True)
     sfile = out / SETTINGS
     if sfile.exists():
@@ -374,7 +383,9 @@ def calibrate(csv_path, out, params: str = "b,friction", priors: list[str] | Non
             idir.mkdir(parents=True, exist_ok=True)
             _write_json(pfile, u_it.tolist())
         thetas = [_theta(pri, u) for u in u_it]
-        tasks = [t for j, th in enumerate(thetas) for t in _task_list(tests, pri, th, idir / f"p{j}", settings)]
+        tasks = [t for j, th in enumerate(thetas)
+                 for t in _task_list(tests, pri, th, idir / f"p{j}", settings,
+                                     point_seed(specimen_seed, replicates, it * per_iter + j))]
         log(f"iteration {it}: {len(u_it)} points, {len(tasks)} DEM runs")
         _prepare_specimens(tasks)
         run_tasks(tasks, workers, dask, log)
@@ -400,6 +411,7 @@ def calibrate(csv_path, out, params: str = "b,friction", priors: list[str] | Non
                                         for k, v in state["params"].items()))
     result = _result(pri, tests, np.array(us), np.array(ys), y_lab, names, sur, post_u, out)
     result.update({"dem_runs": n_runs, "failed_points": failed, "points": len(us),
+                   "specimen_seeds": [specimen_seed, point_seed(specimen_seed, replicates, iterations * per_iter) - 1],
                    "wall_time_s_this_session": time.perf_counter() - t0, "settings": settings})
     _write_json(out / "posterior.json", result)
     return result
@@ -443,7 +455,7 @@ def _result(pri, tests, us, ys, y_lab, names, sur, post_u, out: Path) -> dict:
     res.update({"rmse": rmse, "best_point": {"theta": _theta(pri, us[best]), "log_likelihood": float(ll[best])},
                 "noise_sd": {"replicate": np.sqrt(sur.s2_rep).tolist(), "surface": np.sqrt(sur.s2_fit).tolist()},
                 "noise_model": {"likelihood": "gaussian" if np.isinf(sur.nu) else "student_t", "nu": float(sur.nu),
-                                "cov": "(1 + 1/R) S_rep (Ledoit-Wolf, towards its diagonal) + diag(s2_fit + floor^2)"},
+                                "cov": "S_rep (Ledoit-Wolf, towards its diagonal) + diag(s2_fit + floor^2)"},
                 "observations": [{"test_id": t, "row": r, "quantity": k, "lab": float(y_lab[i]),
                                   "fit": float(at_mean[i]), "band": [float(band_lo[i]), float(band_hi[i])],
                                   "best_dem": float(best_mean[i])} for i, (t, r, k) in enumerate(names)]})

@@ -23,7 +23,9 @@ from .cli_replay import add_settings
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from .calibrate import PARAMS
 
-    add_settings(parser, replicates=2)
+    add_settings(parser, replicates=2,
+                 seed_help="base specimen seed (default 0): design point i (over all iterations) runs its K "
+                           "replicates on seeds seed + K i .. seed + K i + K - 1; keep the lab file's seeds out")
     parser.add_argument("--params", default="b,friction",
                         help=f"parameters to fit, comma separated, from {', '.join(PARAMS)} (default b,friction)")
     parser.add_argument("--prior", action="append", metavar="NAME=LO:HI", default=None,

@@ -14,8 +14,10 @@ from pathlib import Path
 
 from dem_lab.paths.cli_run import add_common, check_workers, finish, run_or_exit
 
+REPLICATE_SEEDS = "specimen seed of the first replicate (default 0; replicate r uses seed + r)"
 
-def add_settings(parser: argparse.ArgumentParser, replicates: int) -> None:
+
+def add_settings(parser: argparse.ArgumentParser, replicates: int, seed_help: str = REPLICATE_SEEDS) -> None:
     """Options shared by ``replay`` and ``calibrate``: the cell the lab tests are replayed in."""
     from .replay import DEFAULTS
 
@@ -25,8 +27,7 @@ def add_settings(parser: argparse.ArgumentParser, replicates: int) -> None:
                         help=f"DEM specimens per lab test (default {replicates}): their spread is the "
                              "specimen-to-specimen scatter")
     parser.add_argument("--n", type=int, default=DEFAULTS["n"], help=f"discs per specimen (default {DEFAULTS['n']})")
-    parser.add_argument("--seed", type=int, default=DEFAULTS["seed"],
-                        help="specimen seed of the first replicate (default 0; replicate r uses seed + r)")
+    parser.add_argument("--seed", type=int, default=DEFAULTS["seed"], help=seed_help)
     parser.add_argument("--boundary", choices=("periodic", "walls"), default=DEFAULTS["boundary"],
                         help="periodic cell (default, docs/physics.md) or the seed's servo walls")
 
