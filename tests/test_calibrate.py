@@ -221,3 +221,17 @@ def test_killed_calibration_resumes_to_the_same_posterior(tmp_path, reference):
     assert a == b
     assert a["dem_runs"] == 8 and a["points"] == 4
     assert (out / "calibration.md").exists() and (out / "calibration.png").exists()
+
+
+def test_dask_local_cluster_reaches_the_posterior_of_the_serial_calibration(tmp_path, reference):
+    """``--dask local`` (a LocalCluster of 2 worker processes) runs the same DEM runs as the serial
+    calibration, so posterior.json is the same (dask[distributed] is in the test extra)."""
+    f, ref = reference
+    out = tmp_path / "dask"
+    args = _calibrate_args(f, out)
+    args[args.index("--workers") + 1] = "2"
+    assert main(["calibrate", *args, "--dask", "local"]) == 0
+    a, b = (json.loads((d / "posterior.json").read_text()) for d in (ref, out))
+    for r in (a, b):
+        r.pop("wall_time_s_this_session")
+    assert a == b and a["dem_runs"] == 8
