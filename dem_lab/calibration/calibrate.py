@@ -45,6 +45,7 @@ import numpy as np
 
 from dem_lab.bounds import InputError
 
+from ..atomic import replacing
 from .replay import DEFAULTS, QUANTITIES, ReplayTest, lab_observations, plan, programme_text, replicate_observations
 
 #: parameter name -> (programme table, key, unit, default prior range)
@@ -84,11 +85,10 @@ class Prior:
 
 
 def _write_json(path: Path, obj) -> None:
-    """Write a checkpoint file whole or not at all (temporary file, then ``os.replace``): a calibration
-    killed while writing resumes from the previous file, never from half of one."""
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(obj, indent=1), encoding="utf-8")
-    os.replace(tmp, path)
+    """Write a checkpoint file whole or not at all (``dem_lab.atomic``): a calibration killed while
+    writing resumes from the previous file, never from half of one."""
+    with replacing(path) as tmp:
+        tmp.write_text(json.dumps(obj, indent=1), encoding="utf-8")
 
 def parse_priors(params: str, priors: list[str] | None = None) -> list[Prior]:
     """``"b,friction"`` and optional ``["b=0.002:0.03"]`` -> uniform priors (default ranges in ``PARAMS``)."""
