@@ -36,7 +36,7 @@ from __future__ import annotations
 import collections
 import math
 
-from ..core.servo_loop import P_REF_FLOOR, SMOOTHING, ServoLoop  # the law's constants: one home for both loops
+from ..core.servo_loop import P_REF_FLOOR, SMOOTHING, ServoLoop, servo_speed  # the law: one home for both loops
 from ..core.walls import BOTTOM, LEFT, RIGHT, TOP
 
 
@@ -65,25 +65,6 @@ def wall_stresses(wall_load, wall_pos, thickness):
 def max_strain_rate(inertial_number, p_ref_pa, density, d_mean):
     """Largest strain rate (1/s) at inertial number ``I``: ``I sqrt(p / rho) / d``."""
     return inertial_number * math.sqrt(max(p_ref_pa, P_REF_FLOOR) / density) / d_mean
-
-
-def servo_speed(sigma_target, sigma, wall_length, axis_length, thickness, modulus, wall_damping, gain,
-                interval_time, v_max, v_integral=0.0, integral_gain=0.0):
-    """Inward speed (m/s) of one wall under the stress servo law; returns ``(v, v_integral)``.
-
-    ``wall_damping`` is ``C`` (N s/m), the summed normal dashpot of the wall's contacts.
-    ``v_integral`` is the integral term: it accumulates ``integral_gain * u`` per update so a wall
-    that must keep moving (lateral walls in strain-controlled shear) does so without a standing
-    stress error; it is clipped to ``v_max`` (anti-windup).
-    """
-    d_force = (sigma_target - sigma) * wall_length * thickness
-    stiffness = 2.0 * modulus * wall_length * thickness / axis_length
-    u = d_force / (stiffness * interval_time + wall_damping)
-    if u * v_integral < 0.0:
-        # the error has changed sign: unwind the integral fast instead of overshooting
-        v_integral *= 0.5
-    v_integral = min(max(v_integral + integral_gain * u, -v_max), v_max)
-    return min(max(gain * u + v_integral, -v_max), v_max), v_integral
 
 
 def slaved_width(hold, height_next: float) -> float:

@@ -166,11 +166,20 @@ def unbalanced_ratio(force, pair_fn, n_pairs):
 @kernel(fastmath=False)
 def servo_speed(sigma_target, sigma, wall_length, axis_length, thickness, modulus, wall_damping, gain,
                 interval_time, v_max, v_integral, integral_gain):
-    """``cell.servo.servo_speed``: the inward speed (m/s) of one wall and the new integral term."""
+    """Inward speed (m/s) of one wall under the stress servo law (``cell.servo``'s module docstring);
+    returns ``(v, v_integral)``. The one implementation of the law: the compiled loop calls it here, the
+    Python loop (``cell.servo.WallServo``) from Python.
+
+    ``wall_damping`` is ``C`` (N s/m), the summed normal dashpot of the wall's contacts.
+    ``v_integral`` is the integral term: it accumulates ``integral_gain * u`` per update so a wall
+    that must keep moving (lateral walls in strain-controlled shear) does so without a standing
+    stress error; it is clipped to ``v_max`` (anti-windup).
+    """
     d_force = (sigma_target - sigma) * wall_length * thickness
     stiffness = 2.0 * modulus * wall_length * thickness / axis_length
     u = d_force / (stiffness * interval_time + wall_damping)
     if u * v_integral < 0.0:
+        # the error has changed sign: unwind the integral fast instead of overshooting
         v_integral *= 0.5
     v_integral = py_min(py_max(v_integral + integral_gain * u, -v_max), v_max)
     return py_min(py_max(gain * u + v_integral, -v_max), v_max), v_integral
