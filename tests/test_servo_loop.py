@@ -2,7 +2,7 @@
 
 Scene: the same stages on two cells of the same specimen, one with ``StageLoop.compiled_loop`` on, one
 with the Python loop (the reference): P_s = 5 N, compress to 20 kPa to equilibrium, load to 60/30 kPa,
-compress to 40 kPa held for 0.2 ms, wet in two increments to equilibrium; periodic (100 discs) and
+compress to 40 kPa held for 0.2 ms, wet in two increments to equilibrium; constant-rate ramps; periodic (100 discs) and
 between walls (80 discs), with records every 500 steps (several inside each stage), an every-n-steps hook
 and an on-record hook. Also: a contact table too small at the start (the kernel's overflow goes back to
 Python, which grows the table), the step cap, two disc ranges (threads), and two cells driven together.
@@ -177,12 +177,50 @@ def test_cells_driven_together_as_alone(specimen, monkeypatch, n_threads):
     assert any(name.startswith("dem-lab-batch") for name in counting.threads) == (n_threads > 1)
 
 
+def test_constant_rate_compression_is_bit_identical_to_the_python_loop(specimen, monkeypatch):
+    """A constant-rate ramp through 5 and 20 kPa (ended by the running mean of the mean stress, records
+    inside it), a hold, a ramp after the hold: on the compiled loop, with the Python loop's bits."""
+    counting = Counting(monkeypatch)
+    cells = {}
+    for compiled in (False, True):
+        cell = make(specimen, compiled, monkeypatch)
+        before = counting.calls
+        cell.set_adhesion(5.0)
+        cell.compress(p=5, inertial_number=5e-3)
+        cell.compress(p=20, inertial_number=5e-3)
+        assert (counting.calls > before) == compiled
+        cell.compress(p=20)
+        cell.compress(p=40, inertial_number=5e-3)
+        cells[compiled] = cell
+    assert_same(cells[False], cells[True])
+    reasons = list(cells[True].results["end_reason"].values)
+    assert reasons.count("stress") == 3 and "equilibrium" in reasons
+    assert len(cells[True].results["step"]) > 6  # records inside the ramps, not only at their ends
+
+
+def test_the_ramps_window_is_the_running_mean_of_the_python_loop():
+    """``rate_stop`` against ``cell.servo.RunningMean`` on the same readings, window carried across calls."""
+    from dem_lab.cell.servo import RunningMean
+
+    rng = np.random.default_rng(4)
+    w, p = 5, 10.0
+    ctl_f, ctl_i = (p,) * (sl.RATE + 1), np.array([20, 0, 0, 0, 0, sl.MODE_RATE, w])
+    state, counts = np.zeros(sl.WINDOW0 + w), np.zeros(5, dtype=np.int64)
+    ref = RunningMean(w)
+    for k in range(200):
+        s1, s3 = rng.normal(p, 3.0, 2)
+        code = sl.rate_stop(ctl_f, ctl_i, state, counts, s1, s3)
+        assert code == (4 if ref.add(0.5 * sum((s1, s3))) >= p else 0), k
+    assert counts[sl.FILLED] == 200
+
+
 def test_stages_the_compiled_loop_does_not_run_stay_on_the_python_loop(specimen, monkeypatch):
     counting = Counting(monkeypatch)
     cell = make(specimen, True, monkeypatch)
-    cell.compress(p=20, inertial_number=1e-3)   # constant rate
+    cell.compress(p=20, inertial_number=1e-3)   # constant rate: compiled
+    calls = counting.calls
     cell.shear("constant_p", axial_strain=0.001, strain_rate=0.5)
-    assert counting.calls == 0
+    assert counting.calls == calls > 0
     assert StageLoop.compiled_loop  # on by default
 
 

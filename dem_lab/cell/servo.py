@@ -148,17 +148,31 @@ class WallServo:
         """Whether the compiled servo loop (``core.servo_loop``) can run this boundary's stress control."""
         return True
 
-    def compiled_loop(self, sim, target: dict, hold: float | None) -> ServoLoop:
-        """The compiled loop (``core.servo_loop.ServoLoop``) of stress control of both axes at ``target``
-        (kPa) to equilibrium (``hold`` None) or for ``hold`` simulated seconds, with this servo's law,
-        tolerances and integral terms: what ``StageLoop._servo_to_target`` runs on the Python loop."""
+    def loop_controls(self, sim, target: dict, hold: float | None) -> tuple:
+        """``ctl_f`` of the compiled loop (``core.servo_loop.servo_loop``, less the strain rate): stress
+        control of both axes at ``target`` (kPa) to equilibrium (``hold`` None) or for ``hold`` simulated
+        seconds, with this servo's law and tolerances."""
         f, m = self.fidelity, self.material
-        controls = (target["sigma1"], target["sigma3"], f.stress_tol, f.unbalanced_tol, -1.0 if hold is None else hold,
-                    m.thickness, m.kn_pp, self.dashpot(), f.servo_gain, f.servo_integral_gain, f.inertial_number,
-                    sim.mass_scale * m.density, self.d_mean, f.servo_interval * sim.dt,
-                    getattr(sim, "reach", 0.0),  # a periodic cell's pair reach (its measurements' frame)
-                    m.kn_pw * m.thickness)
-        return ServoLoop(sim, controls, f.servo_interval, f.max_stage_steps, f.n_angle_bins, self.v_integral)
+        return (target["sigma1"], target["sigma3"], f.stress_tol, f.unbalanced_tol, -1.0 if hold is None else hold,
+                m.thickness, m.kn_pp, self.dashpot(), f.servo_gain, f.servo_integral_gain, f.inertial_number,
+                sim.mass_scale * m.density, self.d_mean, f.servo_interval * sim.dt,
+                getattr(sim, "reach", 0.0),  # a periodic cell's pair reach (its measurements' frame)
+                m.kn_pw * m.thickness)
+
+    def compiled_loop(self, sim, target: dict, hold: float | None) -> ServoLoop:
+        """The compiled loop (``core.servo_loop.ServoLoop``) of :meth:`loop_controls` from this servo's
+        integral terms: what ``StageLoop._servo_to_target`` runs on the Python loop."""
+        f = self.fidelity
+        return ServoLoop(sim, self.loop_controls(sim, target, hold), f.servo_interval, f.max_stage_steps,
+                         f.n_angle_bins, self.v_integral)
+
+    def rate_loop(self, sim, p: float, rate: float, window: int) -> ServoLoop:
+        """The compiled loop of a constant-rate isotropic compression to ``p`` (kPa): both axes at the strain
+        rate ``rate`` (1/s, :meth:`strain_isotropic`) until the mean of the last ``window`` readings of the
+        mean stress reaches ``p`` (``TriaxialCell.compress(inertial_number=...)``)."""
+        f = self.fidelity
+        return ServoLoop(sim, self.loop_controls(sim, {"sigma1": p, "sigma3": p}, None), f.servo_interval,
+                         f.max_stage_steps, f.n_angle_bins, self.v_integral, rate=rate, window=window)
 
     def slave_lateral(self, sim, axial_rate: float, hold) -> None:
         """The axial walls strain at ``axial_rate`` (1/s); the lateral walls move so that at the end

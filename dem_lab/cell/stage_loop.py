@@ -60,10 +60,11 @@ class StageLoop:
     """The stage machinery of :class:`~dem_lab.cell.TriaxialCell` (module docstring); it works on the
     cell's ``sim``, ``measure``, ``servo``, ``recorder``, ``target`` and ``fidelity``.
 
-    ``compiled_loop``: stress control to a target (``_servo_to_target``) runs in the compiled servo
-    loop (``core.servo_loop``, bit-identical to the Python loop :meth:`_run`, which stays the reference
-    and runs every other stage); False (or the environment variable ``DEM_LAB_STAGE_LOOP=python`` at
-    import) runs it on the Python loop.
+    ``compiled_loop``: stress control to a target (``_servo_to_target``) and constant-rate isotropic
+    compression run in the compiled servo loop (``core.servo_loop``, bit-identical to the Python loop
+    :meth:`_run`, which stays the reference and runs every other stage: strain-controlled shear, a
+    release at a rate, ``track_void_ratio``, a sheared periodic cell); False (or the environment
+    variable ``DEM_LAB_STAGE_LOOP=python`` at import) runs them on the Python loop.
     """
 
     compiled_loop = os.environ.get("DEM_LAB_STAGE_LOOP", "compiled") != "python"
@@ -145,19 +146,23 @@ class StageLoop:
                     return None
                 # held for the duration: at the target still, or say that it is not (a failing specimen)
                 return "duration" if self._stresses_at_target() else "duration_off_target"
-        if (self.compiled_loop and until is None and not (self.track_void_ratio and math.isfinite(self.suction))
-                and self.servo.compiles(self.sim)):
-            return (yield from self._run_compiled(what, hold))
+        if until is None and self._compiles():
+            return (yield from self._run_compiled(what, self.servo.compiled_loop(self.sim, self.target, hold)))
         return (yield from self._run(what, axial_rate=None, lateral=("sigma3", self.target["sigma3"]), stop=done))
 
-    def _run_compiled(self, what, hold):
-        """:meth:`_run` of ``_servo_to_target`` in the compiled servo loop (``core.servo_loop``): the
-        generator yields the loop (a step request the driver runs, ``batch.advance_all``), which returns
-        when a record or a hook is due or the stage ends; the records, hooks and errors are the Python
-        loop's."""
+    def _compiles(self) -> bool:
+        """Whether this stage may run in the compiled servo loop: it is on, the suction is not re-applied
+        every interval (``track_void_ratio``, Python only) and the servo's boundary compiles."""
+        return (self.compiled_loop and not (self.track_void_ratio and math.isfinite(self.suction))
+                and self.servo.compiles(self.sim))
+
+    def _run_compiled(self, what, loop):
+        """:meth:`_run` in the compiled servo loop ``loop`` (``core.servo_loop.ServoLoop``: stress control of
+        ``_servo_to_target``, or a constant-rate compression): the generator yields the loop (a step
+        request the driver runs, ``batch.advance_all``), which returns when a record or a hook is due or
+        the stage ends; the records, hooks and errors are the Python loop's."""
         f, sim = self.fidelity, self.sim
         next_record = sim.step_count + f.record_interval
-        loop = self.servo.compiled_loop(sim, self.target, hold)
         bar = tqdm(desc=what, disable=not self.progress, leave=False, unit="step")
         try:
             while True:

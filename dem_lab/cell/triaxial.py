@@ -268,12 +268,16 @@ class TriaxialCell(StageLoop):
         rate = self.constant_rate(p, inertial_number)
         self.target = {"sigma1": p, "sigma3": p}
         self._begin("compress")
-        window = servo.RunningMean(max(1, RATE_WINDOW_STEPS // self.fidelity.servo_interval))
+        size = max(1, RATE_WINDOW_STEPS // self.fidelity.servo_interval)
+        what = f"compress to p = {p:g} kPa at I = {inertial_number:g}"
+        if self._compiles():
+            reason = yield from self._run_compiled(what, self.servo.rate_loop(self.sim, p, rate, size))
+        else:
+            window = servo.RunningMean(size)
 
-        def reached():
-            return "stress" if window.add(0.5 * sum(self._servo_reading())) >= p else None
-        reason = yield from self._run(f"compress to p = {p:g} kPa at I = {inertial_number:g}", axial_rate=None,
-                                      lateral=None, stop=reached, isotropic_rate=rate)
+            def reached():
+                return "stress" if window.add(0.5 * sum(self._servo_reading())) >= p else None
+            reason = yield from self._run(what, axial_rate=None, lateral=None, stop=reached, isotropic_rate=rate)
         self._end(reason)
 
     @_stepping

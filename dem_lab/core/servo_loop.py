@@ -2,11 +2,14 @@
 
 A stress-controlled stage (``cell.stage_loop.StageLoop._servo_to_target``: compress, load, hold, a wetting
 increment) repeats, every ``servo_interval`` DEM steps: read the servo stresses, test whether the stage
-has ended, set the boundary's speeds by the servo law, step. :func:`servo_loop` runs that loop in Numba
-and returns to Python only when a record or a hook is due (``ctl_i[DUE]``), when the stage ends
-(``OUT_STOP``, reason code in ``counts[REASON]``), at the step cap (``OUT_CAP``) or when the DEM reports
-a status (``OUT_STATUS``; ``info`` as ``stepping.step_loop`` leaves it, which Python books with
-``Simulation.account``: a contact table that overflowed grows there and the interval is finished).
+has ended, set the boundary's speeds by the servo law, step. A constant-rate isotropic compression
+(``TriaxialCell.compress(inertial_number=...)``, ``ctl_i[MODE] = MODE_RATE``) repeats the same with the
+speeds of a constant strain rate and the end test of a running mean of the mean stress.
+:func:`servo_loop` runs that loop in Numba and returns to Python only when a record or a hook is due
+(``ctl_i[DUE]``), when the stage ends (``OUT_STOP``, reason code in ``counts[REASON]``), at the step cap
+(``OUT_CAP``) or when the DEM reports a status (``OUT_STATUS``; ``info`` as ``stepping.step_loop``
+leaves it, which Python books with ``Simulation.account``: a contact table that overflowed grows there
+and the interval is finished).
 
 It computes what the Python loop computes, in the same order of operations, so that both give the same
 bits (the cell's Python loop stays the reference; ``tests/test_servo_loop.py``):
@@ -20,7 +23,11 @@ bits (the cell's Python loop stays the reference; ``tests/test_servo_loop.py``):
   NumPy's pairwise order, :func:`pairwise_sum`; the axial rest gap) and of a hold (the time the
   stresses first reached the target, then ``duration`` or ``duration_off_target``);
 * the servo law of ``cell.servo.WallServo.inward_speeds`` (PI with anti-windup, inertial-number rate
-  cap, smoothing) and its boundary form (``WallServo.update``, ``PeriodicServo.update``).
+  cap, smoothing) and its boundary form (``WallServo.update``, ``PeriodicServo.update``);
+* for a constant-rate compression, ``strain_isotropic`` of either servo and the stop test of
+  ``TriaxialCell._compress_at_rate``: the mean of the last ``ctl_i[WINDOW]`` readings of
+  ``0.5 (sigma1 + sigma3)`` (``cell.servo.RunningMean``: summed oldest first, as Python's ``sum`` of
+  its deque), kept in ``state[WINDOW0:]`` across calls, at least the target ``p``.
 
 :func:`run_loops` runs the loops of several simulations (the cells of a vector env) at once on OS threads,
 as ``core.batch`` steps several simulations: the kernel releases the GIL, each loop stops on its own
@@ -55,14 +62,19 @@ from .walls import BOTTOM, LEFT, RIGHT, TOP, WALL_AXIS, WALL_SIDE, WallLaw
 #: what :func:`servo_loop` returns
 OUT_INTERVAL, OUT_STOP, OUT_CAP, OUT_STATUS = 0, 1, 2, 3
 #: end reasons by code (``counts[REASON]``); 0: none
-REASONS = ("", "equilibrium", "duration", "duration_off_target")
-#: ``counts``: step count, rebuilds, the list must be built, the end reason's code
-STEP, REBUILDS, NEEDS_BUILD, REASON = 0, 1, 2, 3
-#: ``state``: time (s), the servo's integral terms (lateral, axial; m/s), the time the target was reached
-TIME, V_INT_LATERAL, V_INT_AXIAL, REACHED = 0, 1, 2, 3
+REASONS = ("", "equilibrium", "duration", "duration_off_target", "stress")
+#: ``counts``: step count, rebuilds, the list must be built, the end reason's code, readings in the window
+STEP, REBUILDS, NEEDS_BUILD, REASON, FILLED = 0, 1, 2, 3, 4
+#: ``state``: time (s), the servo's integral terms (lateral, axial; m/s), the time the target was reached,
+#: then the running-mean window of a constant-rate stage (``ctl_i[WINDOW]`` values from ``WINDOW0``)
+TIME, V_INT_LATERAL, V_INT_AXIAL, REACHED, WINDOW0 = 0, 1, 2, 3, 4
 #: ``ctl_i``: DEM steps per servo interval, the stage's first step, its step cap, the step a record or
-#: hook is due at (return there), orientation bins of the contact sums
-INTERVAL, STEPS0, MAX_STEPS, DUE, N_BINS = 0, 1, 2, 3, 4
+#: hook is due at (return there), orientation bins of the contact sums, the mode, the window's length
+INTERVAL, STEPS0, MAX_STEPS, DUE, N_BINS, MODE, WINDOW = 0, 1, 2, 3, 4, 5, 6
+#: ``ctl_i[MODE]``: stress control to the target, or both axes at the strain rate ``ctl_f[RATE]``
+MODE_SERVO, MODE_RATE = 0, 1
+#: ``ctl_f`` slot of the constant strain rate (1/s) of ``MODE_RATE``
+RATE = 16
 #: the servo law's constants, here so that the compiled and the Python loop (``cell.servo``) share one value
 P_REF_FLOOR = 1e3  # Pa: the rate cap never assumes less than 1 kPa of confinement
 SMOOTHING = 0.5  # weight of the new command in the applied wall speed (the rest: the old speed)
@@ -224,6 +236,10 @@ def set_speeds(bound, v3, v1, width, height):
     """Move the boundary at the inward speeds ``(v3, v1)`` (m/s)."""
 
 
+def set_isotropic(bound, rate, width, height):
+    """Compress both axes at the strain rate ``rate`` (1/s): ``strain_isotropic`` of the boundary's servo."""
+
+
 @kernel(fastmath=False)
 def _cell_area(h):
     # numpy.linalg.det of a diagonal 2 x 2 matrix with a positive diagonal: exp of the summed logs (slogdet)
@@ -302,6 +318,22 @@ def _wall_set_speeds(bound, v3, v1, width, height):
     vel[TOP] = -v1
 
 
+def _cell_set_isotropic(bound, rate, width, height):
+    grad = bound[1]
+    grad[:, :] = 0.0
+    grad[0, 0] = -rate
+    grad[1, 1] = -rate
+
+
+def _wall_set_isotropic(bound, rate, width, height):
+    # cell.servo.inward_speed of each side, 0.5 rate l, on both of its walls
+    vel = bound[1]
+    vel[LEFT] = 0.5 * rate * width
+    vel[RIGHT] = -(0.5 * rate * width)
+    vel[BOTTOM] = 0.5 * rate * height
+    vel[TOP] = -(0.5 * rate * height)
+
+
 # each role's overload (the stub's arguments): the implementation of the boundary's kind, inlined
 @overload(reading, inline="always")
 def _reading(bound, discs, contacts, law, ctl_f, dt):
@@ -328,6 +360,11 @@ def _set_speeds(bound, v3, v1, width, height):
     return _cell_set_speeds if is_periodic(bound) else _wall_set_speeds
 
 
+@overload(set_isotropic, inline="always")
+def _set_isotropic(bound, rate, width, height):
+    return _cell_set_isotropic if is_periodic(bound) else _wall_set_isotropic
+
+
 @kernel(fastmath=False)
 def stop_reason(bound, discs, contacts, law, ctl_f, ctl_i, state, dt, s1, s3):
     """The end reason's code (``REASONS``; 0: go on) of ``_servo_to_target``'s ``done()``: equilibrium
@@ -349,6 +386,23 @@ def stop_reason(bound, discs, contacts, law, ctl_f, ctl_i, state, dt, s1, s3):
     return 2 if at_target else 3
 
 
+@kernel(fastmath=False)
+def rate_stop(ctl_f, ctl_i, state, counts, s1, s3):
+    """The end reason's code of a constant-rate stage (``REASONS``: 4, ``stress``, or 0): the reading's mean
+    stress joins the window (``state[WINDOW0:]``, a ring holding the last ``ctl_i[WINDOW]`` values) and the
+    full window's mean, summed oldest first, is tested against the target ``ctl_f[0]`` (kPa)."""
+    w = ctl_i[WINDOW]
+    m = counts[FILLED] + 1
+    state[WINDOW0 + (m - 1) % w] = 0.5 * (s1 + s3)
+    counts[FILLED] = m
+    if m < w:
+        return 0
+    total = 0.0
+    for i in range(w):
+        total += state[WINDOW0 + (m + i) % w]
+    return 4 if total / w >= ctl_f[0] else 0
+
+
 @kernel(fastmath=False, nogil=True)
 def servo_loop(discs, bound, contacts, params, n_ranges, ctl_f, ctl_i, state, counts, info, read):
     """Servo intervals of a stress-controlled stage until one of the returns of the module docstring.
@@ -357,29 +411,36 @@ def servo_loop(discs, bound, contacts, params, n_ranges, ctl_f, ctl_i, state, co
     ``ctl_f = (sigma1*, sigma3* (kPa), stress_tol, unbalanced_tol, hold (s; < 0: to equilibrium),
     thickness (m), modulus (Pa), dashpot per contact (N s/m), gain, integral gain, inertial number,
     density (kg/m^3, scaled), d_mean (m), servo interval time (s), pair reach (m, periodic), k'_N t (N/m,
-    walls))``; ``ctl_i``, ``state``, ``counts`` as the module's index names; ``read`` gets the last
-    reading ``(sigma1, sigma3)`` (kPa).
+    walls), strain rate (1/s, ``MODE_RATE``))``; ``ctl_i``, ``state``, ``counts`` as the module's index
+    names; ``read`` gets the last reading ``(sigma1, sigma3)`` (kPa).
     """
     pair_values, wall_values, dt, alpha, skin = params
     law = PairLaw(*pair_values)
     laws = (law, WallLaw(*wall_values), dt, alpha, skin)
     damper = ctl_f[7]
+    at_rate = ctl_i[MODE] == MODE_RATE
     while True:
         s1, s3, n_lateral, n_axial = reading(bound, discs, contacts, law, ctl_f, dt)
         read[0] = s1
         read[1] = s3
         if counts[STEP] > ctl_i[STEPS0]:
-            reason = stop_reason(bound, discs, contacts, law, ctl_f, ctl_i, state, dt, s1, s3)
+            if at_rate:
+                reason = rate_stop(ctl_f, ctl_i, state, counts, s1, s3)
+            else:
+                reason = stop_reason(bound, discs, contacts, law, ctl_f, ctl_i, state, dt, s1, s3)
             if reason != 0:
                 counts[REASON] = reason
                 return OUT_STOP
         if counts[STEP] - ctl_i[STEPS0] >= ctl_i[MAX_STEPS]:
             return OUT_CAP
         width, height = sides(bound)
-        prev3, prev1 = previous_speeds(bound, width, height)
-        v3, v1 = inward_speeds(ctl_f, state, width, height, damper * py_max(1, n_lateral),
-                               damper * py_max(1, n_axial), prev3, prev1, s1, s3)
-        set_speeds(bound, v3, v1, width, height)
+        if at_rate:
+            set_isotropic(bound, ctl_f[RATE], width, height)
+        else:
+            prev3, prev1 = previous_speeds(bound, width, height)
+            v3, v1 = inward_speeds(ctl_f, state, width, height, damper * py_max(1, n_lateral),
+                                   damper * py_max(1, n_axial), prev3, prev1, s1, s3)
+            set_speeds(bound, v3, v1, width, height)
         step_loop(discs, bound, contacts, laws, ctl_i[INTERVAL], counts[NEEDS_BUILD] != 0, info, n_ranges)
         if info[1] != STATUS_OK:
             return OUT_STATUS
@@ -397,15 +458,23 @@ class ServoLoop:
 
     ``ctl_f`` as :func:`servo_loop`'s; ``interval``, ``max_steps``, ``n_bins`` as ``Fidelity``'s
     ``servo_interval``, ``max_stage_steps``, ``n_angle_bins``; ``v_integral`` the servo's integral
-    terms (lateral, axial; m/s) to start from. Set :attr:`due` (a step count) before each run.
+    terms (lateral, axial; m/s) to start from. ``rate``: None for stress control, else the strain rate
+    (1/s) of a constant-rate stage (``MODE_RATE``), which averages the last ``window`` readings. Set
+    :attr:`due` (a step count) before each run.
     """
 
-    def __init__(self, sim, ctl_f, interval: int, max_steps: int, n_bins: int, v_integral):
+    def __init__(self, sim, ctl_f, interval: int, max_steps: int, n_bins: int, v_integral, rate: float | None = None,
+                 window: int = 1):
         self.sim = sim
-        self.ctl_f = tuple(float(v) for v in ctl_f)
-        self.ctl_i = np.array([interval, sim.step_count, max_steps, 0, n_bins], dtype=np.int64)
-        self.state = np.array([sim.time, v_integral[0], v_integral[1], math.nan])
-        self.counts = np.zeros(4, dtype=np.int64)
+        if len(ctl_f) != RATE or int(window) < 1:
+            raise ValueError(f"ServoLoop: {len(ctl_f)} controls, window {window!r}: need {RATE} controls and a "
+                             "window of at least 1 reading")
+        # one tuple length for both modes: one compiled loop
+        self.ctl_f = tuple(float(v) for v in ctl_f) + (math.nan if rate is None else float(rate),)
+        mode, w = (MODE_SERVO, 1) if rate is None else (MODE_RATE, int(window))
+        self.ctl_i = np.array([interval, sim.step_count, max_steps, 0, n_bins, mode, w], dtype=np.int64)
+        self.state = np.concatenate(([sim.time, v_integral[0], v_integral[1], math.nan], np.zeros(w)))
+        self.counts = np.zeros(5, dtype=np.int64)
         self.info = np.zeros(4, dtype=np.int64)
         self.read = np.zeros(2)
         self.due = sim.step_count
@@ -427,7 +496,7 @@ class ServoLoop:
         sim = self.sim
         steps = sim.step_count
         self.ctl_i[DUE] = self.due
-        self.counts[:] = (sim.step_count, sim.rebuilds, sim.needs_build, 0)
+        self.counts[:FILLED] = (sim.step_count, sim.rebuilds, sim.needs_build, 0)  # the window stays filled
         self.state[TIME] = sim.time
         kern = sim.kernel()
         if kern is serial_kernel:
