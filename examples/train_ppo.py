@@ -10,7 +10,7 @@ Needs the ``rl`` extra (Stable-Baselines3 and PyTorch)::
 PPO trains on the *training* specimens (``--train-seeds``, the env's ``specimen_seeds`` during
 training: each reset draws one of them) and is evaluated on *held-out* specimens
 (``--eval-seeds``, disjoint from the training ones). On every held-out specimen each policy -
-uniform random actions, the scripted lab paths ``load_first`` and ``wet_first``
+uniform random actions, the scripted lab paths ``load_first``, ``wet_first`` and ``surcharge_first``
 (``dem_lab.envs.baselines``) and the trained PPO policy (deterministic) - plays one episode,
 reset with the same episode seed (``--episode-seed`` + index) and ``options={"specimen_seed":
 s}``. The env's random generator only draws the specimen, so a deterministic policy's episode
@@ -85,6 +85,17 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--json", default=None, help="write the table, the curve and the cost here")
     ap.add_argument("--curve", default=None, help="write the training curve here (PNG)")
     ap.add_argument("--save", default=None, help="write the trained model (and VecNormalize stats) here")
+    ap.add_argument("--time-budget", type=float, default=None, metavar="S",
+                    help="stop training after this many seconds of training wall time (held-out evaluations not "
+                         "counted), at the end of the rollout that passes it; default: no limit")
+    ppo = ap.add_argument_group("PPO settings (Stable-Baselines3 names)")
+    ppo.add_argument("--gamma", type=float, default=0.99, help="discount factor (default 0.99)")
+    ppo.add_argument("--learning-rate", type=float, default=3e-4)
+    ppo.add_argument("--batch-size", type=int, default=256, help="minibatch size (at most n-envs x n-steps)")
+    ppo.add_argument("--n-epochs", type=int, default=10)
+    ppo.add_argument("--ent-coef", type=float, default=0.0)
+    ppo.add_argument("--log-std-init", type=float, default=0.0,
+                     help="initial log standard deviation of the Gaussian policy (0: std 1 on actions in [-1, 1])")
     return ap
 
 
@@ -100,9 +111,17 @@ def env_keywords(args) -> dict:
     for key, option in (("specimen_seeds", "--train-seeds / --eval-seeds"), ("task", "--task")):
         if key in parse_env_keywords(args.env):
             raise ValueError(f"--env {key}=...: set by the script (use {option})")
-    for name in ("timesteps", "n_envs", "n_steps"):
+    for name in ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs"):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} = {getattr(args, name)}: must be >= 1")
+    if not 0.0 < args.gamma <= 1.0:
+        raise ValueError(f"--gamma = {args.gamma}: must be in (0, 1]")
+    if not args.learning_rate > 0.0:
+        raise ValueError(f"--learning-rate = {args.learning_rate}: must be > 0")
+    if args.ent_coef < 0.0:
+        raise ValueError(f"--ent-coef = {args.ent_coef}: must be >= 0")
+    if args.time_budget is not None and not args.time_budget > 0.0:
+        raise ValueError(f"--time-budget = {args.time_budget}: must be > 0 s")
     if args.eval_every < 0:
         raise ValueError(f"--eval-every = {args.eval_every}: must be >= 0 (0: no held-out curve)")
     EnvConfig.from_keywords(kw)  # a keyword the env does not have is named here, before any training
@@ -133,9 +152,10 @@ def train(args, kw, train_seeds, eval_seeds):
     torch.set_num_threads(1)
     train_env = SB3VecEnv(gym.make_vec(ENV_ID, num_envs=args.n_envs, specimen_seeds=train_seeds, **kw))
     train_env.seed(args.seed)
-    venv = VecNormalize(train_env, gamma=0.99)
-    model = PPO("MlpPolicy", venv, n_steps=args.n_steps, batch_size=min(256, args.n_steps * args.n_envs),
-                learning_rate=3e-4, gamma=0.99, seed=args.seed, verbose=0)
+    venv = VecNormalize(train_env, gamma=args.gamma)
+    model = PPO("MlpPolicy", venv, n_steps=args.n_steps, batch_size=min(args.batch_size, args.n_steps * args.n_envs),
+                n_epochs=args.n_epochs, learning_rate=args.learning_rate, gamma=args.gamma, ent_coef=args.ent_coef,
+                policy_kwargs={"log_std_init": args.log_std_init}, seed=args.seed, verbose=0)
     eval_env = gym.make(ENV_ID, specimen_seeds=eval_seeds, **kw)
     curve = {"episodes": [], "held_out": []}
     eval_clock = {"wall": 0.0, "cpu": 0.0}
@@ -150,6 +170,11 @@ def train(args, kw, train_seeds, eval_seeds):
 
     class Curve(BaseCallback):
         next_eval = 0
+        over_budget = False
+
+        def _on_rollout_end(self) -> None:
+            spent = time.perf_counter() - w0 - eval_clock["wall"]
+            self.over_budget = args.time_budget is not None and spent >= args.time_budget
 
         def _on_rollout_start(self) -> None:
             # between PPO updates: the policy evaluated is the one the next rollout uses
@@ -163,7 +188,7 @@ def train(args, kw, train_seeds, eval_seeds):
                     curve["episodes"].append({"timesteps": int(self.num_timesteps), "return": info["episode"]["r"],
                                               "length": info["episode"]["l"],
                                               "collapse_strain": float(info.get("collapse_strain", math.nan))})
-            return True
+            return not self.over_budget
 
     w0, c0 = time.perf_counter(), time.process_time()
     model.learn(total_timesteps=args.timesteps, callback=Curve())
@@ -172,6 +197,10 @@ def train(args, kw, train_seeds, eval_seeds):
         held_out_now()  # the final policy (the table's PPO row, on the same specimens and seeds)
     venv.training = False
     cost = {"timesteps": int(model.num_timesteps), "n_envs": args.n_envs, "n_steps": args.n_steps,
+            "time_budget_s": args.time_budget, "stopped_by_time_budget": args.time_budget is not None and
+            model.num_timesteps < args.timesteps,
+            "ppo": {k: getattr(args, k) for k in ("gamma", "learning_rate", "batch_size", "n_epochs", "ent_coef",
+                                                 "log_std_init")},
             "train_wall_s": wall, "train_cpu_s": cpu, "env_steps_per_s": model.num_timesteps / wall,
             "held_out_evaluations": len(curve["held_out"]), "held_out_eval_wall_s": eval_clock["wall"],
             "held_out_eval_cpu_s": eval_clock["cpu"], "training_episodes": len(curve["episodes"])}
@@ -242,6 +271,7 @@ def main(argv=None):
     policies = {"random": random_actor, "scripted load_first": lambda _: ScriptedPolicy(env, "load_first")}
     if args.task != "target_void_ratio":
         policies["scripted wet_first"] = lambda _: ScriptedPolicy(env, "wet_first")
+        policies["scripted surcharge_first"] = lambda _: ScriptedPolicy(env, "surcharge_first")
     policies["PPO (deterministic)"] = lambda _: ppo_actor(model, venv)
     results = {name: summarise(run_episodes(env, act_for, eval_seeds, args.episode_seed))
                for name, act_for in policies.items()}

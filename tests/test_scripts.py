@@ -28,6 +28,7 @@ SMOKE = {
     "benchmarks/duration_fidelity.py": "test_duration_fidelity",
     "benchmarks/env_baselines.py": "test_env_baselines",
     "benchmarks/env_seed_collapse.py": "test_env_seed_collapse",
+    "benchmarks/env_step_fidelity.py": "test_env_step_fidelity",
     "benchmarks/lammps_compare.py": "test_lammps_compare_without_lammps",
     "benchmarks/protocol_map.py": "test_protocol_map",
     "benchmarks/protocol_study.py": "test_protocol_study",
@@ -220,6 +221,26 @@ def test_walls_after_periodic(tmp_path):
     assert finite(r["after_over_before"], r["us_per_call_after"])
 
 
+def test_env_step_fidelity(tmp_path, library):
+    """A variant that restates FAST's own tolerance plays the reference's episodes to the bit (difference 0);
+    one that changes it is paired with the reference seed by seed."""
+    out = tmp_path / "fid.json"
+    script("benchmarks/env_step_fidelity.py").main(["--seeds", "0-1", "--orders", "load_first", "--n", "40",
+                                                    "--variant", "fast:", "--variant", "same:stress_tol=0.05",
+                                                    "--variant", "loose:unbalanced_tol=0.05", "--json", str(out)])
+    res = json.loads(out.read_text())
+    assert MACHINE_KEYS <= set(res) and res["variants"]["loose"] == {"unbalanced_tol": 0.05}
+    ref, same, loose = (res["results"][f"load_first/{v}"] for v in ("fast", "same", "loose"))
+    assert "collapse_minus_ref" not in ref
+    assert same["collapse_minus_ref"]["mean"] == 0.0 and same["return_minus_ref"]["mean"] == 0.0
+    assert [e["dem_steps"] for e in same["episodes"]] == [e["dem_steps"] for e in ref["episodes"]]
+    assert [e["dem_steps"] for e in loose["episodes"]] != [e["dem_steps"] for e in ref["episodes"]]  # it applied
+    pairs = zip(ref["episodes"], loose["episodes"], strict=True)
+    diff = [b["collapse_strain"] - a["collapse_strain"] for a, b in pairs]
+    assert loose["collapse_minus_ref"]["mean"] == pytest.approx(np.mean(diff), abs=1e-15)
+    assert loose["dem_steps_per_env_step"] == sum(e["dem_steps"] for e in loose["episodes"]) / loose["env_steps"]
+
+
 def test_train_ppo(tmp_path, library):
     pytest.importorskip("stable_baselines3")
     out, curve = tmp_path / "ppo.json", tmp_path / "ppo.png"
@@ -229,8 +250,23 @@ def test_train_ppo(tmp_path, library):
     res = json.loads(out.read_text())
     assert (res["train_seeds"], res["eval_seeds"]) == ([0, 1], [2, 3])
     assert MACHINE_KEYS <= set(res["machine"]) and {"torch", "stable_baselines3"} <= set(res["machine"])
-    assert set(res["results"]) == {"random", "scripted load_first", "scripted wet_first", "PPO (deterministic)"}
+    assert set(res["results"]) == {"random", "scripted load_first", "scripted wet_first", "scripted surcharge_first",
+                                   "PPO (deterministic)"}
     assert res["cost"]["timesteps"] >= 16 and curve.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert res["cost"]["stopped_by_time_budget"] is False
+
+
+def test_train_ppo_stops_at_its_time_budget(tmp_path, library):
+    """A budget far below one rollout's time stops training after the first rollout, well short of --timesteps."""
+    pytest.importorskip("stable_baselines3")
+    out = tmp_path / "ppo.json"
+    script("examples/train_ppo.py").main(["--timesteps", "4096", "--n-envs", "2", "--n-steps", "8",
+                                          "--eval-every", "0", "--train-seeds", "0-1", "--eval-seeds", "2-3",
+                                          "--n", "40", "--time-budget", "1e-6", "--log-std-init", "-1",
+                                          "--json", str(out)])
+    cost = json.loads(out.read_text())["cost"]
+    assert cost["stopped_by_time_budget"] is True
+    assert 16 <= cost["timesteps"] <= 2 * 16 and cost["ppo"]["log_std_init"] == -1.0
 
 
 def test_protocol_map(tmp_path, monkeypatch):

@@ -52,6 +52,14 @@ def test_env_keywords_reach_the_env_config_which_refuses_unknown_ones():
         ex.env_keywords(ex.build_parser().parse_args(["--env", "task=avoid_failure"]))
 
 
+@pytest.mark.parametrize("option, value", [("--gamma", "0"), ("--gamma", "1.5"), ("--learning-rate", "0"),
+                                           ("--ent-coef", "-0.1"), ("--time-budget", "0"), ("--batch-size", "0"),
+                                           ("--n-epochs", "0")])
+def test_bad_ppo_settings_are_refused_naming_the_option(option, value):
+    with pytest.raises(ValueError, match=option):
+        ex.env_keywords(ex.build_parser().parse_args([option, value]))
+
+
 def test_interval_is_the_student_t_interval_of_the_mean():
     # 3 values, sample sd 1: half width t(0.975, 2) / sqrt(3), t(0.975, 2) = 4.302653 (tabulated to 3 decimals)
     s = evaluation.interval([1.0, 2.0, 3.0])
