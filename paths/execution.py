@@ -135,19 +135,33 @@ def specimen_recipe(sp: dict, seed: int) -> dict:
     return out
 
 
+#: the stages :func:`warm_up` runs: every loop a stage can take (the compiled servo loop to a target and at
+#: a constant rate, the Python loop of strain-controlled shear)
+WARM_UP_STAGES = (("set_suction", {"suction": 50.0}), ("compress", {"p": 20.0}),
+                  ("compress", {"p": 30.0, "inertial_number": 1e-2}),
+                  ("hold", {"stress_ratio": 1.2, "path": "constant_p"}), ("wet", {"increments": 1}),
+                  ("shear", {"path": "constant_p", "axial_strain": 0.001}))
+
+
 def warm_up(check=None, boundary: str = "walls") -> None:
     """Compile (or load from the on-disk cache) every kernel the stages use, on an 80-disc cell of
-    ``boundary``."""
+    ``boundary``, so that the worker processes started after it only load them: two processes
+    compiling one kernel at once can leave Numba's cache corrupt, and every later run that loads
+    it crashes (docs/programmes.md, "Running, checkpoints, resume").
+
+    Each stage is tried on its own: one that cannot finish on this small cell (its step cap) has
+    compiled its kernels all the same, and the stages after it still run. The plain step kernel
+    (``Simulation.run``: strain-controlled stages, the steps after a contact table grows) is run
+    last whatever the stages did."""
     from dem_lab.cell import Fidelity, TriaxialCell
     from dem_lab.specimen import Specimen
 
     cell = TriaxialCell(Specimen.generate(n=80, seed=0, boundary=boundary),
                         fidelity=Fidelity.quick(max_stage_steps=20_000), progress=False)
-    try:
-        for kind, kwargs in (("set_suction", {"suction": 50.0}), ("compress", {"p": 20.0}),
-                             ("hold", {"stress_ratio": 1.2, "path": "constant_p"}), ("wet", {"increments": 1}),
-                             ("shear", {"path": "constant_p", "axial_strain": 0.001})):
+    for kind, kwargs in WARM_UP_STAGES:
+        try:
             run_stage(cell, kind, kwargs, check)
-    except Exception:  # noqa: BLE001 - only the compilation matters here
-        pass
+        except Exception:  # noqa: BLE001 - only the compilation matters here (a stop request is no Exception)
+            pass
+    cell.sim.run(1)
 

@@ -295,3 +295,32 @@ def test_a_result_file_restarts_the_test_bit_identically(programme, tmp_path):
     for v in ("e", "p", "step", "coordination", "contact_normals"):
         assert (a[v].values == b[v].values).all(), v
     assert (cell.sim.pos == restored.sim.pos).all()
+
+
+def test_warm_up_tries_every_stage_and_runs_the_plain_kernel_even_when_stages_fail(monkeypatch):
+    """The worker processes must find every kernel compiled (two compiling one kernel at once can corrupt
+    Numba's cache, docs/programmes.md): a stage that cannot finish on the warm-up's small cell must not keep
+    the stages after it from compiling theirs, and the plain step kernel runs last; a stop request still
+    stops it."""
+    from dem_lab.paths import execution
+    from dem_lab.paths.hygiene import Interrupted
+
+    ran, steps = [], []
+
+    def failing_stage(cell, kind, kwargs, check=None):
+        ran.append((kind, kwargs))
+        raise RuntimeError("did not reach its target within 20000 steps")
+
+    run = Simulation.run
+    monkeypatch.setattr(execution, "run_stage", failing_stage)
+    monkeypatch.setattr(Simulation, "run", lambda self, n: steps.append(n) or run(self, n))
+    execution.warm_up(boundary="periodic")
+    assert ran == list(execution.WARM_UP_STAGES) and steps == [1]
+    assert {"set_suction", "compress", "hold", "wet", "shear"} <= {kind for kind, _ in ran}
+    assert any("inertial_number" in kw for kind, kw in ran if kind == "compress")  # the constant-rate loop
+
+    def stopped(cell, kind, kwargs, check=None):
+        raise Interrupted("SIGTERM")
+    monkeypatch.setattr(execution, "run_stage", stopped)
+    with pytest.raises(Interrupted):
+        execution.warm_up(boundary="periodic")
