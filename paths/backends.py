@@ -99,9 +99,11 @@ def _workers_lost(manifest: Manifest, tid: str, exc: BaseException, since: float
                       f"checkpoints are kept: continue with dem-lab resume {manifest.directory}") from exc
 
 
-def _schedule(manifest, prog, todo, executor, capacity, submit, drain, bars, check) -> None:
+def _schedule(manifest, prog, todo, executor, capacity, submit, drain, bars, check, halt=None) -> None:
     """Keep ``capacity`` tests in flight on ``executor``; drain progress; record results; ``check()``
-    (a stop request) at least every quarter second."""
+    (a stop request) at least every quarter second. On a stop, ``halt()`` (if given) ends the workers
+    before the tests in flight are settled: a worker still running could otherwise write its result
+    file after its test was set back to ``pending``."""
     pending, inflight, since = deque(todo), {}, {}
     try:
         while pending or inflight:
@@ -127,6 +129,8 @@ def _schedule(manifest, prog, todo, executor, capacity, submit, drain, bars, che
                               "error": f"worker: {type(exc).__name__}: {exc}"}
                 _record(manifest, bars, result)
     except BaseException:
+        if halt is not None:
+            halt()
         for tid in inflight.values():
             _unfinished(manifest, tid, since[tid], "interrupted; continue with dem-lab resume")
         raise
@@ -146,7 +150,7 @@ def _run_pool(manifest, prog, todo, workers, bars, check) -> None:
                 return
     try:
         _schedule(manifest, prog, todo, executor, workers, lambda task: executor.submit(_pool_task, task),
-                  drain, bars, check)
+                  drain, bars, check, halt=lambda: _stop_pool(executor))
     except BaseException:
         _stop_pool(executor)
         raise

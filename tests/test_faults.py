@@ -256,3 +256,42 @@ def test_a_signal_during_a_checkpoint_write_stops_after_the_write(programme, ref
     monkeypatch.setattr(TriaxialCell, "save", save)
     resume_programme(out, progress=False)
     assert_same_results(reference, out)
+
+
+def test_a_stop_halts_the_workers_before_it_settles_the_tests_in_flight(tmp_path):
+    """A worker may still finish its result file while the run stops: the scheduler ends the workers
+    first, then settles each test in flight from what is on disk, so a file written during the stop
+    is ``done``, never a ``pending`` test with a result beside it (which resume would run again)."""
+    import concurrent.futures as cf
+    from types import SimpleNamespace
+
+    from dem_lab.paths import backends
+    from dem_lab.paths.hygiene import Interrupted
+
+    class Manifest:
+        directory = tmp_path
+        tests = {"a": {"file": "a.nc", "stages": 2}}
+
+        def __init__(self):
+            self.status = {}
+
+        def set(self, tid, status, **info):
+            self.status[tid] = status
+
+    manifest, never_done = Manifest(), cf.Future()
+    calls = iter([None, Interrupted("SIGTERM")])
+
+    def check():
+        exc = next(calls)
+        if exc is not None:
+            raise exc
+
+    def halt():  # the worker completes its atomic write while it is being stopped
+        (tmp_path / "a.nc").write_bytes(b"result")
+
+    prog = SimpleNamespace(task=lambda t, d: t)
+    bars = SimpleNamespace(finish=lambda r: None)
+    with pytest.raises(Interrupted):
+        backends._schedule(manifest, prog, [SimpleNamespace(test_id="a")], None, 1, lambda task: never_done,
+                           lambda: None, bars, check, halt=halt)
+    assert manifest.status["a"] == "done"
