@@ -19,6 +19,7 @@ second include building each variant's initial states. ``--json`` keeps every ep
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import time
 from dataclasses import replace
@@ -26,42 +27,48 @@ from dataclasses import replace
 import gymnasium as gym
 import numpy as np
 from dem_lab.envs.baselines import ScriptedPolicy
-from dem_lab.envs.config import FAST
-from dem_lab.envs.evaluation import episode_end, interval, parse_seeds
+from dem_lab.envs.config import FAST, EnvConfig
+from dem_lab.envs.evaluation import interval, parse_seeds, run_episodes
 
 from dem_lab.bench.machine import machine_info
-
-
-def parse_variant(text: str) -> tuple[str, dict]:
-    """``"name:key=value,key=value"`` -> ``(name, {key: float})`` (an empty list after the colon: FAST)."""
-    name, _, body = text.partition(":")
-    changes = {}
-    for item in filter(None, body.split(",")):
-        key, _, value = item.partition("=")
-        changes[key.strip()] = float(value) if "." in value or "e" in value else int(value)
-    return name, changes
-
+from dem_lab.cell import Fidelity
 
 #: variant keys that are env keywords, not fields of the fidelity
 ENV_KEYS = ("max_dem_steps",)
 
 
-def play(changes: dict, order: str, seeds, n: int | None = None) -> dict:
-    """One episode per seed on the path ``order`` with FAST changed by ``changes`` (``n`` discs, default the
-    env's): per-seed rows, rates."""
-    env_kw = {k: v for k, v in changes.items() if k in ENV_KEYS} | ({"n": n} if n is not None else {})
-    fid = replace(FAST, **{k: v for k, v in changes.items() if k not in ENV_KEYS})
-    env = gym.make("dem_lab/WettingPath-v0", fidelity=fid, specimen_seeds=tuple(seeds), **env_kw)
-    rows, t0 = [], time.perf_counter()
-    for spec in seeds:
-        policy = ScriptedPolicy(env, order)
-        obs, info = env.reset(seed=0, options={"specimen_seed": int(spec)})
-        total, steps, dem, done = 0.0, 0, 0, False
-        while not done:
-            obs, r, te, tr, info = env.step(policy(obs))
-            total, steps, dem, done = total + float(r), steps + 1, dem + info["dem_steps"], te or tr
-        rows.append({"specimen_seed": int(spec), "return": total, "steps": steps, "dem_steps": dem,
-                     "collapse_strain": float(info["collapse_strain"]), "end": episode_end(info, tr)})
+def parse_variant(text: str) -> tuple[str, dict, Fidelity, dict]:
+    """``"name:key=value,key=value"`` -> ``(name, changes, fidelity, env keywords)``; an empty list after
+    the colon is FAST. Values are Python literals; a malformed item, an unknown key or a bad value is a
+    ``ValueError`` naming it, raised before any variant runs."""
+    name, sep, body = text.partition(":")
+    if not sep or not name:
+        raise ValueError(f"--variant {text!r}: must be NAME:KEY=VALUE,... (NAME: alone for FAST)")
+    changes = {}
+    for item in filter(None, body.split(",")):
+        key, eq, value = item.partition("=")
+        if not eq:
+            raise ValueError(f"--variant {text!r}: {item!r} must be KEY=VALUE")
+        try:
+            changes[key.strip()] = ast.literal_eval(value.strip())
+        except (ValueError, SyntaxError):
+            raise ValueError(f"--variant {text!r}: the value of {item!r} is not a number") from None
+    fields = {k: v for k, v in changes.items() if k not in ENV_KEYS}
+    unknown = sorted(set(fields) - set(Fidelity.__dataclass_fields__))
+    if unknown:
+        raise ValueError(f"--variant {text!r}: {unknown} not a Fidelity field or one of {ENV_KEYS}")
+    env_kw = {k: v for k, v in changes.items() if k in ENV_KEYS}
+    EnvConfig.from_keywords(env_kw)  # a bad max_dem_steps is named here
+    return name, changes, replace(FAST, **fields), env_kw  # Fidelity checks its own bounds
+
+
+def play(fidelity: Fidelity, env_kw: dict, order: str, seeds, n: int | None = None) -> dict:
+    """One episode per seed on the path ``order`` at ``fidelity`` (``n`` discs, default the env's; the
+    env keywords ``env_kw``): per-seed rows (``dem_lab.envs.evaluation.run_episodes``), rates."""
+    env = gym.make("dem_lab/WettingPath-v0", fidelity=fidelity, specimen_seeds=tuple(seeds),
+                   **env_kw, **({"n": n} if n is not None else {}))
+    t0 = time.perf_counter()
+    rows = run_episodes(env, lambda _: ScriptedPolicy(env, order), seeds, episode_seed=0)
     wall = time.perf_counter() - t0
     steps = sum(r["steps"] for r in rows)
     return {"episodes": rows, "env_steps": steps, "wall_s": wall, "env_steps_per_s": steps / wall,
@@ -77,12 +84,16 @@ def main(argv=None) -> None:
     ap.add_argument("--json")
     args = ap.parse_args(argv)
     seeds = parse_seeds(args.seeds)
-    variants = [parse_variant(v) for v in args.variant]
-    out = {"seeds": list(seeds), "n": args.n, "variants": dict(variants), "results": {}, **machine_info()}
+    try:
+        variants = [parse_variant(v) for v in args.variant]
+    except ValueError as exc:
+        ap.error(str(exc))
+    out = {"seeds": list(seeds), "n": args.n, "variants": {v[0]: v[1] for v in variants}, "results": {},
+           **machine_info()}
     for order in args.orders.split(","):
         ref = None
-        for name, changes in variants:
-            res = play(changes, order, seeds, args.n)
+        for name, _, fidelity, env_kw in variants:
+            res = play(fidelity, env_kw, order, seeds, args.n)
             cs = np.array([e["collapse_strain"] for e in res["episodes"]])
             ret = np.array([e["return"] for e in res["episodes"]])
             res["collapse_strain"], res["return"] = interval(cs), interval(ret)

@@ -55,19 +55,22 @@ def episode_end(info: dict, truncated: bool) -> str:
 
 
 def run_episodes(env, act_for, specimen_seeds, episode_seed: int) -> list[dict]:
-    """One episode per specimen seed; ``act_for(episode_seed) -> (obs -> action)``."""
+    """One episode per specimen seed; ``act_for(episode_seed) -> (obs -> action)``. Each row: the
+    specimen and episode seeds, return, env steps, DEM steps, collapse strain, success and end."""
     out = []
     for k, spec in enumerate(specimen_seeds):
         seed = episode_seed + k
         act = act_for(seed)
         obs, info = env.reset(seed=seed, options={"specimen_seed": int(spec)})
-        total, steps, done, truncated = 0.0, 0, False, False
+        total, steps, dem, done, truncated = 0.0, 0, 0, False, False
         while not done:
             obs, r, terminated, truncated, info = env.step(act(obs))
             total += float(r)
             steps += 1
+            dem += int(info.get("dem_steps", 0))
             done = terminated or truncated
         out.append({"specimen_seed": int(spec), "episode_seed": seed, "return": total, "steps": steps,
+                    "dem_steps": dem,
                     "collapse_strain": float(info["collapse_strain"]), "success": bool(info["is_success"]),
                     "end": episode_end(info, truncated)})
     return out

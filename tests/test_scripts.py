@@ -241,6 +241,17 @@ def test_env_step_fidelity(tmp_path, library):
     assert loose["dem_steps_per_env_step"] == sum(e["dem_steps"] for e in loose["episodes"]) / loose["env_steps"]
 
 
+@pytest.mark.parametrize("variant, named", [("fast", "NAME:KEY=VALUE"), ("a:stress_tol", "'stress_tol' must be KEY"),
+                                            ("a:stress_tol=x", "'stress_tol=x'"), ("a:no_such=1", "no_such"),
+                                            ("a:stress_tol=-1", "stress_tol"), ("a:max_dem_steps=0", "max_dem_steps")])
+def test_env_step_fidelity_refuses_a_bad_variant_before_running_any(tmp_path, variant, named, capsys):
+    out = tmp_path / "fid.json"
+    with pytest.raises(SystemExit):
+        script("benchmarks/env_step_fidelity.py").main(["--seeds", "0", "--n", "40", "--variant", "fast:",
+                                                        "--variant", variant, "--json", str(out)])
+    assert named in capsys.readouterr().err and not out.exists()
+
+
 def test_train_ppo(tmp_path, library):
     pytest.importorskip("stable_baselines3")
     out, curve = tmp_path / "ppo.json", tmp_path / "ppo.png"

@@ -210,7 +210,8 @@ def test_the_ramps_window_is_the_running_mean_of_the_python_loop():
     for k in range(200):
         s1, s3 = rng.normal(p, 3.0, 2)
         code = sl.rate_stop(ctl_f, ctl_i, state, counts, s1, s3)
-        assert code == (4 if ref.add(0.5 * sum((s1, s3))) >= p else 0), k
+        assert code == (sl.STRESS_REACHED if ref.add(0.5 * sum((s1, s3))) >= p else 0), k
+    assert sl.REASONS[sl.STRESS_REACHED] == "stress"
     assert counts[sl.FILLED] == 200
 
 

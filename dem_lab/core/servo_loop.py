@@ -63,6 +63,8 @@ from .walls import BOTTOM, LEFT, RIGHT, TOP, WALL_AXIS, WALL_SIDE, WallLaw
 OUT_INTERVAL, OUT_STOP, OUT_CAP, OUT_STATUS = 0, 1, 2, 3
 #: end reasons by code (``counts[REASON]``); 0: none
 REASONS = ("", "equilibrium", "duration", "duration_off_target", "stress")
+#: the code of a constant-rate stage's end (its running mean reached the target)
+STRESS_REACHED = REASONS.index("stress")
 #: ``counts``: step count, rebuilds, the list must be built, the end reason's code, readings in the window
 STEP, REBUILDS, NEEDS_BUILD, REASON, FILLED = 0, 1, 2, 3, 4
 #: ``state``: time (s), the servo's integral terms (lateral, axial; m/s), the time the target was reached,
@@ -388,7 +390,7 @@ def stop_reason(bound, discs, contacts, law, ctl_f, ctl_i, state, dt, s1, s3):
 
 @kernel(fastmath=False)
 def rate_stop(ctl_f, ctl_i, state, counts, s1, s3):
-    """The end reason's code of a constant-rate stage (``REASONS``: 4, ``stress``, or 0): the reading's mean
+    """The end reason's code of a constant-rate stage (``STRESS_REACHED`` or 0): the reading's mean
     stress joins the window (``state[WINDOW0:]``, a ring holding the last ``ctl_i[WINDOW]`` values) and the
     full window's mean, summed oldest first, is tested against the target ``ctl_f[0]`` (kPa)."""
     w = ctl_i[WINDOW]
@@ -400,7 +402,7 @@ def rate_stop(ctl_f, ctl_i, state, counts, s1, s3):
     total = 0.0
     for i in range(w):
         total += state[WINDOW0 + (m + i) % w]
-    return 4 if total / w >= ctl_f[0] else 0
+    return STRESS_REACHED if total / w >= ctl_f[0] else 0
 
 
 @kernel(fastmath=False, nogil=True)
